@@ -1,0 +1,153 @@
+"""The ``Controller`` protocol: how an expert controller plugs into the compiled engine.
+
+A controller runs at every physics sample, so it runs *inside* the compiled loop. It is
+given to the engine as a compiled kernel with one fixed signature::
+
+    kernel(meas: float64[::1], params: float64[::1], state: float64[::1], out: float64[::1]) -> None
+
+called once per follower and sample. ``meas`` holds what the follower measures (layout
+``M_*`` below), ``params`` the controller's constants (shared by all followers), ``state``
+the follower's own controller state (filters, adaptive weights; zero at reset), and the
+kernel writes its command ``(w_v, w_omega)`` [N m] into ``out``. Build the kernel with
+:func:`compile_kernel`, which makes a ``numba.cfunc``: the engine receives it as a typed
+function pointer, so the engine stays cached on disk for any controller (a dispatcher or
+closure argument would force a recompile in every process).
+
+With ``NUMBA_DISABLE_JIT=1`` :func:`compile_kernel` returns the Python function and the
+whole loop runs as plain Python (slow, debuggable).
+
+This module also ships :class:`ComputedTorqueController`, a classical non-adaptive
+reference: kinematic virtual controls (16)-(17) tracked by computed torque on the nominal
+model of eq. 2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numba import cfunc, config, types
+
+from .dynamics import RobotParams, drift
+from .formation import virtual_controls
+
+__all__ = [
+    "CONTROLLER_SIGNATURE",
+    "MEAS_SIZE",
+    "ComputedTorqueController",
+    "Controller",
+    "compile_kernel",
+]
+
+# Measurement vector layout (what follower i knows at a sample).
+(
+    M_T,  # time [s]
+    M_DT,  # sample period [s]
+    M_D,  # distance to parent d (4) [m]
+    M_PHI,  # bearing of parent phi (5) [rad]
+    M_GAMMA,  # gamma = phi + psi_i - psi_j [rad]
+    M_V,  # own linear velocity v [m/s]
+    M_OMEGA,  # own angular velocity omega [rad/s]
+    M_VJ,  # parent's signed linear velocity [m/s]
+    M_OMEGAJ,  # parent's angular velocity [rad/s]
+    M_ZD,  # z_d = d - d_des [m]
+    M_ZPHI,  # z_phi = phi - phi_des [rad]
+    M_KBD,  # barrier bound kb_d [m]
+    M_KBPHI,  # barrier bound kb_phi [rad]
+    M_FIRST,  # 1.0 at the first sample of an episode, else 0.0
+) = range(14)
+MEAS_SIZE = 14
+OUT_WV, OUT_WOMEGA = 0, 1
+OUT_SIZE = 2
+
+_arr = types.float64[::1]
+CONTROLLER_SIGNATURE = types.void(_arr, _arr, _arr, _arr)
+CONTROLLER_TYPE = types.FunctionType(CONTROLLER_SIGNATURE)
+
+
+def compile_kernel(fn):
+    """Compile a controller kernel to a ``cfunc`` of :data:`CONTROLLER_SIGNATURE` (cached)."""
+    if config.DISABLE_JIT:
+        return fn
+    return cfunc(CONTROLLER_SIGNATURE, cache=True)(fn)
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What the engine needs of an expert controller.
+
+    Attributes:
+        name: short identifier used in reports.
+        kernel: compiled with :func:`compile_kernel`.
+        params: 1-D float64 constants passed to every kernel call.
+        state_size: length of each follower's state vector (>= 1), zero at reset.
+    """
+
+    name: str
+    kernel: Any
+    params: np.ndarray
+    state_size: int
+
+
+# ---------------------------------------------------------------------------
+# Reference controller: kinematic backstepping + computed torque (nominal model).
+# ---------------------------------------------------------------------------
+
+(
+    CT_KD, CT_KPHI, CT_KV, CT_KOMEGA, CT_B, CT_M11, CT_M12, CT_C, CT_D11, CT_D22, CT_M1BAR, CT_M2BAR,
+) = range(12)
+
+
+def _computed_torque(meas, params, state, out):
+    alpha_v, alpha_omega = virtual_controls(
+        meas[M_D], meas[M_PHI], meas[M_GAMMA], meas[M_V], meas[M_VJ], meas[M_ZD], meas[M_ZPHI],
+        params[CT_KD], params[CT_KPHI],
+    )
+    f_v, f_omega = drift(
+        meas[M_V], meas[M_OMEGA], params[CT_B], params[CT_M11], params[CT_M12], params[CT_C],
+        params[CT_D11], params[CT_D22],
+    )
+    out[OUT_WV] = (params[CT_KV] * (alpha_v - meas[M_V]) - f_v) / params[CT_M1BAR]
+    out[OUT_WOMEGA] = (params[CT_KOMEGA] * (alpha_omega - meas[M_OMEGA]) - f_omega) / params[CT_M2BAR]
+
+
+_computed_torque_kernel = compile_kernel(_computed_torque)
+
+
+@dataclass(frozen=True, eq=False)
+class ComputedTorqueController:
+    """Classical, non-adaptive reference controller on the nominal model.
+
+    ``tau_v = (k_v (alpha_v - v) - f_v) / m1bar``, ``tau_omega = (k_omega (alpha_omega - omega)
+    - f_omega) / m2bar`` with the virtual controls (16)-(17) and the drift of eq. 2 computed
+    from the nominal parameters. No barrier term, no adaptation, no filter.
+    """
+
+    k_d: float = 9.0
+    k_phi: float = 9.0
+    k_v: float = 20.0
+    k_omega: float = 20.0
+    nominal: RobotParams = RobotParams()
+    name: str = "computed_torque"
+    state_size: int = 1
+
+    def __post_init__(self):
+        for name in ("k_d", "k_phi", "k_v", "k_omega"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"ComputedTorqueController.{name} must be > 0, got {value}")
+
+    @property
+    def kernel(self):
+        return _computed_torque_kernel
+
+    @property
+    def params(self) -> np.ndarray:
+        p = self.nominal
+        return np.array([
+            self.k_d, self.k_phi, self.k_v, self.k_omega, p.b, p.m11, p.m12, p.c, p.d11, p.d22,
+            p.m1bar, p.m2bar,
+        ])
+

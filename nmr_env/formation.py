@@ -1,0 +1,283 @@
+"""Formation geometry, errors, constraints and barrier functions (paper eqs. 4-9, 12-17).
+
+Block header
+------------
+Inputs      follower pose ``(x_i, y_i, psi_i)``, parent pose ``(x_j, y_j, psi_j)``, follower
+            speed ``v_i`` and parent speed ``v_j`` (signed) [m, rad, m/s].
+Outputs     distance ``d`` (4) [m], bearing ``phi`` (5)-(6) [rad] -- where the parent sits in
+            the follower's own frame, 0 = straight ahead --, ``gamma = phi + psi_i - psi_j``,
+            errors ``z_d = d - d_des``, ``z_phi = phi - phi_des`` (9, with psi read as phi),
+            their rates (12)-(13), barrier Lyapunov values (14)-(15) and the kinematic
+            virtual controls (16)-(17).
+Parameters  :class:`FormationSpec`: topology, desired geometry, constraints (7)-(8) and the
+            barrier bounds ``kb_d = min(d_con - d_des, d_des - d_col)``,
+            ``kb_phi = phi_con - |phi_des|`` (SPEC [fix]).
+
+Robot index 0 is the leader; followers are 1..n and ``parents[i-1]`` is follower i's parent.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "FORMATION_NPARAM",
+    "FormationSpec",
+    "barrier_value",
+    "constraint_violated",
+    "error_rates",
+    "geometry",
+    "place_behind",
+    "relative_geometry",
+    "virtual_controls",
+]
+
+# Per-follower row of the formation parameters the compiled kernels read.
+F_DDES, F_PHIDES, F_DCOL, F_DCON, F_PHICON, F_KBD, F_KBPHI = range(7)
+FORMATION_NPARAM = 7
+
+
+# ---------------------------------------------------------------------------
+# Compiled scalar kernels.
+# ---------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def wrap_angle(a):
+    """Angle wrapped to ``(-pi, pi]``."""
+    a = math.fmod(a + math.pi, 2.0 * math.pi)
+    if a <= 0.0:
+        a += 2.0 * math.pi
+    return a - math.pi
+
+
+@njit(cache=True)
+def relative_geometry(xi, yi, psii, xj, yj, psij):
+    """``(d, phi, gamma)`` of follower i with respect to its parent j (eqs. 4-6)."""
+    dx = xj - xi
+    dy = yj - yi
+    c = math.cos(psii)
+    s = math.sin(psii)
+    xt = c * dx + s * dy
+    yt = -s * dx + c * dy
+    phi = math.atan2(yt, xt)
+    return math.sqrt(dx * dx + dy * dy), phi, wrap_angle(phi + psii - psij)
+
+
+@njit(cache=True)
+def error_rates(d, phi, gamma, v, omega, v_j):
+    """``(z_d_dot, z_phi_dot)`` of eqs. (12)-(13)."""
+    zd_dot = -v * math.cos(phi) + v_j * math.cos(gamma)
+    zphi_dot = -omega + (v * math.sin(phi) - v_j * math.sin(gamma)) / d
+    return zd_dot, zphi_dot
+
+
+@njit(cache=True)
+def barrier_value(z, kb):
+    """Log-type BLF ``0.5 log(kb^2 / (kb^2 - z^2))`` of eqs. (14)-(15); ``inf`` outside ``|z| < kb``."""
+    gap = kb * kb - z * z
+    if gap <= 0.0:
+        return math.inf
+    return 0.5 * math.log(kb * kb / gap)
+
+
+@njit(cache=True)
+def barrier_gradient(z, kb):
+    """``z / (kb^2 - z^2)``: the BLF's derivative, the barrier term of the controls (30)-(31)."""
+    return z / (kb * kb - z * z)
+
+
+@njit(cache=True)
+def virtual_controls(d, phi, gamma, v, v_j, z_d, z_phi, k_d, k_phi):
+    """Kinematic virtual controls ``(alpha_v, alpha_omega)`` of eqs. (16)-(17).
+
+    They make (12)-(13) read ``z_d_dot = -k_d z_d``, ``z_phi_dot = -k_phi z_phi`` when
+    ``v = alpha_v`` and ``omega = alpha_omega``; ``cos phi > 0`` inside the constraint set.
+    """
+    alpha_v = (v_j * math.cos(gamma) + k_d * z_d) / math.cos(phi)
+    alpha_omega = (v * math.sin(phi) - v_j * math.sin(gamma)) / d + k_phi * z_phi
+    return alpha_v, alpha_omega
+
+
+@njit(cache=True)
+def constraint_violated(d, phi, f):
+    """Whether (7)-(8) fail for a follower row ``f``: ``d_col < d < d_con``, ``|phi| < phi_con``."""
+    return not (f[F_DCOL] < d < f[F_DCON] and abs(phi) < f[F_PHICON])
+
+
+# ---------------------------------------------------------------------------
+# Batch API.
+# ---------------------------------------------------------------------------
+
+
+def geometry(follower: np.ndarray, parent: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(d, phi, gamma)`` for poses with a leading batch axis: ``(..., 3)`` rows ``(x, y, psi)``."""
+    f = np.asarray(follower, np.float64)
+    p = np.asarray(parent, np.float64)
+    dx, dy = p[..., 0] - f[..., 0], p[..., 1] - f[..., 1]
+    c, s = np.cos(f[..., 2]), np.sin(f[..., 2])
+    phi = np.arctan2(-s * dx + c * dy, c * dx + s * dy)
+    gamma = np.angle(np.exp(1j * (phi + f[..., 2] - p[..., 2])))
+    return np.hypot(dx, dy), phi, gamma
+
+
+def _per_follower(name: str, value, n: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must be a scalar or have one entry per follower ({n}), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+@dataclass(frozen=True)
+class FormationSpec:
+    """Topology, desired formation and constraints (7)-(8) for ``n`` followers.
+
+    Args:
+        n_followers: number of followers (robots 1..n; robot 0 is the leader).
+        parents: parent of each follower, ``parents[i-1]`` in ``0..n``; default chain
+            ``parent(i) = i - 1``. Any tree rooted at the leader is allowed.
+        d_des, phi_des: desired distance [m] and bearing [rad], scalar or per follower.
+        d_col, d_con: collision and connectivity distances [m] of (7).
+        phi_con: bearing limit [rad] of (8), ``< pi/2``.
+    """
+
+    n_followers: int = 4
+    parents: tuple[int, ...] | None = None
+    d_des: float | Sequence[float] = 4.0
+    phi_des: float | Sequence[float] = 0.0
+    d_col: float | Sequence[float] = 3.0
+    d_con: float | Sequence[float] = 5.0
+    phi_con: float | Sequence[float] = 1.0
+    _rows: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        n = self.n_followers
+        if not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"n_followers must be a positive integer, got {n!r}")
+        parents = tuple(range(n)) if self.parents is None else tuple(int(p) for p in self.parents)
+        object.__setattr__(self, "parents", parents)
+        _check_tree(parents, n)
+        d_des = _per_follower("d_des", self.d_des, n)
+        phi_des = _per_follower("phi_des", self.phi_des, n)
+        d_col = _per_follower("d_col", self.d_col, n)
+        d_con = _per_follower("d_con", self.d_con, n)
+        phi_con = _per_follower("phi_con", self.phi_con, n)
+        for i in range(n):
+            if not 0.0 <= d_col[i] < d_des[i] < d_con[i]:
+                raise ValueError(
+                    f"follower {i + 1}: infeasible distance constraint, need 0 <= d_col < d_des < d_con, "
+                    f"got d_col={d_col[i]}, d_des={d_des[i]}, d_con={d_con[i]}"
+                )
+            if not 0.0 < phi_con[i] < math.pi / 2:
+                raise ValueError(
+                    f"follower {i + 1}: phi_con must lie in (0, pi/2), got {phi_con[i]} "
+                    "(cos phi must stay positive for eq. 16)"
+                )
+            if not abs(phi_des[i]) < phi_con[i]:
+                raise ValueError(
+                    f"follower {i + 1}: infeasible bearing, need |phi_des| < phi_con, "
+                    f"got phi_des={phi_des[i]}, phi_con={phi_con[i]}"
+                )
+        kb_d = np.minimum(d_con - d_des, d_des - d_col)
+        kb_phi = phi_con - np.abs(phi_des)
+        rows = np.stack([d_des, phi_des, d_col, d_con, phi_con, kb_d, kb_phi], axis=1)
+        rows.setflags(write=False)
+        object.__setattr__(self, "_rows", rows)
+
+    @property
+    def rows(self) -> np.ndarray:
+        """``(n, 7)`` kernel rows ``(d_des, phi_des, d_col, d_con, phi_con, kb_d, kb_phi)``."""
+        return self._rows
+
+    @property
+    def kb_d(self) -> np.ndarray:
+        return self._rows[:, F_KBD]
+
+    @property
+    def kb_phi(self) -> np.ndarray:
+        return self._rows[:, F_KBPHI]
+
+    def errors(self, d: np.ndarray, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(z_d, z_phi)`` for per-follower ``d``, ``phi`` (last axis = follower)."""
+        return np.asarray(d) - self._rows[:, F_DDES], np.asarray(phi) - self._rows[:, F_PHIDES]
+
+    def violations(self, d: np.ndarray, phi: np.ndarray) -> np.ndarray:
+        """Boolean mask of followers outside (7)-(8)."""
+        r = self._rows
+        return ~((r[:, F_DCOL] < d) & (d < r[:, F_DCON]) & (np.abs(phi) < r[:, F_PHICON]))
+
+    def topological_order(self) -> list[int]:
+        """Followers (1-based) ordered so that every parent comes before its children."""
+        order, placed = [], {0}
+        while len(order) < self.n_followers:
+            for i, p in enumerate(self.parents, start=1):
+                if i not in placed and p in placed:
+                    order.append(i)
+                    placed.add(i)
+        return order
+
+    def check_poses(self, poses: np.ndarray) -> None:
+        """Raise ``ValueError`` naming the follower whose initial pose violates (7)-(8).
+
+        ``poses`` is ``(n + 1, 3)``: the leader first, then the followers.
+        """
+        poses = np.asarray(poses, np.float64)
+        if poses.shape != (self.n_followers + 1, 3):
+            raise ValueError(f"poses must have shape {(self.n_followers + 1, 3)}, got {poses.shape}")
+        parent_poses = poses[list(self.parents)]
+        d, phi, _ = geometry(poses[1:], parent_poses)
+        bad = np.flatnonzero(self.violations(d, phi))
+        if bad.size:
+            i = int(bad[0])
+            r = self._rows[i]
+            raise ValueError(
+                f"initial pose of follower {i + 1} violates the constraints: d={d[i]:.4g} m "
+                f"(need {r[F_DCOL]:g} < d < {r[F_DCON]:g}), phi={phi[i]:.4g} rad "
+                f"(need |phi| < {r[F_PHICON]:g}) relative to robot {self.parents[i]}"
+            )
+
+
+def _check_tree(parents: tuple[int, ...], n: int) -> None:
+    if len(parents) != n:
+        raise ValueError(f"parents must have one entry per follower ({n}), got {len(parents)}: {parents}")
+    for i, p in enumerate(parents, start=1):
+        if not 0 <= p <= n or p == i:
+            raise ValueError(f"follower {i} has invalid parent {p}; parents must be in 0..{n} and not itself")
+    for i in range(1, n + 1):
+        seen, j = set(), i
+        while j != 0:
+            if j in seen:
+                raise ValueError(f"parents {parents} contain a cycle through follower {i}; need a tree rooted at 0")
+            seen.add(j)
+            j = parents[j - 1]
+
+
+def place_behind(
+    spec: FormationSpec,
+    leader_pose: Sequence[float],
+    spacing: Sequence[float],
+    headings: Sequence[float],
+) -> np.ndarray:
+    """Initial poses with follower i ``spacing[i]`` behind its parent along ``-psi0`` (SPEC section 5).
+
+    Returns ``(n + 1, 3)`` poses, leader first. Parents are placed before their children.
+    """
+    n = spec.n_followers
+    spacing = _per_follower("spacing", spacing, n)
+    headings = _per_follower("headings", headings, n)
+    poses = np.zeros((n + 1, 3))
+    poses[0] = leader_pose
+    back = -np.array([math.cos(leader_pose[2]), math.sin(leader_pose[2])])
+    for i in spec.topological_order():
+        poses[i, :2] = poses[spec.parents[i - 1], :2] + spacing[i - 1] * back
+        poses[i, 2] = headings[i - 1]
+    return poses
