@@ -151,3 +151,12 @@ class ComputedTorqueController:
             p.m1bar, p.m2bar,
         ])
 
+
+
+def _zero(meas, params, state, out):
+    out[OUT_WV] = 0.0
+    out[OUT_WOMEGA] = 0.0
+
+
+# The engine's kernel when there is no expert: the action is then the full torque.
+_zero_kernel = compile_kernel(_zero)

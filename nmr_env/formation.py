@@ -49,11 +49,8 @@ FORMATION_NPARAM = 7
 
 @njit(cache=True)
 def wrap_angle(a):
-    """Angle wrapped to ``(-pi, pi]``."""
-    a = math.fmod(a + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
+    """Angle wrapped to ``[-pi, pi]`` (atan2 keeps it exact near the branch cut)."""
+    return math.atan2(math.sin(a), math.cos(a))
 
 
 @njit(cache=True)

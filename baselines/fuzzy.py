@@ -1,0 +1,129 @@
+"""Fuzzy logic approximator of the drift terms and its adaptive law (paper Section 4, eqs. 21-22, 36-37).
+
+Block header (python-control style)
+-----------------------------------
+Input       ``kappa``: the variable the rule base reads, ``v`` [m/s] for ``f_v`` and ``omega``
+            [rad/s] for ``f_omega`` (eqs. 21-22).
+State       the weight vector ``G`` (5 entries, one per rule) of one channel; ``G(0) = 0``.
+Outputs     the normalised fuzzy basis ``phi(kappa)`` (5 entries, sums to 1) and the estimate
+            ``f_hat = G . phi(kappa)`` of the channel's drift [m/s^2 or rad/s^2].
+Parameters  the adaptation gain ``Gamma`` [-], the sigma-modification ``sigma`` [1/s], the
+            sample period ``dt`` [s].
+
+Memberships (Section 4, universe of discourse ``[-4, 4]``)::
+
+    mu1 = 1 / (1 + exp(5 (3 + k) / 2))        mu2 = exp(-(k + 2)^2 / 2)
+    mu3 = exp(-k^2 / 2)                       mu4 = exp(-(k - 2)^2 / 2)
+    mu5 = 1 / (1 + exp(-5 (k - 3) / 2))       phi_l = mu_l / sum(mu)
+
+Adaptive law (36)-(37), SPEC [fix]: ``G_dot = Gamma (z phi(kappa) - sigma G)``. The paper prints
+``+ sigma G``, which makes ``G`` grow exponentially (NaN within 13 s on the paper scenario); it is
+kept, selected by ``sign = +1``, only so that a regression test can show the divergence.
+Discretised with forward Euler at the controller's sample rate (SPEC section 1 [choice]).
+
+The scalar ``@njit`` kernels are the single source of truth; :func:`basis` is the vectorised
+wrapper for tests and plots.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "N_RULES",
+    "SIGMA_CORRECTED",
+    "SIGMA_PAPER_PRINTED",
+    "adaptive_step",
+    "basis",
+    "fuzzy_basis",
+    "fuzzy_basis_into",
+    "fuzzy_estimate",
+    "memberships",
+]
+
+N_RULES = 5
+# Sign in front of sigma G in (36)-(37): -1 is the sigma-modification the proof needs,
+# +1 is what the paper prints.
+SIGMA_CORRECTED = -1.0
+SIGMA_PAPER_PRINTED = 1.0
+
+
+@njit(cache=True)
+def _logistic(x):
+    """``1 / (1 + exp(-x))`` without overflow: ``math.exp`` raises in pure Python (JIT disabled)."""
+    if x >= 0.0:
+        return 1.0 / (1.0 + math.exp(-x))
+    e = math.exp(x)
+    return e / (1.0 + e)
+
+
+@njit(cache=True)
+def memberships(kappa):
+    """The five membership grades ``(mu1, ..., mu5)`` of Section 4 at ``kappa`` (not normalised)."""
+    return (
+        _logistic(-2.5 * (3.0 + kappa)),
+        math.exp(-0.5 * (kappa + 2.0) ** 2),
+        math.exp(-0.5 * kappa * kappa),
+        math.exp(-0.5 * (kappa - 2.0) ** 2),
+        _logistic(2.5 * (kappa - 3.0)),
+    )
+
+
+@njit(cache=True)
+def fuzzy_basis(kappa):
+    """Normalised fuzzy basis ``phi(kappa)`` of Lemma 1 as a 5-tuple summing to 1.
+
+    The sum of the grades never falls below ~0.5 (the sigmoids take over outside [-3, 3]), so
+    the division is always well conditioned.
+    """
+    m1, m2, m3, m4, m5 = memberships(kappa)
+    inv = 1.0 / (m1 + m2 + m3 + m4 + m5)
+    return (m1 * inv, m2 * inv, m3 * inv, m4 * inv, m5 * inv)
+
+
+@njit(cache=True)
+def fuzzy_basis_into(kappa, out):
+    """Write the normalised basis ``phi(kappa)`` into the 5-vector ``out``."""
+    phi = fuzzy_basis(kappa)
+    for k in range(N_RULES):
+        out[k] = phi[k]
+
+
+@njit(cache=True)
+def fuzzy_estimate(weights, phi):
+    """FLS output ``G . phi`` (eqs. 21-22 with the estimated weights): the drift estimate."""
+    acc = 0.0
+    for k in range(N_RULES):
+        acc += weights[k] * phi[k]
+    return acc
+
+
+@njit(cache=True)
+def adaptive_step(weights, phi, z, gain, sigma, sign, dt):
+    """One forward-Euler step of (36)-(37) on ``weights`` in place.
+
+    ``G <- G + dt Gamma (z phi + sign sigma G)`` with ``sign`` = :data:`SIGMA_CORRECTED` (-1,
+    SPEC [fix]) or :data:`SIGMA_PAPER_PRINTED` (+1, the printed law). ``z`` is the channel's
+    velocity error ``z_v`` or ``z_omega``.
+    """
+    for k in range(N_RULES):
+        g = weights[k]
+        weights[k] = g + dt * gain * (z * phi[k] + sign * sigma * g)
+
+
+@njit(cache=True)
+def _basis_batch(kappa, out):
+    for i in range(kappa.shape[0]):
+        fuzzy_basis_into(kappa[i], out[i])
+
+
+def basis(kappa: np.ndarray | float) -> np.ndarray:
+    """Vectorised :func:`fuzzy_basis`: shape ``kappa.shape + (5,)``, rows sum to 1."""
+    k = np.asarray(kappa, dtype=np.float64)
+    flat = np.ascontiguousarray(k.reshape(-1))
+    out = np.empty((flat.size, N_RULES))
+    _basis_batch(flat, out)
+    return out.reshape(k.shape + (N_RULES,))

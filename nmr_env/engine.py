@@ -1,0 +1,409 @@
+"""The compiled simulation engine: B teams x n followers, advanced K physics steps per call.
+
+Block header
+------------
+State       per follower: plant state ``(x, y, psi, w1, w2)``, controller state, held torques
+            ``(u_v, u_omega)`` of the event-triggered channel, episode metrics.
+Inputs      leader samples ``(B, K + 1, 6)`` at the physics sample times of the call, residual
+            torques ``(B, n, 2)`` [N m] held over the call.
+Outputs     observations, rewards, per-step accumulators, the latest measurements and an
+            optional per-sample log.
+Per sample  (SPEC section 1, sampled-data system at the physics rate ``dt``):
+
+1. every follower measures ``(d, phi, gamma, v, omega, v_j, omega_j)`` of the state at ``t_k``
+   (eqs. 4-6); a violation of (7)-(8) or a non-finite state stops the team;
+2. the expert kernel gives ``w``; the command ``w + residual`` passes the trigger rule, which
+   updates the held torque ``u`` (eqs. 26-29);
+3. each plant advances one RK4 step with ``u`` held (eq. 1), wheel disturbances added.
+
+After the K steps the followers measure once more at ``t_K`` for the observation.
+
+The per-team body :func:`advance_team` is shared by the serial loop here and by any batched
+(parallel) driver, so every equation exists once.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .controller import (
+    M_D, M_DT, M_FIRST, M_GAMMA, M_KBD, M_KBPHI, M_OMEGA, M_OMEGAJ, M_PHI, M_T, M_V, M_VJ, M_ZD,
+    M_ZPHI, MEAS_SIZE, OUT_SIZE, OUT_WOMEGA, OUT_WV,
+)
+from .dynamics import P_B, P_R, rk4_step, wheel_to_body, wheel_torques
+from .formation import (
+    F_DDES, F_KBD, F_KBPHI, F_PHIDES, barrier_value, constraint_violated, relative_geometry,
+    virtual_controls,
+)
+from .trigger import is_event, threshold
+
+# Team status codes.
+RUNNING, VIOLATED, DIVERGED = 0, 1, 2
+
+# Episode metrics per follower.
+(
+    MT_NEV_V, MT_NEV_W, MT_SUM_ZD2, MT_SUM_ZPHI2, MT_SUM_ABS_ZD, MT_SUM_ABS_ZPHI, MT_MAX_ZD_RATIO,
+    MT_MAX_ZPHI_RATIO, MT_MIN_IET_V, MT_MIN_IET_W, MT_LAST_EV_V, MT_LAST_EV_W, MT_PEAK_TV,
+    MT_PEAK_TW, MT_SUM_TV2, MT_SUM_TW2, MT_NSAMP, MT_VIOL,
+) = range(18)
+N_METRICS = 18
+
+# Per-call accumulators per follower (reset at every call).
+CH_ERR, CH_BLF, CH_EVENTS, CH_NSAMP = range(4)
+N_CHUNK = 4
+
+# Latest measurement per follower.
+(
+    R_D, R_PHI, R_GAMMA, R_ZD, R_ZPHI, R_V, R_OMEGA, R_VJ, R_OMEGAJ, R_ALPHA_V, R_ALPHA_W, R_WV,
+    R_WW, R_CV, R_CW,
+) = range(15)
+N_RECORD = 15
+
+# Per-sample log per follower (only written when a log array is passed).
+(
+    L_X, L_Y, L_PSI, L_V, L_OMEGA, L_D, L_PHI, L_ZD, L_ZPHI, L_WV, L_WW, L_UV, L_UW, L_EVV, L_EVW,
+) = range(15)
+N_LOG = 15
+LOG_FIELDS = ("x", "y", "psi", "v", "omega", "d", "phi", "z_d", "z_phi", "w_v", "w_omega",
+              "tau_v", "tau_omega", "event_v", "event_omega")
+
+# Disturbance row: tau_d = bias + amp sin(2 pi f t + phase), per wheel.
+D_BIAS1, D_BIAS2, D_AMP1, D_AMP2, D_FREQ, D_PHASE1, D_PHASE2 = range(7)
+DIST_NPARAM = 7
+
+# Observation scales and reward weights.
+S_KD, S_KPHI, S_VSCALE, S_WSCALE, S_TAUSCALE = range(5)
+RW_ERR, RW_BARRIER, RW_TRIGGER, RW_EFFORT, RW_VIOLATION, RW_LIMV, RW_LIMW = range(7)
+OBS_DIM = 16
+
+
+@njit(cache=True)
+def _parent_state(b, k, j, states, plant, leader):
+    """``(x, y, psi, v, omega)`` of robot ``j`` (0 = leader sample ``k``) as its follower measures it."""
+    if j == 0:
+        row = leader[b, k]
+        return row[0], row[1], row[2], row[3], row[4]
+    s = states[b, j - 1]
+    p = plant[b, j - 1]
+    v, w = wheel_to_body(s[3], s[4], p[P_R], p[P_B])
+    return s[0], s[1], s[2], v, w
+
+
+@njit(cache=True)
+def _measure(b, i, k, states, plant, leader, parents, frows, scales, record):
+    """Measure follower ``i`` at leader sample ``k``; fill ``record``. Returns the status code."""
+    xj, yj, psij, vj, wj = _parent_state(b, k, parents[i], states, plant, leader)
+    s = states[b, i]
+    p = plant[b, i]
+    v, w = wheel_to_body(s[3], s[4], p[P_R], p[P_B])
+    d, phi, gamma = relative_geometry(s[0], s[1], s[2], xj, yj, psij)
+    f = frows[i]
+    z_d = d - f[F_DDES]
+    z_phi = phi - f[F_PHIDES]
+    r = record[b, i]
+    r[R_D] = d
+    r[R_PHI] = phi
+    r[R_GAMMA] = gamma
+    r[R_ZD] = z_d
+    r[R_ZPHI] = z_phi
+    r[R_V] = v
+    r[R_OMEGA] = w
+    r[R_VJ] = vj
+    r[R_OMEGAJ] = wj
+    if not (math.isfinite(d) and math.isfinite(phi) and math.isfinite(v) and math.isfinite(w)):
+        return DIVERGED
+    if constraint_violated(d, phi, f):
+        return VIOLATED
+    a_v, a_w = virtual_controls(d, phi, gamma, v, vj, z_d, z_phi, scales[S_KD], scales[S_KPHI])
+    r[R_ALPHA_V] = a_v
+    r[R_ALPHA_W] = a_w
+    return RUNNING
+
+
+@njit(cache=True)
+def _record_event(met, ch, idx_n, idx_last, idx_min, t):
+    if met[idx_n] > 0.0:
+        gap = t - met[idx_last]
+        if gap < met[idx_min]:
+            met[idx_min] = gap
+    met[idx_n] += 1.0
+    met[idx_last] = t
+    ch[CH_EVENTS] += 1.0
+
+
+@njit(cache=True)
+def advance_team(
+    b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales,
+    trig, held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record,
+    log, meas, out,
+):
+    """Advance team ``b`` by ``n_steps`` physics steps (see the module header for the order)."""
+    n = states.shape[1]
+    for i in range(n):
+        for c in range(chunk.shape[2]):
+            chunk[b, i, c] = 0.0
+    if status[b] != RUNNING:
+        return
+    logging = log.shape[0] > 0
+    for k in range(n_steps):
+        t = t0[b] + step_count[b] * dt
+        first = step_count[b] == 0
+        # 1. measure every follower at t_k, then control and trigger.
+        for i in range(n):
+            code = _measure(b, i, k, states, plant, leader, parents, frows, scales, record)
+            if code != RUNNING:
+                status[b] = code
+                metrics[b, i, MT_VIOL] += 1.0
+                return
+        for i in range(n):
+            r = record[b, i]
+            f = frows[i]
+            meas[M_T] = t
+            meas[M_DT] = dt
+            meas[M_D] = r[R_D]
+            meas[M_PHI] = r[R_PHI]
+            meas[M_GAMMA] = r[R_GAMMA]
+            meas[M_V] = r[R_V]
+            meas[M_OMEGA] = r[R_OMEGA]
+            meas[M_VJ] = r[R_VJ]
+            meas[M_OMEGAJ] = r[R_OMEGAJ]
+            meas[M_ZD] = r[R_ZD]
+            meas[M_ZPHI] = r[R_ZPHI]
+            meas[M_KBD] = f[F_KBD]
+            meas[M_KBPHI] = f[F_KBPHI]
+            meas[M_FIRST] = 1.0 if first else 0.0
+            out[OUT_WV] = 0.0
+            out[OUT_WOMEGA] = 0.0
+            ctrl(meas, ctrl_params, ctrl_state[b, i], out)
+            r[R_WV] = out[OUT_WV]
+            r[R_WW] = out[OUT_WOMEGA]
+            r[R_CV] = out[OUT_WV] + residual[b, i, 0]
+            r[R_CW] = out[OUT_WOMEGA] + residual[b, i, 1]
+            met = metrics[b, i]
+            ch = chunk[b, i]
+            ev_v = is_event(r[R_CV], held[b, i, 0], first, trig)
+            if ev_v:
+                held[b, i, 0] = r[R_CV]
+                _record_event(met, ch, MT_NEV_V, MT_LAST_EV_V, MT_MIN_IET_V, t)
+            ev_w = is_event(r[R_CW], held[b, i, 1], first, trig)
+            if ev_w:
+                held[b, i, 1] = r[R_CW]
+                _record_event(met, ch, MT_NEV_W, MT_LAST_EV_W, MT_MIN_IET_W, t)
+            # metrics of the sample (errors at t_k, torque applied over [t_k, t_k+1)).
+            zd_n = r[R_ZD] / f[F_KBD]
+            zphi_n = r[R_ZPHI] / f[F_KBPHI]
+            ch[CH_ERR] += zd_n * zd_n + zphi_n * zphi_n
+            ch[CH_BLF] += barrier_value(r[R_ZD], f[F_KBD]) + barrier_value(r[R_ZPHI], f[F_KBPHI])
+            ch[CH_NSAMP] += 1.0
+            met[MT_SUM_ZD2] += r[R_ZD] * r[R_ZD]
+            met[MT_SUM_ZPHI2] += r[R_ZPHI] * r[R_ZPHI]
+            met[MT_SUM_ABS_ZD] += abs(r[R_ZD])
+            met[MT_SUM_ABS_ZPHI] += abs(r[R_ZPHI])
+            met[MT_MAX_ZD_RATIO] = max(met[MT_MAX_ZD_RATIO], abs(zd_n))
+            met[MT_MAX_ZPHI_RATIO] = max(met[MT_MAX_ZPHI_RATIO], abs(zphi_n))
+            u_v = held[b, i, 0]
+            u_w = held[b, i, 1]
+            met[MT_PEAK_TV] = max(met[MT_PEAK_TV], abs(u_v))
+            met[MT_PEAK_TW] = max(met[MT_PEAK_TW], abs(u_w))
+            met[MT_SUM_TV2] += u_v * u_v
+            met[MT_SUM_TW2] += u_w * u_w
+            met[MT_NSAMP] += 1.0
+            if logging:
+                s = states[b, i]
+                lg = log[b, k, i]
+                lg[L_X] = s[0]
+                lg[L_Y] = s[1]
+                lg[L_PSI] = s[2]
+                lg[L_V] = r[R_V]
+                lg[L_OMEGA] = r[R_OMEGA]
+                lg[L_D] = r[R_D]
+                lg[L_PHI] = r[R_PHI]
+                lg[L_ZD] = r[R_ZD]
+                lg[L_ZPHI] = r[R_ZPHI]
+                lg[L_WV] = r[R_WV]
+                lg[L_WW] = r[R_WW]
+                lg[L_UV] = u_v
+                lg[L_UW] = u_w
+                lg[L_EVV] = 1.0 if ev_v else 0.0
+                lg[L_EVW] = 1.0 if ev_w else 0.0
+        # 2. every plant advances with its held torque.
+        for i in range(n):
+            tau1, tau2 = wheel_torques(held[b, i, 0], held[b, i, 1], tau_max)
+            dr = dist[b, i]
+            ph = 2.0 * math.pi * dr[D_FREQ] * t
+            tau1 += dr[D_BIAS1] + dr[D_AMP1] * math.sin(ph + dr[D_PHASE1])
+            tau2 += dr[D_BIAS2] + dr[D_AMP2] * math.sin(ph + dr[D_PHASE2])
+            rk4_step(states[b, i], tau1, tau2, plant[b, i], dt)
+        step_count[b] += 1
+    # 3. measure at t_K for the observation.
+    for i in range(n):
+        code = _measure(b, i, n_steps, states, plant, leader, parents, frows, scales, record)
+        if code != RUNNING:
+            status[b] = code
+            metrics[b, i, MT_VIOL] += 1.0
+            return
+
+
+@njit(cache=True)
+def observe_team(b, record, held, frows, scales, trig, obs):
+    """Write the observation rows of team ``b`` (layout documented in :mod:`nmr_env.env`)."""
+    for i in range(record.shape[1]):
+        r = record[b, i]
+        f = frows[i]
+        o = obs[b, i]
+        vs = scales[S_VSCALE]
+        ws = scales[S_WSCALE]
+        ts = scales[S_TAUSCALE]
+        o[0] = r[R_ZD] / f[F_KBD]
+        o[1] = r[R_ZPHI] / f[F_KBPHI]
+        o[2] = (r[R_V] - r[R_ALPHA_V]) / vs
+        o[3] = (r[R_OMEGA] - r[R_ALPHA_W]) / ws
+        o[4] = r[R_V] / vs
+        o[5] = r[R_OMEGA] / ws
+        o[6] = r[R_VJ] / vs
+        o[7] = r[R_OMEGAJ] / ws
+        o[8] = math.sin(r[R_GAMMA])
+        o[9] = math.cos(r[R_GAMMA])
+        o[10] = r[R_WV] / ts
+        o[11] = r[R_WW] / ts
+        o[12] = held[b, i, 0] / ts
+        o[13] = held[b, i, 1] / ts
+        for c in range(2):
+            th = threshold(held[b, i, c], trig)
+            m = 0.0
+            if th > 0.0:
+                m = 1.0 - abs(r[R_CV + c] - held[b, i, c]) / th
+                m = min(1.0, max(-1.0, m))
+            o[14 + c] = m
+
+
+@njit(cache=True)
+def reward_team(b, chunk, residual, status, metrics, weights, reward):
+    """Per-follower reward of the last call (see :mod:`nmr_env.env`, Rewards)."""
+    for i in range(chunk.shape[1]):
+        ch = chunk[b, i]
+        ns = max(ch[CH_NSAMP], 1.0)
+        ev = residual[b, i, 0] / weights[RW_LIMV]
+        ew = residual[b, i, 1] / weights[RW_LIMW]
+        rew = -(weights[RW_ERR] * ch[CH_ERR] / ns + weights[RW_BARRIER] * ch[CH_BLF] / ns
+                + weights[RW_TRIGGER] * ch[CH_EVENTS] + weights[RW_EFFORT] * (ev * ev + ew * ew))
+        if status[b] != RUNNING and metrics[b, i, MT_VIOL] > 0.0:
+            rew -= weights[RW_VIOLATION]
+        reward[b, i] = rew
+
+
+@njit(cache=True)
+def advance(
+    ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
+    held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record, log,
+    weights, obs, reward,
+):
+    """Advance every team (serially) and write observations and rewards."""
+    meas = np.zeros(MEAS_SIZE)
+    out = np.zeros(OUT_SIZE)
+    for b in range(states.shape[0]):
+        advance_team(
+            b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales,
+            trig, held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk,
+            record, log, meas, out,
+        )
+        observe_team(b, record, held, frows, scales, trig, obs)
+        reward_team(b, chunk, residual, status, metrics, weights, reward)
+
+
+class Engine:
+    """Arrays and the compiled kernel for B teams of n followers sharing one formation.
+
+    The engine knows nothing of Gymnasium or PettingZoo; :mod:`nmr_env.env`, the vector env and
+    :func:`nmr_env.scenario.simulate` all drive it.
+
+    Args:
+        spec: formation (topology, desired geometry, constraints).
+        controller: expert satisfying :class:`nmr_env.controller.Controller`, or ``None``
+            (command = residual only).
+        trigger: :class:`nmr_env.trigger.TriggerConfig`.
+        n_teams: B.
+        dt: physics step [s].
+        tau_max: wheel torque saturation [N m] (``inf`` = none).
+        scales: observation gains and scales ``(k_d, k_phi, v_scale, omega_scale, tau_scale)``.
+        weights: reward weights ``(err, barrier, trigger, effort, violation, lim_v, lim_omega)``.
+    """
+
+    def __init__(self, spec, controller, trigger, n_teams=1, dt=1e-3, tau_max=math.inf,
+                 scales=(9.0, 9.0, 1.0, 1.0, 10.0), weights=(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0)):
+        from .controller import _zero_kernel
+
+        self.spec = spec
+        self.controller = controller
+        self.trigger = trigger
+        self.dt = float(dt)
+        self.tau_max = float(tau_max)
+        B, n = int(n_teams), spec.n_followers
+        self.n_teams, self.n = B, n
+        if controller is None:
+            self._kernel, self._cparams, ns = _zero_kernel, np.zeros(1), 1
+        else:
+            self._kernel, ns = controller.kernel, max(int(controller.state_size), 1)
+            self._cparams = np.ascontiguousarray(controller.params, dtype=np.float64)
+        self.parents = np.asarray(spec.parents, dtype=np.int64)
+        self.frows = np.ascontiguousarray(spec.rows, dtype=np.float64)
+        self.trig = trigger.as_array()
+        self.scales = np.asarray(scales, dtype=np.float64)
+        self.weights = np.asarray(weights, dtype=np.float64)
+        self.ctrl_state = np.zeros((B, n, ns))
+        self.states = np.zeros((B, n, 5))
+        self.plant = np.zeros((B, n, 7))
+        self.dist = np.zeros((B, n, DIST_NPARAM))
+        self.held = np.zeros((B, n, 2))
+        self.residual = np.zeros((B, n, 2))
+        self.t0 = np.zeros(B)
+        self.step_count = np.zeros(B, dtype=np.int64)
+        self.status = np.zeros(B, dtype=np.int64)
+        self.metrics = np.zeros((B, n, N_METRICS))
+        self.chunk = np.zeros((B, n, N_CHUNK))
+        self.record = np.zeros((B, n, N_RECORD))
+        self.obs = np.zeros((B, n, OBS_DIM), dtype=np.float32)
+        self.reward = np.zeros((B, n))
+        self._no_log = np.zeros((0, 0, n, N_LOG))
+
+    def reset_team(self, b, follower_states, plant_rows, dist_rows, t0=0.0):
+        """Reset team ``b``: follower states ``(n, 5)``, plant rows ``(n, 7)``, disturbance rows."""
+        self.states[b] = follower_states
+        self.plant[b] = plant_rows
+        self.dist[b] = dist_rows
+        self.ctrl_state[b] = 0.0
+        self.held[b] = 0.0
+        self.residual[b] = 0.0
+        self.t0[b] = t0
+        self.step_count[b] = 0
+        self.status[b] = RUNNING
+        self.metrics[b] = 0.0
+        self.metrics[b, :, MT_MIN_IET_V] = np.inf
+        self.metrics[b, :, MT_MIN_IET_W] = np.inf
+        self.chunk[b] = 0.0
+        self.record[b] = 0.0
+
+    def measure(self, leader_now):
+        """Fill the records and observations from the current states (no time passes).
+
+        ``leader_now`` is ``(B, 6)`` leader rows at the teams' current times.
+        """
+        lead = np.ascontiguousarray(leader_now, dtype=np.float64).reshape(self.n_teams, 1, 6)
+        self.advance(lead, 0)
+
+    def advance(self, leader, n_steps, log=None):
+        """Run ``n_steps`` physics steps; ``leader`` is ``(B, n_steps + 1, 6)``."""
+        advance(
+            self._kernel, self._cparams, self.ctrl_state, self.states, self.plant, self.dist,
+            self.tau_max, self.parents, self.frows, self.scales, self.trig, self.held,
+            self.residual, leader, self.t0, self.dt, int(n_steps), self.step_count, self.status,
+            self.metrics, self.chunk, self.record, self._no_log if log is None else log,
+            self.weights, self.obs, self.reward,
+        )
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.t0 + self.step_count * self.dt
