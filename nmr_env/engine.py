@@ -78,6 +78,7 @@ DIST_NPARAM = 7
 S_KD, S_KPHI, S_VSCALE, S_WSCALE, S_TAUSCALE = range(5)
 RW_ERR, RW_BARRIER, RW_TRIGGER, RW_EFFORT, RW_VIOLATION, RW_LIMV, RW_LIMW = range(7)
 OBS_DIM = 16
+BLF_CAP = 10.0
 
 
 @njit(cache=True)
@@ -196,7 +197,10 @@ def advance_team(
             zd_n = r[R_ZD] / f[F_KBD]
             zphi_n = r[R_ZPHI] / f[F_KBPHI]
             ch[CH_ERR] += zd_n * zd_n + zphi_n * zphi_n
-            ch[CH_BLF] += barrier_value(r[R_ZD], f[F_KBD]) + barrier_value(r[R_ZPHI], f[F_KBPHI])
+            # capped: the BLF is infinite on the barrier (asymmetric constraints reach it first)
+            ch[CH_BLF] += min(barrier_value(r[R_ZD], f[F_KBD]), BLF_CAP) + min(
+                barrier_value(r[R_ZPHI], f[F_KBPHI]), BLF_CAP
+            )
             ch[CH_NSAMP] += 1.0
             met[MT_SUM_ZD2] += r[R_ZD] * r[R_ZD]
             met[MT_SUM_ZPHI2] += r[R_ZPHI] * r[R_ZPHI]

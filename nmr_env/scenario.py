@@ -1,0 +1,257 @@
+"""Scenarios: formation, leader, initial conditions, plant perturbation and disturbances.
+
+A :class:`ScenarioConfig` is everything about the world an episode starts from; the env,
+the vector env and :func:`simulate` (the fast full-episode path the reproduction scripts use)
+all build their episodes from it, from a seeded ``numpy.random.Generator``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from .dynamics import RobotParams
+from .engine import DIST_NPARAM, LOG_FIELDS, Engine
+from .formation import FormationSpec, place_behind
+from .leader import Leader, make_leader
+from .metrics import summarize
+from .trigger import TriggerConfig
+
+__all__ = ["PAPER_LITERAL_POSES", "Episode", "Rollout", "ScenarioConfig", "simulate"]
+
+# Section 4's printed initial poses (leader first): followers 0.1 m from the leader, d < d_col.
+PAPER_LITERAL_POSES = (
+    (0.0, 0.0, 0.0),
+    (0.1, 0.0, math.pi / 9),
+    (-0.1, 0.0, math.pi / 9),
+    (0.5, 1.0, math.pi / 4),
+    (0.1, 0.0, math.pi / 4),
+)
+_PAPER_SPACING = (3.6, 4.4, 3.7, 4.3)
+_PAPER_HEADINGS = (math.pi / 9, math.pi / 9, math.pi / 4, math.pi / 4)
+
+
+def _cycle(values, n):
+    return tuple(values[i % len(values)] for i in range(n))
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """The world of an episode. Every field is validated; lengths in m, angles in rad, time in s.
+
+    Args:
+        n_followers: number of followers.
+        parents: parent list (``None`` = chain ``parent(i) = i - 1``).
+        d_des, phi_des, d_col, d_con, phi_con: desired geometry and constraints (7)-(8),
+            scalars or one entry per follower.
+        leader: ``"paper"``, ``"circle"``, ``"figure_eight"``, ``"straight"``, a
+            :class:`nmr_env.leader.Leader` or a callable ``t -> (x, y, psi, v, omega)``.
+        leader_kwargs: arguments of a named leader (e.g. ``{"radius": 8.0}``).
+        spacing: initial distance of each follower behind its parent along ``-psi0(0)``
+            (SPEC section 5; cycled when shorter than ``n_followers``).
+        heading_offsets: initial heading of each follower relative to ``psi0(0)`` (cycled).
+            The defaults give the paper's headings ``(pi/9, pi/9, pi/4, pi/4)``.
+        initial_poses: explicit ``(n + 1, 3)`` poses (leader first, the leader's pose is
+            ignored and taken from the trajectory) instead of ``spacing``/``heading_offsets``.
+        paper_literal: use Section 4's printed poses; they violate (7) and are rejected.
+        position_noise, heading_noise: std of Gaussian noise added to the initial follower
+            positions [m] and headings [rad] at every reset (infeasible draws are redrawn).
+        plant: nominal physical parameters (what the controller knows).
+        param_scale: fixed factors applied to the true plant of every follower, e.g.
+            ``{"m_c": 1.2}``.
+        param_spread: each physical parameter of each follower's true plant scaled by an
+            independent uniform factor in ``[1 - spread, 1 + spread]`` at every reset.
+        disturbance_amplitude: wheel disturbance torque amplitude [N m].
+        disturbance_frequency: its frequency [Hz] (0 with a bias gives a constant torque).
+        disturbance_bias: constant wheel disturbance torque [N m].
+        disturbance_random: draw each follower's amplitude in ``[0, amplitude]`` and its wheel
+            phases uniformly at every reset (otherwise phases are 0 and pi/2).
+        episode_seconds: horizon T.
+        dt: physics step.
+    """
+
+    n_followers: int = 4
+    parents: tuple[int, ...] | None = None
+    d_des: Any = 4.0
+    phi_des: Any = 0.0
+    d_col: Any = 3.0
+    d_con: Any = 5.0
+    phi_con: Any = 1.0
+    leader: str | Leader | Callable = "paper"
+    leader_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    spacing: tuple[float, ...] = _PAPER_SPACING
+    heading_offsets: tuple[float, ...] = tuple(h - math.pi / 4 for h in _PAPER_HEADINGS)
+    initial_poses: Any = None
+    paper_literal: bool = False
+    position_noise: float = 0.0
+    heading_noise: float = 0.0
+    plant: RobotParams = RobotParams()
+    param_scale: Mapping[str, float] | None = None
+    param_spread: float = 0.0
+    disturbance_amplitude: float = 0.0
+    disturbance_frequency: float = 0.5
+    disturbance_bias: float = 0.0
+    disturbance_random: bool = False
+    episode_seconds: float = 20.0
+    dt: float = 1e-3
+
+    def __post_init__(self):
+        spec = FormationSpec(self.n_followers, self.parents, self.d_des, self.phi_des, self.d_col,
+                             self.d_con, self.phi_con)
+        object.__setattr__(self, "_spec", spec)
+        object.__setattr__(self, "_leader", make_leader(self.leader, **dict(self.leader_kwargs)))
+        if not isinstance(self.plant, RobotParams):
+            raise TypeError(f"plant must be a RobotParams, got {type(self.plant).__name__}")
+        if self.param_scale is not None:
+            self.plant.scaled(dict(self.param_scale))  # validates names and the result
+        for name in ("position_noise", "heading_noise", "disturbance_amplitude",
+                     "disturbance_frequency"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
+        if not (math.isfinite(self.disturbance_bias)):
+            raise ValueError(f"disturbance_bias must be finite, got {self.disturbance_bias}")
+        if not 0.0 <= self.param_spread < 1.0:
+            raise ValueError(f"param_spread must lie in [0, 1), got {self.param_spread}")
+        if not (math.isfinite(self.dt) and 0 < self.dt <= 0.1):
+            raise ValueError(f"dt must lie in (0, 0.1] s, got {self.dt}")
+        if not (math.isfinite(self.episode_seconds) and self.episode_seconds >= self.dt):
+            raise ValueError(f"episode_seconds must be >= dt, got {self.episode_seconds}")
+        if any(not s > 0 for s in self.spacing) or not self.spacing:
+            raise ValueError(f"spacing must be positive distances, got {self.spacing}")
+        # Fail at construction, not at the first reset, when the start is infeasible.
+        spec.check_poses(self._nominal_poses())
+
+    @property
+    def spec(self) -> FormationSpec:
+        return self._spec
+
+    @property
+    def leader_trajectory(self) -> Leader:
+        return self._leader
+
+    @property
+    def n_steps(self) -> int:
+        """Physics steps per episode."""
+        return int(round(self.episode_seconds / self.dt))
+
+    @classmethod
+    def field_names(cls) -> set[str]:
+        return {f.name for f in fields(cls)}
+
+    def _nominal_poses(self) -> np.ndarray:
+        lead = self._leader.sample(0.0)[0, :3]
+        n = self.n_followers
+        if self.paper_literal:
+            if n != 4:
+                raise ValueError(f"paper_literal needs n_followers=4, got {n}")
+            poses = np.array(PAPER_LITERAL_POSES, dtype=np.float64)
+            poses[0] = lead
+            return poses
+        if self.initial_poses is not None:
+            poses = np.array(self.initial_poses, dtype=np.float64)
+            if poses.shape != (n + 1, 3):
+                raise ValueError(f"initial_poses must have shape {(n + 1, 3)}, got {poses.shape}")
+            poses[0] = lead
+            return poses
+        headings = [lead[2] + h for h in _cycle(self.heading_offsets, n)]
+        return place_behind(self._spec, lead, _cycle(self.spacing, n), headings)
+
+    def build(self, rng: np.random.Generator) -> Episode:
+        """Draw an episode's initial conditions (deterministic given ``rng``)."""
+        n = self.n_followers
+        poses = self._nominal_poses()
+        if self.position_noise > 0 or self.heading_noise > 0:
+            for _attempt in range(100):
+                trial = poses.copy()
+                trial[1:, :2] += rng.normal(0.0, self.position_noise, (n, 2))
+                trial[1:, 2] += rng.normal(0.0, self.heading_noise, n)
+                if not self._spec.violations(*_geometry_of(self._spec, trial)[:2]).any():
+                    poses = trial
+                    break
+            else:
+                raise ValueError(
+                    f"position_noise={self.position_noise}, heading_noise={self.heading_noise}: "
+                    "no feasible initial pose in 100 draws"
+                )
+        states = np.zeros((n, 5))
+        states[:, :3] = poses[1:]
+        base = self.plant.scaled(dict(self.param_scale)) if self.param_scale else self.plant
+        plant_rows = np.stack([base.perturbed(rng, self.param_spread).as_array() for _ in range(n)])
+        dist = np.zeros((n, DIST_NPARAM))
+        amp = np.full(n, self.disturbance_amplitude)
+        phases = np.tile([0.0, math.pi / 2], (n, 1))
+        if self.disturbance_random:
+            amp = rng.uniform(0.0, self.disturbance_amplitude, n)
+            phases = rng.uniform(0.0, 2 * math.pi, (n, 2))
+        dist[:, 0] = dist[:, 1] = self.disturbance_bias
+        dist[:, 2] = dist[:, 3] = amp
+        dist[:, 4] = self.disturbance_frequency
+        dist[:, 5:7] = phases
+        return Episode(states, plant_rows, dist)
+
+    def leader_track(self, extra_steps: int = 0) -> np.ndarray:
+        """``(n_steps + 1 + extra_steps, 6)`` leader rows at every physics sample."""
+        t = np.arange(self.n_steps + 1 + extra_steps) * self.dt
+        return self._leader.sample(t)
+
+
+def _geometry_of(spec: FormationSpec, poses: np.ndarray):
+    from .formation import geometry
+
+    return geometry(poses[1:], poses[list(spec.parents)])
+
+
+@dataclass
+class Episode:
+    """Initial conditions of one team: follower states ``(n, 5)``, true plant rows ``(n, 7)``,
+    disturbance rows ``(n, 7)``."""
+
+    states: np.ndarray
+    plant_rows: np.ndarray
+    dist_rows: np.ndarray
+
+
+@dataclass
+class Rollout:
+    """A logged full episode: ``log[field]`` is ``(K, n)`` per physics sample (see ``LOG_FIELDS``)."""
+
+    t: np.ndarray
+    leader: np.ndarray
+    log: dict[str, np.ndarray]
+    metrics: list[dict[str, float]]
+    team: dict[str, float]
+    status: int
+    n_samples: int
+
+
+def simulate(
+    scenario: ScenarioConfig,
+    controller,
+    trigger: TriggerConfig | None = None,
+    seed: int | None = 0,
+    tau_max: float = math.inf,
+) -> Rollout:
+    """Run one full episode in a single compiled call and return its per-sample log and metrics.
+
+    ``controller`` satisfies :class:`nmr_env.controller.Controller` (``None`` = zero torque).
+    The run stops early at a constraint violation (``Rollout.status`` = 1) or divergence (2).
+    """
+    trigger = trigger or TriggerConfig()
+    rng = np.random.default_rng(seed)
+    ep = scenario.build(rng)
+    eng = Engine(scenario.spec, controller, trigger, n_teams=1, dt=scenario.dt, tau_max=tau_max)
+    eng.reset_team(0, ep.states, ep.plant_rows, ep.dist_rows)
+    K = scenario.n_steps
+    track = scenario.leader_track()
+    log = np.full((1, K, scenario.n_followers, len(LOG_FIELDS)), np.nan)
+    eng.advance(track[None], K, log=log)
+    done = int(eng.step_count[0])
+    logd = {name: log[0, :done, :, j] for j, name in enumerate(LOG_FIELDS)}
+    per, team = summarize(eng.metrics[0], eng.record[0], scenario.spec, scenario.dt)
+    return Rollout(np.arange(done) * scenario.dt, track[:done], logd, per, team,
+                   int(eng.status[0]), done)

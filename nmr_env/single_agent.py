@@ -1,0 +1,57 @@
+"""Centralised single-agent Gymnasium view of the formation env.
+
+One agent controls every follower: the observation stacks the followers' observations
+(``n * 16``), the action stacks their residuals (``n * 2``) and the reward is their sum. All
+other semantics (termination, truncation, clipping, errors) are those of
+:class:`nmr_env.env.FormationEnv`.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .env import FormationEnv
+
+
+class CentralizedFormationEnv(gym.Env):
+    """Gymnasium ``Env`` over :class:`nmr_env.env.FormationEnv` (same keyword arguments)."""
+
+    metadata = FormationEnv.metadata
+
+    def __init__(self, **kwargs):
+        self.par = FormationEnv(**kwargs)
+        self.render_mode = self.par.render_mode
+        agents = self.par.possible_agents
+        obs0 = self.par.observation_space(agents[0])
+        n = len(agents)
+        self.observation_space = spaces.Box(np.tile(obs0.low, n), np.tile(obs0.high, n),
+                                            dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (2 * n,), dtype=np.float32)
+        self._n = n
+
+    def _stack(self, d):
+        return np.concatenate([d[a] for a in self.par.possible_agents]).astype(np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        obs, infos = self.par.reset(seed=seed, options=options)
+        return self._stack(obs), {"agents": infos}
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2 * self._n,):
+            raise ValueError(f"action must have shape {(2 * self._n,)}, got {a.shape}")
+        acts = {ag: a[2 * i : 2 * i + 2] for i, ag in enumerate(self.par.possible_agents)}
+        obs, rew, term, trunc, infos = self.par.step(acts)
+        agents = self.par.possible_agents
+        cost = sum(infos[ag]["cost"] for ag in agents)
+        return (self._stack(obs), float(sum(rew.values())), bool(term[agents[0]]),
+                bool(trunc[agents[0]]), {"agents": infos, "cost": cost})
+
+    def render(self):
+        return self.par.render()
+
+    def close(self):
+        self.par.close()
