@@ -1,4 +1,4 @@
-"""Fuzzy logic approximator of the drift terms and its adaptive law (paper Section 4, eqs. 21-22, 36-37).
+"""Fuzzy approximator of the drift terms and its adaptive law (paper Section 4, eqs. 21-22, 36-37).
 
 Block header (python-control style)
 -----------------------------------
