@@ -4,8 +4,9 @@ Block header
 ------------
 State       per follower: plant state ``(x, y, psi, w1, w2)``, controller state, held torques
             ``(u_v, u_omega)`` of the event-triggered channel, episode metrics.
-Inputs      leader samples ``(B, K + 1, 6)`` at the physics sample times of the call, residual
-            torques ``(B, n, 2)`` [N m] held over the call.
+Inputs      the leader track ``(T, 6)`` at every physics sample of the episode (shared by all
+            teams; team ``b`` reads row ``step_count[b]``, so teams may be at different times),
+            residual torques ``(B, n, 2)`` [N m] held over the call.
 Outputs     observations, rewards, per-step accumulators, the latest measurements and an
             optional per-sample log.
 Per sample  (SPEC section 1, sampled-data system at the physics rate ``dt``):
@@ -83,9 +84,9 @@ BLF_CAP = 10.0
 
 @njit(cache=True)
 def _parent_state(b, k, j, states, plant, leader):
-    """``(x, y, psi, v, omega)`` of robot ``j`` (0 = leader sample ``k``) as its follower measures it."""
+    """``(x, y, psi, v, omega)`` of robot ``j`` (0 = leader track row ``k``) as its follower measures it."""
     if j == 0:
-        row = leader[b, k]
+        row = leader[k]
         return row[0], row[1], row[2], row[3], row[4]
     s = states[b, j - 1]
     p = plant[b, j - 1]
@@ -95,7 +96,7 @@ def _parent_state(b, k, j, states, plant, leader):
 
 @njit(cache=True)
 def _measure(b, i, k, states, plant, leader, parents, frows, scales, record):
-    """Measure follower ``i`` at leader sample ``k``; fill ``record``. Returns the status code."""
+    """Measure follower ``i`` at track row ``k``; fill ``record``. Returns the status code."""
     xj, yj, psij, vj, wj = _parent_state(b, k, parents[i], states, plant, leader)
     s = states[b, i]
     p = plant[b, i]
@@ -150,11 +151,14 @@ def advance_team(
         return
     logging = log.shape[0] > 0
     for k in range(n_steps):
-        t = t0[b] + step_count[b] * dt
-        first = step_count[b] == 0
+        row = step_count[b]
+        if row + 1 >= leader.shape[0]:
+            return  # the track ends here: nothing to measure the next sample against
+        t = t0[b] + row * dt
+        first = row == 0
         # 1. measure every follower at t_k, then control and trigger.
         for i in range(n):
-            code = _measure(b, i, k, states, plant, leader, parents, frows, scales, record)
+            code = _measure(b, i, row, states, plant, leader, parents, frows, scales, record)
             if code != RUNNING:
                 status[b] = code
                 metrics[b, i, MT_VIOL] += 1.0
@@ -244,7 +248,7 @@ def advance_team(
         step_count[b] += 1
     # 3. measure at t_K for the observation.
     for i in range(n):
-        code = _measure(b, i, n_steps, states, plant, leader, parents, frows, scales, record)
+        code = _measure(b, i, step_count[b], states, plant, leader, parents, frows, scales, record)
         if code != RUNNING:
             status[b] = code
             metrics[b, i, MT_VIOL] += 1.0
@@ -390,20 +394,20 @@ class Engine:
         self.chunk[b] = 0.0
         self.record[b] = 0.0
 
-    def measure(self, leader_now):
-        """Fill the records and observations from the current states (no time passes).
+    def measure(self, track):
+        """Fill the records and observations from the current states (no time passes)."""
+        self.advance(track, 0)
 
-        ``leader_now`` is ``(B, 6)`` leader rows at the teams' current times.
+    def advance(self, track, n_steps, log=None):
+        """Run ``n_steps`` physics steps against the leader ``track`` ``(T, 6)``.
+
+        A team stops early when its step count reaches ``T - 1``; ``log`` (optional) is
+        ``(B, n_steps, n, N_LOG)``.
         """
-        lead = np.ascontiguousarray(leader_now, dtype=np.float64).reshape(self.n_teams, 1, 6)
-        self.advance(lead, 0)
-
-    def advance(self, leader, n_steps, log=None):
-        """Run ``n_steps`` physics steps; ``leader`` is ``(B, n_steps + 1, 6)``."""
         advance(
             self._kernel, self._cparams, self.ctrl_state, self.states, self.plant, self.dist,
             self.tau_max, self.parents, self.frows, self.scales, self.trig, self.held,
-            self.residual, leader, self.t0, self.dt, int(n_steps), self.step_count, self.status,
+            self.residual, track, self.t0, self.dt, int(n_steps), self.step_count, self.status,
             self.metrics, self.chunk, self.record, self._no_log if log is None else log,
             self.weights, self.obs, self.reward,
         )

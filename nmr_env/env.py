@@ -297,7 +297,7 @@ class FormationEnv(ParallelEnv):
         ep = self.scenario.build(self._rng)
         eng = self.engine
         eng.reset_team(0, ep.states, ep.plant_rows, ep.dist_rows)
-        eng.measure(self._track[None, :1])
+        eng.measure(self._track)
         self._agent_step = 0
         self.agents = list(self.possible_agents)
         self._trail = [self._positions()]
@@ -330,8 +330,7 @@ class FormationEnv(ParallelEnv):
         act = self._parse_actions(actions)
         eng = self.engine
         np.multiply(act, self._limits, out=eng.residual[0])
-        k0 = self._agent_step * self._decimation
-        eng.advance(self._track[None, k0 : k0 + self._decimation + 1], self._decimation)
+        eng.advance(self._track, self._decimation)
         self._agent_step += 1
         status = int(eng.status[0])
         terminated = status != E.RUNNING

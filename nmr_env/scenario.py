@@ -249,7 +249,7 @@ def simulate(
     K = scenario.n_steps
     track = scenario.leader_track()
     log = np.full((1, K, scenario.n_followers, len(LOG_FIELDS)), np.nan)
-    eng.advance(track[None], K, log=log)
+    eng.advance(track, K, log=log)
     done = int(eng.step_count[0])
     logd = {name: log[0, :done, :, j] for j, name in enumerate(LOG_FIELDS)}
     per, team = summarize(eng.metrics[0], eng.record[0], scenario.spec, scenario.dt)
