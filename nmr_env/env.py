@@ -106,9 +106,10 @@ def resolve_controller(spec: Any, nominal=None) -> Controller | None:
     if isinstance(spec, str):
         if spec == "computed_torque":
             return ComputedTorqueController() if nominal is None else ComputedTorqueController(nominal=nominal)
-        from baselines import make_baseline
+        from baselines import PaperControllerConfig, make_baseline
 
-        return make_baseline(spec, nominal=nominal)[0]
+        config = PaperControllerConfig() if nominal is None else PaperControllerConfig(nominal=nominal)
+        return make_baseline(spec, config)[0]
     raise TypeError(
         f"base_controller must be None, a name or a Controller (name, kernel, params, state_size), "
         f"got {type(spec).__name__}"
