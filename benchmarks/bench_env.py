@@ -38,9 +38,9 @@ def env_steps_per_second(expert: str, n_followers: int, seconds: float = 2.0) ->
 
 def episode_seconds(expert: str) -> float:
     scenario = ScenarioConfig()
-    controller = resolve_controller(expert)
+    controller, trigger = resolve_controller(expert)
     start = time.perf_counter()
-    rollout = simulate(scenario, controller)
+    rollout = simulate(scenario, controller, trigger)
     elapsed = time.perf_counter() - start
     if rollout.n_samples != scenario.n_steps:
         raise RuntimeError(f"episode stopped early at sample {rollout.n_samples} (status {rollout.status})")

@@ -14,7 +14,12 @@ from .dynamics import RobotParams
 from .env import EnvConfig, FormationEnv, RewardWeights
 from .formation import FormationSpec
 from .leader import (
-    CallableLeader, CircleLeader, FigureEightLeader, PaperLeader, SampledLeader, StraightLeader,
+    CallableLeader,
+    CircleLeader,
+    FigureEightLeader,
+    PaperLeader,
+    SampledLeader,
+    StraightLeader,
 )
 from .scenario import ScenarioConfig, simulate
 from .trigger import TriggerConfig

@@ -101,7 +101,7 @@ class RobotParams:
         return self.m_c + 2.0 * self.m_w
 
     @property
-    def I(self) -> float:  # noqa: E743 - the paper's symbol
+    def I(self) -> float:  # noqa: E743, N802 - the paper's symbol
         return self.m_c * self.a**2 + 2.0 * self.m_w * self.b**2 + self.I_c + 2.0 * self.I_m
 
     @property
@@ -142,7 +142,7 @@ class RobotParams:
             return self
         names = [f.name for f in fields(self)]
         factors = rng.uniform(1.0 - spread, 1.0 + spread, size=len(names))
-        return self.scaled(dict(zip(names, factors)))
+        return self.scaled(dict(zip(names, factors, strict=True)))
 
     def as_array(self) -> np.ndarray:
         """The row the compiled kernels read: ``(r, b, m11, m12, c, d11, d22)``."""

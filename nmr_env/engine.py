@@ -28,29 +28,53 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .controller import (
-    M_D, M_DT, M_FIRST, M_GAMMA, M_KBD, M_KBPHI, M_OMEGA, M_OMEGAJ, M_PHI, M_T, M_V, M_VJ, M_ZD,
-    M_ZPHI, MEAS_SIZE, OUT_SIZE, OUT_WOMEGA, OUT_WV,
+    M_D,
+    M_DT,
+    M_FIRST,
+    M_GAMMA,
+    M_KBD,
+    M_KBPHI,
+    M_OMEGA,
+    M_OMEGAJ,
+    M_PHI,
+    M_T,
+    M_V,
+    M_VJ,
+    M_ZD,
+    M_ZPHI,
+    MEAS_SIZE,
+    OUT_SIZE,
+    OUT_WOMEGA,
+    OUT_WV,
 )
 from .dynamics import P_B, P_R, rk4_step, wheel_to_body, wheel_torques
 from .formation import (
-    F_DDES, F_KBD, F_KBPHI, F_PHIDES, barrier_value, constraint_violated, relative_geometry,
+    F_DDES,
+    F_KBD,
+    F_KBPHI,
+    F_PHIDES,
+    barrier_value,
+    constraint_violated,
+    relative_geometry,
     virtual_controls,
 )
 from .trigger import is_event, threshold
 
-# Team status codes.
-RUNNING, VIOLATED, DIVERGED = 0, 1, 2
+# Team status codes. BARRIER_EXIT: a follower left the barrier set |z| < kb while still inside
+# (7)-(8) -- only possible with asymmetric constraints, where kb = min(...) is the tighter
+# bound; the BLF laws are undefined there, so the episode ends (SPEC [choice], see docs).
+RUNNING, VIOLATED, DIVERGED, BARRIER_EXIT = 0, 1, 2, 3
 
 # Episode metrics per follower.
 (
     MT_NEV_V, MT_NEV_W, MT_SUM_ZD2, MT_SUM_ZPHI2, MT_SUM_ABS_ZD, MT_SUM_ABS_ZPHI, MT_MAX_ZD_RATIO,
     MT_MAX_ZPHI_RATIO, MT_MIN_IET_V, MT_MIN_IET_W, MT_LAST_EV_V, MT_LAST_EV_W, MT_PEAK_TV,
-    MT_PEAK_TW, MT_SUM_TV2, MT_SUM_TW2, MT_NSAMP, MT_VIOL,
-) = range(18)
-N_METRICS = 18
+    MT_PEAK_TW, MT_SUM_TV2, MT_SUM_TW2, MT_NSAMP, MT_VIOL, MT_STOP,
+) = range(19)
+N_METRICS = 19  # MT_VIOL counts (7)-(8) violations; MT_STOP marks the follower that ended the episode
 
 # Per-call accumulators per follower (reset at every call).
 CH_ERR, CH_BLF, CH_EVENTS, CH_NSAMP = range(4)
@@ -119,10 +143,20 @@ def _measure(b, i, k, states, plant, leader, parents, frows, scales, record):
         return DIVERGED
     if constraint_violated(d, phi, f):
         return VIOLATED
+    if abs(z_d) >= f[F_KBD] or abs(z_phi) >= f[F_KBPHI]:
+        return BARRIER_EXIT
     a_v, a_w = virtual_controls(d, phi, gamma, v, vj, z_d, z_phi, scales[S_KD], scales[S_KPHI])
     r[R_ALPHA_V] = a_v
     r[R_ALPHA_W] = a_w
     return RUNNING
+
+
+@njit(cache=True)
+def _stop(b, i, code, status, metrics):
+    status[b] = code
+    metrics[b, i, MT_STOP] = 1.0
+    if code == VIOLATED:
+        metrics[b, i, MT_VIOL] += 1.0
 
 
 @njit(cache=True)
@@ -160,8 +194,7 @@ def advance_team(
         for i in range(n):
             code = _measure(b, i, row, states, plant, leader, parents, frows, scales, record)
             if code != RUNNING:
-                status[b] = code
-                metrics[b, i, MT_VIOL] += 1.0
+                _stop(b, i, code, status, metrics)
                 return
         for i in range(n):
             r = record[b, i]
@@ -250,8 +283,7 @@ def advance_team(
     for i in range(n):
         code = _measure(b, i, step_count[b], states, plant, leader, parents, frows, scales, record)
         if code != RUNNING:
-            status[b] = code
-            metrics[b, i, MT_VIOL] += 1.0
+            _stop(b, i, code, status, metrics)
             return
 
 
@@ -298,28 +330,59 @@ def reward_team(b, chunk, residual, status, metrics, weights, reward):
         ew = residual[b, i, 1] / weights[RW_LIMW]
         rew = -(weights[RW_ERR] * ch[CH_ERR] / ns + weights[RW_BARRIER] * ch[CH_BLF] / ns
                 + weights[RW_TRIGGER] * ch[CH_EVENTS] + weights[RW_EFFORT] * (ev * ev + ew * ew))
-        if status[b] != RUNNING and metrics[b, i, MT_VIOL] > 0.0:
+        if metrics[b, i, MT_STOP] > 0.0:
             rew -= weights[RW_VIOLATION]
         reward[b, i] = rew
+
+
+@njit(cache=True)
+def _advance_one(
+    b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
+    held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record, log,
+    weights, obs, reward,
+):
+    meas = np.zeros(MEAS_SIZE)
+    out = np.zeros(OUT_SIZE)
+    advance_team(
+        b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales,
+        trig, held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk,
+        record, log, meas, out,
+    )
+    observe_team(b, record, held, frows, scales, trig, obs)
+    reward_team(b, chunk, residual, status, metrics, weights, reward)
 
 
 @njit(cache=True)
 def advance(
     ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
     held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record, log,
-    weights, obs, reward,
+    weights, obs, reward, active,
 ):
-    """Advance every team (serially) and write observations and rewards."""
-    meas = np.zeros(MEAS_SIZE)
-    out = np.zeros(OUT_SIZE)
+    """Advance the active teams one after another and write their observations and rewards."""
     for b in range(states.shape[0]):
-        advance_team(
-            b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales,
-            trig, held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk,
-            record, log, meas, out,
-        )
-        observe_team(b, record, held, frows, scales, trig, obs)
-        reward_team(b, chunk, residual, status, metrics, weights, reward)
+        if active[b]:
+            _advance_one(
+                b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows,
+                scales, trig, held, residual, leader, t0, dt, n_steps, step_count, status,
+                metrics, chunk, record, log, weights, obs, reward,
+            )
+
+
+@njit(cache=True, parallel=True)
+def advance_parallel(
+    ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
+    held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record, log,
+    weights, obs, reward, active,
+):
+    """:func:`advance` with teams spread over numba's threads (teams are independent, so the
+    result does not depend on the thread count)."""
+    for b in prange(states.shape[0]):
+        if active[b]:
+            _advance_one(
+                b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows,
+                scales, trig, held, residual, leader, t0, dt, n_steps, step_count, status,
+                metrics, chunk, record, log, weights, obs, reward,
+            )
 
 
 class Engine:
@@ -376,6 +439,7 @@ class Engine:
         self.obs = np.zeros((B, n, OBS_DIM), dtype=np.float32)
         self.reward = np.zeros((B, n))
         self._no_log = np.zeros((0, 0, n, N_LOG))
+        self._all = np.ones(B, dtype=np.bool_)
 
     def reset_team(self, b, follower_states, plant_rows, dist_rows, t0=0.0):
         """Reset team ``b``: follower states ``(n, 5)``, plant rows ``(n, 7)``, disturbance rows."""
@@ -394,22 +458,24 @@ class Engine:
         self.chunk[b] = 0.0
         self.record[b] = 0.0
 
-    def measure(self, track):
+    def measure(self, track, active=None):
         """Fill the records and observations from the current states (no time passes)."""
-        self.advance(track, 0)
+        self.advance(track, 0, active=active)
 
-    def advance(self, track, n_steps, log=None):
+    def advance(self, track, n_steps, log=None, active=None, parallel=False):
         """Run ``n_steps`` physics steps against the leader ``track`` ``(T, 6)``.
 
-        A team stops early when its step count reaches ``T - 1``; ``log`` (optional) is
-        ``(B, n_steps, n, N_LOG)``.
+        A team stops early when its step count reaches ``T - 1``. ``log`` (optional) is
+        ``(B, n_steps, n, N_LOG)``; ``active`` (optional, ``(B,)`` bool) selects the teams to
+        advance; ``parallel`` spreads the teams over numba's threads.
         """
-        advance(
+        kernel = advance_parallel if parallel else advance
+        kernel(
             self._kernel, self._cparams, self.ctrl_state, self.states, self.plant, self.dist,
             self.tau_max, self.parents, self.frows, self.scales, self.trig, self.held,
             self.residual, track, self.t0, self.dt, int(n_steps), self.step_count, self.status,
             self.metrics, self.chunk, self.record, self._no_log if log is None else log,
-            self.weights, self.obs, self.reward,
+            self.weights, self.obs, self.reward, self._all if active is None else active,
         )
 
     @property

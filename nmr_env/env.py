@@ -19,6 +19,9 @@ from .trigger import TriggerConfig
 
 __all__ = ["OBSERVATION_FIELDS", "EnvConfig", "FormationEnv", "RewardWeights", "resolve_controller"]
 
+_STATUS_NAMES = {E.RUNNING: "truncated", E.VIOLATED: "violated", E.DIVERGED: "diverged",
+                 E.BARRIER_EXIT: "barrier_exit"}
+
 OBSERVATION_FIELDS = (
     "z_d/kb_d", "z_phi/kb_phi", "(v-alpha_v)/v_scale", "(omega-alpha_omega)/omega_scale",
     "v/v_scale", "omega/omega_scale", "v_parent/v_scale", "omega_parent/omega_scale",
@@ -40,7 +43,7 @@ class RewardWeights:
     effort: float = 0.001
     """On ``|a|^2`` of the normalised residual action."""
     violation: float = 10.0
-    """Subtracted once from a follower that leaves the constraint set (7)-(8)."""
+    """Subtracted once from the follower that ends the episode (see Episode End)."""
 
     def __post_init__(self):
         for f in fields(self):
@@ -57,7 +60,9 @@ class EnvConfig:
         decimation: physics steps per agent step (control period = ``decimation * dt``).
         residual_limit: ``(lim_v, lim_omega)`` [N m] that scale an action in ``[-1, 1]^2``.
         reward: :class:`RewardWeights`.
-        trigger: :class:`nmr_env.trigger.TriggerConfig` of the actuator channel.
+        trigger: :class:`nmr_env.trigger.TriggerConfig` of the actuator channel; ``None`` =
+            the named expert's own trigger (e.g. ``every_sample`` for ``"paper_continuous"``),
+            else the paper's relative rule.
         base_controller: the expert: a :class:`nmr_env.controller.Controller`, a name
             (``"paper"`` and the other names of :func:`baselines.make_baseline`,
             ``"computed_torque"``) or ``None`` (the action is the full torque).
@@ -70,7 +75,7 @@ class EnvConfig:
     decimation: int = 20
     residual_limit: tuple[float, float] = (5.0, 5.0)
     reward: RewardWeights = RewardWeights()
-    trigger: TriggerConfig = TriggerConfig()
+    trigger: TriggerConfig | None = None
     base_controller: Any = "paper"
     tau_max: float = math.inf
     obs_k_d: float = 9.0
@@ -99,17 +104,22 @@ class EnvConfig:
             raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got {self.render_mode!r}")
 
 
-def resolve_controller(spec: Any, nominal=None) -> Controller | None:
-    """A controller from a name, an instance or ``None``."""
+def resolve_controller(spec: Any, nominal=None) -> tuple[Controller | None, TriggerConfig]:
+    """``(controller, its trigger)`` from a name, an instance or ``None``.
+
+    Names are those of :func:`baselines.make_baseline` (which also fixes the trigger rule) and
+    ``"computed_torque"``; an instance or ``None`` comes with the paper's relative rule.
+    """
     if spec is None or isinstance(spec, Controller):
-        return spec
+        return spec, TriggerConfig()
     if isinstance(spec, str):
         if spec == "computed_torque":
-            return ComputedTorqueController() if nominal is None else ComputedTorqueController(nominal=nominal)
+            ctrl = ComputedTorqueController() if nominal is None else ComputedTorqueController(nominal=nominal)
+            return ctrl, TriggerConfig()
         from baselines import PaperControllerConfig, make_baseline
 
         config = PaperControllerConfig() if nominal is None else PaperControllerConfig(nominal=nominal)
-        return make_baseline(spec, config)[0]
+        return make_baseline(spec, config)
     raise TypeError(
         f"base_controller must be None, a name or a Controller (name, kernel, params, state_size), "
         f"got {type(spec).__name__}"
@@ -163,7 +173,7 @@ class FormationEnv(ParallelEnv):
     | Num | Observation                                   | Min   | Max  | Unit |
     |-----|-----------------------------------------------|-------|------|------|
     | 0   | distance error ``z_d / kb_d``                 | ``-(d_des-d_col)/kb_d`` | ``(d_con-d_des)/kb_d`` | - |
-    | 1   | bearing error ``z_phi / kb_phi``              | ``-(phi_con+phi_des)/kb_phi`` | ``(phi_con-phi_des)/kb_phi`` | - |
+    | 1   | bearing error ``z_phi / kb_phi``  | ``-(phi_con+phi_des)/kb_phi`` | ``(phi_con-phi_des)/kb_phi`` | - |
     | 2   | ``(v - alpha_v) / v_scale``                   | -Inf  | Inf  | - |
     | 3   | ``(omega - alpha_omega) / omega_scale``       | -Inf  | Inf  | - |
     | 4   | own ``v / v_scale``                           | -Inf  | Inf  | - |
@@ -190,7 +200,8 @@ class FormationEnv(ParallelEnv):
             - violation * [this follower left (7)-(8)]
 
     Weights are :class:`RewardWeights`. ``info[agent]["cost"]`` is the Safety-Gymnasium style
-    constraint cost: 1.0 at the step a follower leaves (7)-(8), else 0.0.
+    constraint cost: 1.0 at the step this follower ends the episode (leaves (7)-(8) or the
+    barrier set, or diverges), else 0.0; ``violation`` is subtracted from that follower.
 
     ## Starting State
 
@@ -203,8 +214,11 @@ class FormationEnv(ParallelEnv):
 
     ## Episode End
 
-    - Termination (all agents): any follower leaves the constraint set (7)-(8), or the state
-      becomes non-finite (``info["diverged"]``).
+    - Termination (all agents): any follower leaves the constraint set (7)-(8); or leaves the
+      barrier set ``|z_d| < kb_d``, ``|z_phi| < kb_phi`` (tighter than (7)-(8) only for
+      asymmetric constraints, where the BLF laws are undefined); or the state becomes
+      non-finite. ``info[agent]["status"]`` says which (``"violated"``, ``"barrier_exit"``,
+      ``"diverged"``).
     - Truncation (all agents): ``episode_seconds`` elapsed (default 20 s = 1000 agent steps).
 
     ## Arguments
@@ -240,10 +254,12 @@ class FormationEnv(ParallelEnv):
         self.possible_agents = [f"follower_{i}" for i in range(1, n + 1)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        self.controller = resolve_controller(config.base_controller, nominal=scenario.plant)
+        self.controller, expert_trigger = resolve_controller(config.base_controller,
+                                                             nominal=scenario.plant)
+        self.trigger = config.trigger or expert_trigger
         rw = config.reward
         self.engine = E.Engine(
-            spec, self.controller, config.trigger, n_teams=1, dt=scenario.dt,
+            spec, self.controller, self.trigger, n_teams=1, dt=scenario.dt,
             tau_max=config.tau_max,
             scales=(config.obs_k_d, config.obs_k_phi, config.v_scale, config.omega_scale,
                     config.tau_scale),
@@ -321,7 +337,7 @@ class FormationEnv(ParallelEnv):
             shapes = {a: np.shape(actions[a]) for a in self.agents}
             raise ValueError(f"each action must have shape (2,), got {shapes}")
         if not np.isfinite(act).all():
-            bad = [a for a, row in zip(self.agents, act) if not np.isfinite(row).all()]
+            bad = [a for a, row in zip(self.agents, act, strict=True) if not np.isfinite(row).all()]
             raise ValueError(f"non-finite action for {bad}: {[actions[a] for a in bad]}")
         return np.clip(act, -1.0, 1.0, out=act)
 
@@ -340,10 +356,10 @@ class FormationEnv(ParallelEnv):
         obs = eng.obs[0].copy()
         rew = eng.reward[0].tolist()
         rec = eng.record[0]
-        viol = (eng.metrics[0, :, E.MT_VIOL] > 0).tolist()
+        viol = (eng.metrics[0, :, E.MT_STOP] > 0).tolist()
         events = eng.chunk[0, :, E.CH_EVENTS].tolist()
         observations = {a: obs[i] for i, a in enumerate(agents)}
-        rewards = dict(zip(agents, rew))
+        rewards = dict(zip(agents, rew, strict=True))
         terms = dict.fromkeys(agents, terminated)
         truncs = dict.fromkeys(agents, truncated)
         zd, zphi = rec[:, E.R_ZD].tolist(), rec[:, E.R_ZPHI].tolist()
@@ -357,7 +373,7 @@ class FormationEnv(ParallelEnv):
             per, team = summarize(eng.metrics[0], rec, self.scenario.spec, self.scenario.dt)
             for i, a in enumerate(agents):
                 infos[a]["episode_metrics"] = per[i]
-                infos[a]["diverged"] = status == E.DIVERGED
+                infos[a]["status"] = _STATUS_NAMES[status]
             self.agents = []
         if self.render_mode is not None:
             self._trail.append(self._positions())

@@ -223,7 +223,8 @@ class FormationSpec:
         return order
 
     def check_poses(self, poses: np.ndarray) -> None:
-        """Raise ``ValueError`` naming the follower whose initial pose violates (7)-(8).
+        """Raise ``ValueError`` naming the follower whose initial pose violates (7)-(8) or lies
+        outside the barrier set ``|z| < kb`` (tighter for asymmetric constraints).
 
         ``poses`` is ``(n + 1, 3)``: the leader first, then the followers.
         """
@@ -240,6 +241,14 @@ class FormationSpec:
                 f"initial pose of follower {i + 1} violates the constraints: d={d[i]:.4g} m "
                 f"(need {r[F_DCOL]:g} < d < {r[F_DCON]:g}), phi={phi[i]:.4g} rad "
                 f"(need |phi| < {r[F_PHICON]:g}) relative to robot {self.parents[i]}"
+            )
+        z_d, z_phi = self.errors(d, phi)
+        outside = np.flatnonzero((np.abs(z_d) >= self.kb_d) | (np.abs(z_phi) >= self.kb_phi))
+        if outside.size:
+            i = int(outside[0])
+            raise ValueError(
+                f"initial pose of follower {i + 1} is outside the barrier set: |z_d|={abs(z_d[i]):.4g} "
+                f"(need < kb_d={self.kb_d[i]:g}), |z_phi|={abs(z_phi[i]):.4g} (need < kb_phi={self.kb_phi[i]:g})"
             )
 
 
