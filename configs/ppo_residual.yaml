@@ -1,0 +1,29 @@
+# PPO residual on the paper expert (the shipped policy's config).
+name: ppo_residual
+seed: 0
+total_timesteps: 400000
+n_envs: 4
+env:
+  base_controller: paper
+  residual_limit: [100.0, 10.0]
+  decimation: 20
+  reward: {error: 10.0, barrier: 0.1, trigger: 0.01, effort: 0.001, violation: 10.0}
+train_scenarios:
+  - {}
+  - {param_spread: 0.2}
+  - {position_noise: 0.3, heading_noise: 0.15}
+  - {disturbance_amplitude: 5.0, disturbance_random: true}
+ppo:
+  learning_rate: 3.0e-4
+  n_steps: 256
+  batch_size: 1024
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.0
+  net_arch: [64, 64]
+  log_std_init: -2.5
+eval:
+  freq: 100000
+  n_seeds: 4
+checkpoint_freq: 100000

@@ -1,0 +1,357 @@
+"""Run configuration: frozen dataclasses loadable from YAML, every field documented.
+
+A YAML file maps onto :class:`TrainConfig`; nested sections map onto :class:`PPOConfig`,
+:class:`NormalizeConfig` and :class:`EvalConfig`. Unknown keys, wrong types and bad values
+raise :class:`ConfigError` naming the key (``ppo.learning_rate``), so a typo never silently
+means "default". The ``env`` section is the keyword arguments of
+:func:`nmr_env.formation_v0.parallel_env` (fields of ``ScenarioConfig`` and ``EnvConfig``:
+``base_controller``, ``residual_limit``, ``decimation``, ``reward``, ``leader``, ...) and is
+validated by building those two configs.
+
+``python -m training.config`` prints every field with its docstring.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+import itertools
+import math
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+__all__ = [
+    "ConfigError",
+    "EvalConfig",
+    "NormalizeConfig",
+    "PPOConfig",
+    "TrainConfig",
+    "env_kwargs",
+    "field_docs",
+    "from_dict",
+    "load_config",
+    "save_config",
+    "to_dict",
+]
+
+
+class ConfigError(ValueError):
+    """A configuration key is unknown, or its value has the wrong type or range."""
+
+
+def _check(ok: bool, key: str, value: Any, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"{key} = {value!r} is invalid; allowed: {allowed}")
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """stable-baselines3 PPO hyper-parameters (one policy shared by every follower slot)."""
+
+    learning_rate: float = 3e-4
+    """Adam step size."""
+    n_steps: int = 256
+    """Agent steps collected per slot between updates (rollout = n_steps * slots)."""
+    batch_size: int = 1024
+    """Minibatch size of the PPO update."""
+    n_epochs: int = 10
+    """Passes over each rollout."""
+    gamma: float = 0.99
+    """Discount per agent step (0.99 at 50 Hz: a 2 s horizon)."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    clip_range: float = 0.2
+    """PPO ratio clip."""
+    ent_coef: float = 0.0
+    """Entropy bonus coefficient."""
+    vf_coef: float = 0.5
+    """Value loss coefficient."""
+    max_grad_norm: float = 0.5
+    """Gradient norm clip."""
+    target_kl: float | None = None
+    """Early-stop an update when the approximate KL exceeds this (None = never)."""
+    net_arch: tuple[int, ...] = (64, 64)
+    """Hidden layer sizes of both the policy and the value MLP (separate networks)."""
+    activation: str = "tanh"
+    """Hidden activation: tanh or relu."""
+    log_std_init: float = -1.5
+    """Initial log standard deviation of the Gaussian action noise (normalised action units)."""
+    zero_init_residual: bool = True
+    """Zero the action head so the initial policy mean is exactly 0 (= the expert)."""
+
+    def __post_init__(self):
+        _check(self.learning_rate > 0, "ppo.learning_rate", self.learning_rate, "> 0")
+        _check(self.n_steps >= 1, "ppo.n_steps", self.n_steps, ">= 1")
+        _check(self.batch_size >= 2, "ppo.batch_size", self.batch_size, ">= 2")
+        _check(self.n_epochs >= 1, "ppo.n_epochs", self.n_epochs, ">= 1")
+        _check(0 < self.gamma <= 1, "ppo.gamma", self.gamma, "in (0, 1]")
+        _check(0 <= self.gae_lambda <= 1, "ppo.gae_lambda", self.gae_lambda, "in [0, 1]")
+        _check(self.clip_range > 0, "ppo.clip_range", self.clip_range, "> 0")
+        _check(self.ent_coef >= 0, "ppo.ent_coef", self.ent_coef, ">= 0")
+        _check(self.vf_coef >= 0, "ppo.vf_coef", self.vf_coef, ">= 0")
+        _check(self.max_grad_norm > 0, "ppo.max_grad_norm", self.max_grad_norm, "> 0")
+        _check(self.target_kl is None or self.target_kl > 0, "ppo.target_kl", self.target_kl, "> 0 or null")
+        _check(len(self.net_arch) >= 1 and all(h >= 1 for h in self.net_arch), "ppo.net_arch",
+               self.net_arch, "a non-empty list of positive sizes")
+        _check(self.activation in ("tanh", "relu"), "ppo.activation", self.activation, "tanh or relu")
+        _check(math.isfinite(self.log_std_init), "ppo.log_std_init", self.log_std_init, "finite")
+
+
+@dataclass(frozen=True)
+class NormalizeConfig:
+    """SB3 ``VecNormalize``: running observation (and return) normalisation, saved with the model."""
+
+    obs: bool = True
+    """Normalise observations by running mean/std (velocities and torques differ in scale)."""
+    reward: bool = True
+    """Scale rewards by the running std of the discounted return (helps the value function)."""
+    clip_obs: float = 10.0
+    """Clip normalised observations to +-clip_obs."""
+    clip_reward: float = 10.0
+    """Clip normalised rewards to +-clip_reward."""
+
+    def __post_init__(self):
+        _check(self.clip_obs > 0, "normalize.clip_obs", self.clip_obs, "> 0")
+        _check(self.clip_reward > 0, "normalize.clip_reward", self.clip_reward, "> 0")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Periodic evaluation during training (deterministic policy, fixed seeds, paper scenario)."""
+
+    freq: int = 50_000
+    """Evaluate every this many agent steps (0 = never)."""
+    n_seeds: int = 4
+    """Episodes per evaluation, with seeds first_seed, first_seed + 1, ..."""
+    first_seed: int = 1_000
+    """First seed; kept apart from training seeds and from the final evaluation's."""
+    scenario: Mapping[str, Any] = field(default_factory=dict)
+    """Scenario overrides of the evaluation episodes (e.g. {param_spread: 0.2})."""
+
+    def __post_init__(self):
+        _check(self.freq >= 0, "eval.freq", self.freq, ">= 0")
+        _check(self.n_seeds >= 1, "eval.n_seeds", self.n_seeds, ">= 1")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run: environment, algorithm, normalisation, evaluation and bookkeeping."""
+
+    name: str = "ppo_residual"
+    """Run name, used as the policy name in evaluation reports."""
+    seed: int = 0
+    """Seeds torch, numpy, the action noise and env copy c (seed + c)."""
+    total_timesteps: int = 400_000
+    """Training budget in agent steps (one step of one follower)."""
+    n_envs: int = 4
+    """Env copies in the process; slots = n_envs * n_followers."""
+    env: Mapping[str, Any] = field(default_factory=lambda: {"base_controller": "paper"})
+    """Keyword arguments of nmr_env.formation_v0.parallel_env shared by every copy."""
+    train_scenarios: tuple[Mapping[str, Any], ...] = ({},)
+    """Per-copy overrides of env, cycled over the copies (a mixture of training worlds)."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO hyper-parameters."""
+    normalize: NormalizeConfig = field(default_factory=NormalizeConfig)
+    """Observation/reward normalisation."""
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    """Periodic evaluation."""
+    checkpoint_freq: int = 100_000
+    """Save a checkpoint (model + normalisation) every this many agent steps (0 = never)."""
+    torch_threads: int = 1
+    """torch intra-op threads (1 is 3-10x faster than 2 for these small MLPs)."""
+    device: str = "cpu"
+    """torch device."""
+    progress_bar: bool = True
+    """Show SB3's progress bar (tqdm + rich)."""
+
+    def __post_init__(self):
+        _check(bool(self.name) and "/" not in self.name, "name", self.name, "a non-empty name without '/'")
+        _check(self.total_timesteps >= 1, "total_timesteps", self.total_timesteps, ">= 1")
+        _check(self.n_envs >= 1, "n_envs", self.n_envs, ">= 1")
+        _check(len(self.train_scenarios) >= 1, "train_scenarios", self.train_scenarios,
+               "a non-empty list (use [{}] for none)")
+        _check(self.checkpoint_freq >= 0, "checkpoint_freq", self.checkpoint_freq, ">= 0")
+        _check(self.torch_threads >= 1, "torch_threads", self.torch_threads, ">= 1")
+        validate_env_kwargs(self.env, "env")
+        for i, over in enumerate(self.train_scenarios):
+            validate_env_kwargs({**self.env, **over}, f"train_scenarios[{i}]")
+        validate_env_kwargs({**self.env, **self.eval.scenario}, "eval.scenario")
+
+
+def validate_env_kwargs(kwargs: Mapping[str, Any], where: str) -> None:
+    """Check env keyword arguments by building ScenarioConfig/EnvConfig (no controller compile)."""
+    from nmr_env.env import EnvConfig, split_kwargs
+    from nmr_env.scenario import ScenarioConfig
+
+    try:
+        scen_kw, env_kw = split_kwargs({k: _plain(v) for k, v in kwargs.items()})
+        EnvConfig(**{k: v for k, v in env_kw.items() if k != "base_controller"})
+        ScenarioConfig(**scen_kw)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"{where}: {e}") from None
+    base = kwargs.get("base_controller", "paper")
+    if base is not None and not isinstance(base, str):
+        raise ConfigError(f"{where}.base_controller = {base!r}; allowed: a controller name or null")
+
+
+def env_kwargs(cfg: TrainConfig, overrides: Mapping[str, Any] | None = None, copy: int = 0) -> dict[str, Any]:
+    """Keyword arguments of env copy ``copy``: ``env``, its ``train_scenarios`` entry, then ``overrides``."""
+    kw = {**cfg.env, **cfg.train_scenarios[copy % len(cfg.train_scenarios)]}
+    kw.update(overrides or {})
+    return {k: _plain(v) for k, v in kw.items()}
+
+
+def _plain(v: Any) -> Any:
+    """YAML lists -> tuples, which the env's frozen configs expect (e.g. residual_limit)."""
+    if isinstance(v, list):
+        return tuple(_plain(x) for x in v)
+    if isinstance(v, Mapping):
+        return {k: _plain(x) for k, x in v.items()}
+    return v
+
+
+# ---------------------------------------------------------------------------
+# dict <-> dataclass, with loud errors
+# ---------------------------------------------------------------------------
+
+
+def from_dict(cls: type, data: Mapping[str, Any] | None, where: str = "") -> Any:
+    """Build dataclass ``cls`` from a mapping; unknown keys and wrong types raise ConfigError."""
+    data = {} if data is None else data
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where or cls.__name__} must be a mapping, got {type(data).__name__}")
+    names = [f.name for f in fields(cls)]
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        prefix = f"{where}." if where else ""
+        raise ConfigError(f"unknown key(s) {[prefix + k for k in unknown]}; valid keys: {names}")
+    hints = typing.get_type_hints(cls)
+    kwargs = {k: _coerce(v, hints[k], f"{where}.{k}" if where else k) for k, v in data.items()}
+    try:
+        return cls(**kwargs)
+    except TypeError as e:
+        raise ConfigError(f"{where or cls.__name__}: {e}") from None
+
+
+def _coerce(value: Any, hint: Any, key: str) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if hint is Any:
+        return value
+    if dataclasses.is_dataclass(hint):
+        if isinstance(value, hint):
+            return value
+        return from_dict(hint, value, key)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in (a for a in args if a is not type(None)):
+            try:
+                return _coerce(value, a, key)
+            except ConfigError as e:
+                errors.append(str(e))
+        raise ConfigError(errors[0])
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key} must be true or false, got {value!r}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key} must be an integer, got {value!r}")
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key} must be a number, got {value!r}")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key} must be a string, got {value!r}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{key} must be a list, got {value!r}")
+        item = args[0]
+        return tuple(_coerce(v, item, f"{key}[{i}]") for i, v in enumerate(value))
+    if origin in (Mapping, dict) or hint in (Mapping, dict):
+        if not isinstance(value, Mapping) or not all(isinstance(k, str) for k in value):
+            raise ConfigError(f"{key} must be a mapping with string keys, got {value!r}")
+        return dict(value)
+    raise ConfigError(f"{key}: unsupported field type {hint!r}")  # a bug in this module
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """Plain YAML-safe dict of a config (tuples become lists)."""
+
+    def plain(v):
+        if dataclasses.is_dataclass(v):
+            return {f.name: plain(getattr(v, f.name)) for f in fields(v)}
+        if isinstance(v, (list, tuple)):
+            return [plain(x) for x in v]
+        if isinstance(v, Mapping):
+            return {k: plain(x) for k, x in v.items()}
+        if isinstance(v, float) and math.isinf(v):
+            return ".inf" if v > 0 else "-.inf"
+        return v
+
+    return plain(cfg)
+
+
+def load_config(path: str | Path, **overrides: Any) -> TrainConfig:
+    """Load a YAML run config; keyword ``overrides`` replace top-level keys (e.g. total_timesteps)."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: not valid YAML: {e}") from None
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{path}: the top level must be a mapping, got {type(data).__name__}")
+    data = {**data, **{k: v for k, v in overrides.items() if v is not None}}
+    try:
+        return from_dict(TrainConfig, data)
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None
+
+
+def save_config(cfg: TrainConfig, path: str | Path) -> None:
+    Path(path).write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The attribute docstring (the string literal after each field) of a dataclass."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body
+    docs = {}
+    for node, nxt in itertools.pairwise(body):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+                and isinstance(nxt.value.value, str)):
+            docs[node.target.id] = nxt.value.value.strip()
+    return docs
+
+
+def describe(cls: type = TrainConfig, prefix: str = "") -> list[str]:
+    """One line per field, ``key (type, default): doc``, nested sections expanded."""
+    lines = []
+    docs = field_docs(cls)
+    hints = typing.get_type_hints(cls)
+    defaults = cls()
+    for f in fields(cls):
+        value = getattr(defaults, f.name)
+        if dataclasses.is_dataclass(hints[f.name]):
+            lines.append(f"{prefix}{f.name}: {docs.get(f.name, '')}")
+            lines += describe(hints[f.name], prefix + f.name + ".")
+        else:
+            lines.append(f"{prefix}{f.name} = {to_dict(value)!r}: {docs.get(f.name, '')}")
+    return lines
+
+
+if __name__ == "__main__":
+    print("\n".join(describe()))

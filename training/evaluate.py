@@ -1,0 +1,403 @@
+"""Evaluation: every policy on identical seeded scenarios, SPEC section 6 metrics, mean +- 95% CI.
+
+``python -m training.evaluate --policies expert,expert_continuous,ppo_residual --model DIR --out DIR``
+
+Policies by name (``NAME=DIR`` gives any ``ppo_*`` policy its own model directory):
+
+=================== =====================================================================
+``expert``            the paper controller, relative event trigger, zero residual
+``expert_continuous`` the paper controller updated at every sample (trigger ``every_sample``)
+``computed_torque``   the non-adaptive computed-torque reference, relative trigger
+``ppo_residual``      a trained model directory (``--model``), deterministic actions
+``ppo_scratch``       a model trained without expert (``ppo_scratch=DIR``)
+=================== =====================================================================
+
+Every policy sees the same scenarios with the same seeds, and the same reward weights (those
+of ``--config``, default the residual model's), so returns are comparable; only the agent
+interface (expert, trigger, residual limit, decimation) comes from each policy.
+
+The suite (:data:`SCENARIOS`): the paper scenario, two other leaders, +-20% plant parameters,
+wheel disturbances and randomised initial poses. Episodes of one (policy, scenario) pair run
+in lockstep, so a learned policy is queried once per agent step for all seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import pickle
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nmr_env.env import EnvConfig
+from nmr_env.formation_v0 import parallel_env
+
+from .config import TrainConfig, env_kwargs, from_dict, load_config
+
+__all__ = [
+    "AGENT_INTERFACE_KEYS",
+    "SCENARIOS",
+    "EpisodeResult",
+    "Policy",
+    "evaluate_suite",
+    "load_model",
+    "make_policy",
+    "mean_ci95",
+    "run_episodes",
+    "summarize",
+]
+
+# The evaluation suite: name -> scenario overrides (ScenarioConfig fields).
+SCENARIOS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "circle": {"leader": "circle"},
+    "figure_eight": {"leader": "figure_eight"},
+    "plant_pm20": {"param_spread": 0.2},
+    "disturbance": {"disturbance_amplitude": 5.0, "disturbance_random": True},
+    "random_init": {"position_noise": 0.3, "heading_noise": 0.15},
+}
+
+# EnvConfig fields that define how an agent acts and sees; they come from the policy's own
+# training config. The reward weights come from the evaluation's reference config instead.
+AGENT_INTERFACE_KEYS = ("base_controller", "residual_limit", "decimation", "trigger", "tau_max",
+                        "obs_k_d", "obs_k_phi", "v_scale", "omega_scale", "tau_scale")
+
+# Team metrics reported (SPEC section 6 names, plus the derived event total).
+REPORT_METRICS = ("return", "rms_zd", "rms_zphi", "events", "saving_paper", "saving_per_channel",
+                  "violations", "max_zd_ratio", "max_zphi_ratio", "min_inter_event_s", "energy",
+                  "length")
+
+Act = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass
+class Policy:
+    """A named policy: env overrides that define its agent interface and an action function.
+
+    ``act`` maps stacked observations ``(m, obs_dim)`` to actions ``(m, 2)``; ``None`` is the
+    zero residual (the expert alone).
+    """
+
+    name: str
+    env: dict[str, Any]
+    act: Act | None = None
+    model_dir: Path | None = None
+
+
+@dataclass
+class EpisodeResult:
+    """One episode: team metrics (SPEC section 6 + return), per-follower metrics, optional trace."""
+
+    policy: str
+    scenario: str
+    seed: int
+    team: dict[str, float]
+    followers: list[dict[str, float]]
+    trace: dict[str, np.ndarray] | None = field(default=None, repr=False)
+
+
+# ---------------------------------------------------------------------------
+# policies
+# ---------------------------------------------------------------------------
+
+
+def load_model(model_dir: str | Path):
+    """``(config, PPO model, VecNormalize or None)`` of a directory written by training.train."""
+    from stable_baselines3 import PPO
+
+    model_dir = Path(model_dir)
+    if not (model_dir / "model.zip").exists():
+        raise FileNotFoundError(f"{model_dir}: no model.zip (train one with python -m training.train)")
+    cfg = load_config(model_dir / "config.yaml")
+    model = PPO.load(model_dir / "model.zip", device="cpu")
+    vecnorm = None
+    if (model_dir / "vecnormalize.pkl").exists():
+        with open(model_dir / "vecnormalize.pkl", "rb") as f:
+            vecnorm = pickle.load(f)
+        vecnorm.training = False
+    return cfg, model, vecnorm
+
+
+def sb3_act(model, vecnorm=None) -> Act:
+    """Deterministic actions of an SB3 model, observations normalised with its saved statistics."""
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        if vecnorm is not None:
+            obs = vecnorm.normalize_obs(obs)
+        return model.predict(obs, deterministic=True)[0]
+
+    return act
+
+
+def make_policy(spec: str, model_dir: str | Path | None = None) -> Policy:
+    """A policy from ``NAME`` or ``NAME=DIR`` (see the module table)."""
+    name, _, path = spec.partition("=")
+    if name == "expert":
+        return Policy(name, {"base_controller": "paper", "trigger": {"mode": "relative"}})
+    if name == "expert_continuous":
+        return Policy(name, {"base_controller": "paper", "trigger": {"mode": "every_sample"}})
+    if name == "computed_torque":
+        return Policy(name, {"base_controller": "computed_torque", "trigger": {"mode": "relative"}})
+    if name.startswith("ppo"):
+        path = path or model_dir
+        if not path:
+            raise ValueError(f"policy {name!r} needs a model directory: --model DIR or {name}=DIR")
+        cfg, model, vecnorm = load_model(path)
+        iface = {k: v for k, v in env_kwargs(cfg).items() if k in AGENT_INTERFACE_KEYS}
+        return Policy(name, iface, sb3_act(model, vecnorm), Path(path))
+    raise ValueError(f"unknown policy {name!r}; known: expert, expert_continuous, computed_torque, "
+                     "ppo_<anything>=DIR")
+
+
+# ---------------------------------------------------------------------------
+# rollouts
+# ---------------------------------------------------------------------------
+
+
+def run_episodes(kwargs: Mapping[str, Any], act: Act | None, seeds: Sequence[int],
+                 trace_first: bool = False) -> list[tuple[dict, list[dict], dict | None]]:
+    """One episode per seed of ``parallel_env(**kwargs)``, all stepped in lockstep.
+
+    Returns, per seed, ``(team metrics + return/length, follower metrics, trace or None)``;
+    the trace (first seed only) holds per-agent-step time, errors, events, torques and poses.
+    """
+    envs = [parallel_env(**kwargs) for _ in seeds]
+    agents = envs[0].possible_agents
+    n = len(agents)
+    obs = [env.reset(seed=int(s))[0] for env, s in zip(envs, seeds, strict=True)]
+    returns = np.zeros((len(seeds), n))
+    lengths = np.zeros(len(seeds), dtype=int)
+    live = list(range(len(seeds)))
+    trace = _new_trace(envs[0]) if trace_first else None
+    zero = np.zeros((n, 2), dtype=np.float32)
+    while live:
+        if act is None:
+            actions = [zero] * len(live)
+        else:
+            stacked = np.concatenate([np.stack([obs[k][a] for a in agents]) for k in live])
+            out = np.asarray(act(stacked), dtype=np.float32).reshape(len(live), n, 2)
+            actions = list(out)
+        still = []
+        for k, a_k in zip(live, actions, strict=True):
+            env = envs[k]
+            o, r, term, trunc, infos = env.step({a: a_k[i] for i, a in enumerate(agents)})
+            returns[k] += [r[a] for a in agents]
+            lengths[k] += 1
+            if trace is not None and k == 0:
+                _append_trace(trace, env, infos, agents, a_k)
+            if any(term.values()) or any(trunc.values()):
+                continue
+            obs[k] = o
+            still.append(k)
+        live = still
+    results = []
+    for k, env in enumerate(envs):
+        per, team = env.episode_metrics()
+        team = {**team, "events": team["n_v"] + team["n_omega"], "return": float(returns[k].mean()),
+                "length": int(lengths[k])}
+        results.append((team, per, _finish_trace(trace) if k == 0 and trace is not None else None))
+        env.close()
+    return results
+
+
+def _new_trace(env) -> dict[str, list]:
+    trace = {k: [] for k in ("t", "z_d", "z_phi", "events", "tau_v", "tau_omega", "action", "xy")}
+    trace["_start"] = _poses(env)
+    return trace
+
+
+def _poses(env) -> np.ndarray:
+    lead = env.scenario.leader_trajectory.sample(env.time)[0, :2]
+    return np.vstack([lead, env.engine.states[0, :, :2]])
+
+
+def _append_trace(trace, env, infos, agents, action) -> None:
+    trace["t"].append(env.time)
+    for key in ("z_d", "z_phi", "events", "tau_v", "tau_omega"):
+        trace[key].append([infos[a][key] for a in agents])
+    trace["action"].append(np.asarray(action, dtype=np.float64))
+    trace["xy"].append(_poses(env))
+
+
+def _finish_trace(trace) -> dict[str, np.ndarray]:
+    out = {k: np.asarray(v, dtype=np.float64) for k, v in trace.items() if k != "_start"}
+    out["xy"] = np.concatenate([trace["_start"][None], out["xy"]])
+    return out
+
+
+def evaluate_suite(
+    policies: Sequence[Policy],
+    scenarios: Mapping[str, Mapping[str, Any]],
+    seeds: Sequence[int],
+    reference_env: Mapping[str, Any],
+    progress: bool = True,
+) -> list[EpisodeResult]:
+    """Every policy on every scenario with the same seeds; the first seed's episode is traced."""
+    reward_keys = {k: v for k, v in reference_env.items()
+                   if k in EnvConfig.__dataclass_fields__ and k not in AGENT_INTERFACE_KEYS}
+    results = []
+    for policy in policies:
+        for sname, scen in scenarios.items():
+            t0 = time.perf_counter()
+            kwargs = {**reward_keys, **dict(scen), **policy.env}
+            for seed, (team, per, trace) in zip(seeds, run_episodes(kwargs, policy.act, seeds,
+                                                                      trace_first=True), strict=True):
+                results.append(EpisodeResult(policy.name, sname, int(seed), team, per, trace))
+            if progress:
+                mine = [r.team for r in results if r.policy == policy.name and r.scenario == sname]
+                print(f"  {policy.name:>18s} on {sname:<13s} rms_zd {np.mean([m['rms_zd'] for m in mine]):.4f}  "
+                      f"events {np.mean([m['events'] for m in mine]):8.0f}  "
+                      f"return {np.mean([m['return'] for m in mine]):8.2f}  "
+                      f"({time.perf_counter() - t0:.1f} s)", flush=True)
+    return results
+
+
+# ---------------------------------------------------------------------------
+# statistics
+# ---------------------------------------------------------------------------
+
+
+def t_quantile_975(dof: int) -> float:
+    """Student-t 0.975 quantile (Hill's 1970 series; error < 1e-3 for dof >= 3)."""
+    if dof < 1:
+        return math.nan
+    exact = {1: 12.7062, 2: 4.3027}
+    if dof in exact:
+        return exact[dof]
+    z = 1.959963984540054
+    v = float(dof)
+    return (z + (z**3 + z) / (4 * v) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * v**2)
+            + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * v**3)
+            + (79 * z**9 + 776 * z**7 + 1482 * z**5 - 1920 * z**3 - 945 * z) / (92160 * v**4))
+
+
+def mean_ci95(values: Sequence[float]) -> tuple[float, float]:
+    """Mean and the half-width of its 95% t confidence interval (NaN half-width for n < 2)."""
+    x = np.asarray(values, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return math.nan, math.nan
+    if x.size < 2:
+        return float(x.mean()), math.nan
+    return float(x.mean()), float(t_quantile_975(x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+
+
+def summarize(results: Sequence[EpisodeResult]) -> list[dict[str, Any]]:
+    """One row per (policy, scenario, metric): mean, ci95, n."""
+    rows = []
+    keys = dict.fromkeys((r.policy, r.scenario) for r in results)
+    for policy, scen in keys:
+        mine = [r.team for r in results if r.policy == policy and r.scenario == scen]
+        for metric in REPORT_METRICS:
+            m, h = mean_ci95([t[metric] for t in mine])
+            rows.append({"policy": policy, "scenario": scen, "metric": metric, "mean": m,
+                         "ci95": h, "n": len(mine)})
+    return rows
+
+
+def write_results(results: Sequence[EpisodeResult], out: Path, meta: Mapping[str, Any]) -> dict:
+    """``episodes.csv``, ``summary.csv``, ``results.json`` and ``traces.npz`` under ``out``."""
+    import csv
+
+    out.mkdir(parents=True, exist_ok=True)
+    summary = summarize(results)
+    with open(out / "episodes.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["policy", "scenario", "seed", *REPORT_METRICS])
+        for r in results:
+            w.writerow([r.policy, r.scenario, r.seed, *(r.team[m] for m in REPORT_METRICS)])
+    with open(out / "summary.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, ["policy", "scenario", "metric", "mean", "ci95", "n"])
+        w.writeheader()
+        w.writerows(summary)
+    doc = {
+        "meta": dict(meta),
+        "metrics": list(REPORT_METRICS),
+        "summary": summary,
+        "episodes": [{"policy": r.policy, "scenario": r.scenario, "seed": r.seed,
+                      "team": _jsonable(r.team), "followers": [_jsonable(p) for p in r.followers]}
+                     for r in results],
+    }
+    (out / "results.json").write_text(json.dumps(doc, indent=1, allow_nan=True))
+    traces = {f"{r.policy}/{r.scenario}/{k}": v for r in results if r.trace is not None
+              for k, v in r.trace.items()}
+    np.savez_compressed(out / "traces.npz", **traces)
+    return doc
+
+
+def _jsonable(d: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: (int(v) if isinstance(v, (int, np.integer)) else float(v)) for k, v in d.items()}
+
+
+# ---------------------------------------------------------------------------
+# command line
+# ---------------------------------------------------------------------------
+
+
+def reference_config(path: str | Path | None, policies: Sequence[Policy]) -> TrainConfig:
+    """The config whose reward weights every policy is scored with."""
+    if path:
+        return load_config(path)
+    for p in policies:
+        if p.model_dir is not None:
+            return load_config(p.model_dir / "config.yaml")
+    default = Path(__file__).resolve().parents[1] / "configs" / "ppo_residual.yaml"
+    return load_config(default) if default.exists() else from_dict(TrainConfig, {})
+
+
+def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = None,
+                  n_seeds: int = 20, first_seed: int = 100_000,
+                  scenarios: Sequence[str] | None = None, config: str | None = None,
+                  plots: bool = True, training_runs: Mapping[str, Path] | None = None,
+                  extra: str = "") -> dict:
+    """Evaluate, write results under ``out`` and the markdown report (used by training.main)."""
+    from .report import write_report
+
+    pols = [make_policy(p, model) for p in policies]
+    names = list(SCENARIOS) if not scenarios else list(scenarios)
+    unknown = [s for s in names if s not in SCENARIOS]
+    if unknown:
+        raise ValueError(f"unknown scenario(s) {unknown}; known: {list(SCENARIOS)}")
+    ref = reference_config(config, pols)
+    seeds = list(range(first_seed, first_seed + n_seeds))
+    print(f"evaluating {[p.name for p in pols]} on {names}, seeds {first_seed}..{seeds[-1]}", flush=True)
+    t0 = time.perf_counter()
+    results = evaluate_suite(pols, {s: SCENARIOS[s] for s in names}, seeds, env_kwargs(ref))
+    meta = {"policies": [p.name for p in pols], "scenarios": {s: SCENARIOS[s] for s in names},
+            "seeds": seeds, "reward": env_kwargs(ref).get("reward", {}),
+            "models": {p.name: str(p.model_dir) for p in pols if p.model_dir is not None},
+            "wall_s": time.perf_counter() - t0}
+    out = Path(out)
+    doc = write_results(results, out, meta)
+    runs = dict(training_runs or {})
+    runs.update({p.name: p.model_dir for p in pols if p.model_dir is not None and p.name not in runs})
+    write_report(out, doc, results, plots=plots, training_runs=runs, extra=extra)
+    print(f"wrote {out}/report.md ({time.perf_counter() - t0:.0f} s)", flush=True)
+    return doc
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--policies", default="expert,expert_continuous,ppo_residual",
+                   help="comma-separated NAME or NAME=MODEL_DIR")
+    p.add_argument("--model", default=None, help="model directory of ppo_residual")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--n-seeds", type=int, default=20, help="episodes per scenario (>= 20 for the report)")
+    p.add_argument("--first-seed", type=int, default=100_000, help="first evaluation seed (held out)")
+    p.add_argument("--scenarios", default=None, help=f"comma-separated subset of {list(SCENARIOS)}")
+    p.add_argument("--config", default=None, help="config whose reward weights score every policy")
+    p.add_argument("--no-plots", action="store_true", help="skip the matplotlib figures")
+    a = p.parse_args(argv)
+    evaluate_main([s for s in a.policies.split(",") if s], a.out, a.model, a.n_seeds, a.first_seed,
+                  a.scenarios.split(",") if a.scenarios else None, a.config, not a.no_plots)
+
+
+if __name__ == "__main__":
+    main()

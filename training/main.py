@@ -1,0 +1,67 @@
+"""The main job: train a residual policy at a small budget, evaluate it against the expert, report.
+
+``python -m training.main --out runs/report`` (what ``make report`` runs; under 10 minutes on
+2 cores: training, then the evaluation suite).
+
+1. train ``configs/ppo_residual.yaml`` for ``--total-timesteps`` agent steps into ``OUT/train``;
+2. evaluate ``expert``, ``expert_continuous``, ``computed_torque``, the policy just trained
+   (``ppo_residual``) and, when it exists, the shipped larger-budget policy
+   (``ppo_residual_shipped``, ``--shipped DIR``) on the scenario suite with ``--n-seeds`` seeds;
+3. write ``OUT/report.md`` (tables, the issue's target check, figures) beside CSV/JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from .config import load_config
+from .evaluate import evaluate_main
+from .train import train
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_CONFIG = ROOT / "configs" / "ppo_residual.yaml"
+DEFAULT_SHIPPED = ROOT / "models" / "ppo_residual"
+# Fits the 10-minute budget of the main job on 2 cores together with the evaluation.
+DEFAULT_BUDGET = 2_000_000
+
+
+def main(argv: Sequence[str] | None = None) -> Path:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--out", default="runs/report", help="output directory")
+    p.add_argument("--config", default=str(DEFAULT_CONFIG), help="training config")
+    p.add_argument("--total-timesteps", type=int, default=DEFAULT_BUDGET,
+                   help="training budget in agent steps")
+    p.add_argument("--n-seeds", type=int, default=20, help="evaluation seeds per scenario")
+    p.add_argument("--shipped", default=str(DEFAULT_SHIPPED),
+                   help="larger-budget model directory, also evaluated when it exists")
+    p.add_argument("--no-progress-bar", action="store_true", help="disable the progress bar")
+    a = p.parse_args(argv)
+    out = Path(a.out)
+    t0 = time.perf_counter()
+
+    cfg = load_config(a.config, total_timesteps=a.total_timesteps,
+                      progress_bar=False if a.no_progress_bar else None)
+    run = train(cfg, out / "train")
+    info = json.loads((run / "train_info.json").read_text())
+
+    policies = ["expert", "expert_continuous", "computed_torque", f"ppo_residual={run}"]
+    runs = {"ppo_residual": run}
+    shipped = Path(a.shipped)
+    if (shipped / "model.zip").exists():
+        policies.append(f"ppo_residual_shipped={shipped}")
+        runs["ppo_residual_shipped"] = shipped
+    extra = (f"Main job: `{cfg.name}` trained for {info['timesteps']} agent steps in "
+             f"{info['wall_s']:.0f} s ({info['agent_steps_per_s']:.0f} agent-steps/s end to end, "
+             f"{info['slots']} slots, seed {cfg.seed}); job started {time.strftime('%Y-%m-%d %H:%M')}. "
+             f"Reproduce: `python -m training.main --out {out} --total-timesteps {a.total_timesteps}`.")
+    evaluate_main(policies, out, n_seeds=a.n_seeds, config=a.config, training_runs=runs, extra=extra)
+    print(f"main job done in {time.perf_counter() - t0:.0f} s: {out / 'report.md'}", flush=True)
+    return out
+
+
+if __name__ == "__main__":
+    main()
