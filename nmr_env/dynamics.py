@@ -171,8 +171,8 @@ def wheel_torques(tau_v, tau_omega, tau_max):
 
 
 @njit(cache=True)
-def derivative(psi, w1, w2, tau1, tau2, p):
-    """Right-hand side of eq. 1 for one robot; ``p`` is a plant parameter row.
+def derivative_cs(cos_psi, sin_psi, w1, w2, tau1, tau2, p):
+    """Right-hand side of eq. 1 for one robot given ``cos psi, sin psi``; ``p`` is a plant row.
 
     Returns ``(x_dot, y_dot, psi_dot, w1_dot, w2_dot)``. ``M`` is inverted in closed form
     (2x2, symmetric); ``C`` is skew so it does no work (energy test).
@@ -188,8 +188,8 @@ def derivative(psi, w1, w2, tau1, tau2, p):
     rhs2 = c * psi_dot * w1 - p[P_D22] * w2 + tau2
     det = m11 * m11 - m12 * m12
     return (
-        half_v * math.cos(psi),
-        half_v * math.sin(psi),
+        half_v * cos_psi,
+        half_v * sin_psi,
         psi_dot,
         (m11 * rhs1 - m12 * rhs2) / det,
         (m11 * rhs2 - m12 * rhs1) / det,
@@ -197,14 +197,43 @@ def derivative(psi, w1, w2, tau1, tau2, p):
 
 
 @njit(cache=True)
+def derivative(psi, w1, w2, tau1, tau2, p):
+    """Right-hand side of eq. 1 at heading ``psi`` (see :func:`derivative_cs`)."""
+    return derivative_cs(math.cos(psi), math.sin(psi), w1, w2, tau1, tau2, p)
+
+
+@njit(cache=True)
+def rotate(cos_a, sin_a, delta):
+    """``(cos(a + delta), sin(a + delta))`` from ``cos a, sin a``.
+
+    An RK4 stage turns the heading by ``delta = h psi_dot``, a few milliradians: the series of
+    ``cos delta``, ``sin delta`` (exact to about one ulp for ``|delta| <= 0.01``) replaces six
+    of the eight trigonometric calls of a step; larger turns use ``math``.
+    """
+    if abs(delta) <= 0.01:
+        d2 = delta * delta
+        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
+        sd = delta * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
+    else:
+        cd = math.cos(delta)
+        sd = math.sin(delta)
+    return cos_a * cd - sin_a * sd, sin_a * cd + cos_a * sd
+
+
+@njit(cache=True)
 def rk4_step(s, tau1, tau2, p, dt):
     """Advance one robot state row ``s`` in place by one RK4 step with held wheel torques."""
     x, y, psi, w1, w2 = s[0], s[1], s[2], s[3], s[4]
-    a1, b1, c1, d1, e1 = derivative(psi, w1, w2, tau1, tau2, p)
+    c0 = math.cos(psi)
+    s0 = math.sin(psi)
+    a1, b1, c1, d1, e1 = derivative_cs(c0, s0, w1, w2, tau1, tau2, p)
     h = 0.5 * dt
-    a2, b2, c2, d2, e2 = derivative(psi + h * c1, w1 + h * d1, w2 + h * e1, tau1, tau2, p)
-    a3, b3, c3, d3, e3 = derivative(psi + h * c2, w1 + h * d2, w2 + h * e2, tau1, tau2, p)
-    a4, b4, c4, d4, e4 = derivative(psi + dt * c3, w1 + dt * d3, w2 + dt * e3, tau1, tau2, p)
+    cs, sn = rotate(c0, s0, h * c1)
+    a2, b2, c2, d2, e2 = derivative_cs(cs, sn, w1 + h * d1, w2 + h * e1, tau1, tau2, p)
+    cs, sn = rotate(c0, s0, h * c2)
+    a3, b3, c3, d3, e3 = derivative_cs(cs, sn, w1 + h * d2, w2 + h * e2, tau1, tau2, p)
+    cs, sn = rotate(c0, s0, dt * c3)
+    a4, b4, c4, d4, e4 = derivative_cs(cs, sn, w1 + dt * d3, w2 + dt * e3, tau1, tau2, p)
     k = dt / 6.0
     s[0] = x + k * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
     s[1] = y + k * (b1 + 2.0 * b2 + 2.0 * b3 + b4)

@@ -52,9 +52,12 @@ from .controller import (
 )
 from .dynamics import P_B, P_R, rk4_step, wheel_to_body, wheel_torques
 from .formation import (
+    F_DCOL,
+    F_DCON,
     F_DDES,
     F_KBD,
     F_KBPHI,
+    F_PHICON,
     F_PHIDES,
     barrier_value,
     constraint_violated,
@@ -274,9 +277,12 @@ def advance_team(
         for i in range(n):
             tau1, tau2 = wheel_torques(held[b, i, 0], held[b, i, 1], tau_max)
             dr = dist[b, i]
-            ph = 2.0 * math.pi * dr[D_FREQ] * t
-            tau1 += dr[D_BIAS1] + dr[D_AMP1] * math.sin(ph + dr[D_PHASE1])
-            tau2 += dr[D_BIAS2] + dr[D_AMP2] * math.sin(ph + dr[D_PHASE2])
+            tau1 += dr[D_BIAS1]
+            tau2 += dr[D_BIAS2]
+            if dr[D_AMP1] != 0.0 or dr[D_AMP2] != 0.0:
+                ph = 2.0 * math.pi * dr[D_FREQ] * t
+                tau1 += dr[D_AMP1] * math.sin(ph + dr[D_PHASE1])
+                tau2 += dr[D_AMP2] * math.sin(ph + dr[D_PHASE2])
             rk4_step(states[b, i], tau1, tau2, plant[b, i], dt)
         step_count[b] += 1
     # 3. measure at t_K for the observation.
@@ -285,6 +291,13 @@ def advance_team(
         if code != RUNNING:
             _stop(b, i, code, status, metrics)
             return
+
+
+@njit(cache=True)
+def _clip_finite(x, lo, hi):
+    if not math.isfinite(x):
+        return 0.0
+    return min(hi, max(lo, x))
 
 
 @njit(cache=True)
@@ -297,8 +310,12 @@ def observe_team(b, record, held, frows, scales, trig, obs):
         vs = scales[S_VSCALE]
         ws = scales[S_WSCALE]
         ts = scales[S_TAUSCALE]
-        o[0] = r[R_ZD] / f[F_KBD]
-        o[1] = r[R_ZPHI] / f[F_KBPHI]
+        # The terminal sample of a violating episode lies just outside (7)-(8); clipping keeps the
+        # observation inside its documented Box (and a diverged state finite).
+        o[0] = _clip_finite(r[R_ZD] / f[F_KBD], -(f[F_DDES] - f[F_DCOL]) / f[F_KBD],
+                            (f[F_DCON] - f[F_DDES]) / f[F_KBD])
+        o[1] = _clip_finite(r[R_ZPHI] / f[F_KBPHI], -(f[F_PHICON] + f[F_PHIDES]) / f[F_KBPHI],
+                            (f[F_PHICON] - f[F_PHIDES]) / f[F_KBPHI])
         o[2] = (r[R_V] - r[R_ALPHA_V]) / vs
         o[3] = (r[R_OMEGA] - r[R_ALPHA_W]) / ws
         o[4] = r[R_V] / vs

@@ -139,6 +139,53 @@ def split_kwargs(kwargs: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]
             {k: v for k, v in kwargs.items() if k in env_names})
 
 
+def make_engine(scenario: ScenarioConfig, config: EnvConfig, n_teams: int):
+    """``(engine, controller, trigger)`` for ``n_teams`` teams of this scenario and config."""
+    controller, expert_trigger = resolve_controller(config.base_controller, nominal=scenario.plant)
+    trigger = config.trigger or expert_trigger
+    rw = config.reward
+    engine = E.Engine(
+        scenario.spec, controller, trigger, n_teams=n_teams, dt=scenario.dt, tau_max=config.tau_max,
+        scales=(config.obs_k_d, config.obs_k_phi, config.v_scale, config.omega_scale, config.tau_scale),
+        weights=(rw.error, rw.barrier, rw.trigger, rw.effort, rw.violation, *config.residual_limit),
+    )
+    return engine, controller, trigger
+
+
+def merge_configs(scenario, config, kwargs) -> tuple[ScenarioConfig, EnvConfig]:
+    """Apply flat keyword overrides to the two config objects (unknown names fail loudly)."""
+    scen_kw, env_kw = split_kwargs(kwargs)
+    scenario = scenario or ScenarioConfig()
+    if scen_kw:
+        scenario = replace(scenario, **scen_kw)
+    config = config or EnvConfig()
+    if env_kw:
+        config = replace(config, **env_kw)
+    return scenario, config
+
+
+def observation_bounds(spec) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` of one agent's observation (see the table in :class:`FormationEnv`)."""
+    from .formation import F_DCOL, F_DCON, F_DDES, F_PHICON, F_PHIDES
+
+    r = spec.rows
+    low = np.full(E.OBS_DIM, -np.inf, np.float32)
+    high = np.full(E.OBS_DIM, np.inf, np.float32)
+    low[0] = np.min(-(r[:, F_DDES] - r[:, F_DCOL]) / spec.kb_d)
+    high[0] = np.max((r[:, F_DCON] - r[:, F_DDES]) / spec.kb_d)
+    low[1] = np.min(-(r[:, F_PHICON] + r[:, F_PHIDES]) / spec.kb_phi)
+    high[1] = np.max((r[:, F_PHICON] - r[:, F_PHIDES]) / spec.kb_phi)
+    low[8:10], high[8:10] = -1.0, 1.0
+    low[14:16], high[14:16] = -1.0, 1.0
+    return low, high
+
+
+def episode_track(scenario: ScenarioConfig, decimation: int) -> tuple[np.ndarray, int]:
+    """The leader track of an episode (padded to whole control periods) and the agent steps."""
+    n_agent_steps = math.ceil(scenario.n_steps / decimation)
+    return scenario.leader_track(extra_steps=n_agent_steps * decimation - scenario.n_steps), n_agent_steps
+
+
 class FormationEnv(ParallelEnv):
     """
     ## Description
@@ -168,7 +215,9 @@ class FormationEnv(ParallelEnv):
 
     ``Box(low, high, (16,), float32)`` per agent, measured at the end of the control period
     (``kb`` are the barrier bounds, ``alpha`` the virtual controls (16)-(17) with gains
-    ``obs_k_d``, ``obs_k_phi``; scales default to 1 m/s, 1 rad/s, 10 N m):
+    ``obs_k_d``, ``obs_k_phi``; scales default to 1 m/s, 1 rad/s, 10 N m). Entries 0-1 of the
+    terminal observation of a violating episode are clipped to the bounds (non-finite values
+    of a diverged state read 0):
 
     | Num | Observation                                   | Min   | Max  | Unit |
     |-----|-----------------------------------------------|-------|------|------|
@@ -240,59 +289,24 @@ class FormationEnv(ParallelEnv):
 
     def __init__(self, scenario: ScenarioConfig | None = None, config: EnvConfig | None = None,
                  **kwargs):
-        scen_kw, env_kw = split_kwargs(kwargs)
-        scenario = scenario or ScenarioConfig()
-        if scen_kw:
-            scenario = replace(scenario, **scen_kw)
-        config = config or EnvConfig()
-        if env_kw:
-            config = replace(config, **env_kw)
+        scenario, config = merge_configs(scenario, config, kwargs)
         self.scenario, self.config = scenario, config
         self.render_mode = config.render_mode
-        spec = scenario.spec
-        n = spec.n_followers
+        n = scenario.spec.n_followers
         self.possible_agents = [f"follower_{i}" for i in range(1, n + 1)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        self.controller, expert_trigger = resolve_controller(config.base_controller,
-                                                             nominal=scenario.plant)
-        self.trigger = config.trigger or expert_trigger
-        rw = config.reward
-        self.engine = E.Engine(
-            spec, self.controller, self.trigger, n_teams=1, dt=scenario.dt,
-            tau_max=config.tau_max,
-            scales=(config.obs_k_d, config.obs_k_phi, config.v_scale, config.omega_scale,
-                    config.tau_scale),
-            weights=(rw.error, rw.barrier, rw.trigger, rw.effort, rw.violation,
-                     *config.residual_limit),
-        )
+        self.engine, self.controller, self.trigger = make_engine(scenario, config, n_teams=1)
         self._limits = np.array(config.residual_limit)
         self._decimation = int(config.decimation)
-        self._n_agent_steps = math.ceil(scenario.n_steps / self._decimation)
         # The leader is sampled once for the whole episode (plus the tail of the last period).
-        self._track = scenario.leader_track(extra_steps=self._n_agent_steps * self._decimation
-                                            - scenario.n_steps)
-        self._obs_space = spaces.Box(*self._obs_bounds(spec), dtype=np.float32)
+        self._track, self._n_agent_steps = episode_track(scenario, self._decimation)
+        self._obs_space = spaces.Box(*observation_bounds(scenario.spec), dtype=np.float32)
         self._act_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self._rng = np.random.default_rng()
         self._agent_step = 0
         self._trail: list[np.ndarray] = []
         self._fig = None
-
-    @staticmethod
-    def _obs_bounds(spec):
-        from .formation import F_DCOL, F_DCON, F_DDES, F_PHICON, F_PHIDES
-
-        r = spec.rows
-        low = np.full(E.OBS_DIM, -np.inf, np.float32)
-        high = np.full(E.OBS_DIM, np.inf, np.float32)
-        low[0] = np.min(-(r[:, F_DDES] - r[:, F_DCOL]) / spec.kb_d)
-        high[0] = np.max((r[:, F_DCON] - r[:, F_DDES]) / spec.kb_d)
-        low[1] = np.min(-(r[:, F_PHICON] + r[:, F_PHIDES]) / spec.kb_phi)
-        high[1] = np.max((r[:, F_PHICON] - r[:, F_PHIDES]) / spec.kb_phi)
-        low[8:10], high[8:10] = -1.0, 1.0
-        low[14:16], high[14:16] = -1.0, 1.0
-        return low, high
 
     # PettingZoo requires the same object on every call.
     def observation_space(self, agent: str) -> spaces.Box:
@@ -329,13 +343,18 @@ class FormationEnv(ParallelEnv):
             missing = [a for a in self.agents if a not in actions]
             extra = [a for a in actions if a not in self._index or a not in self.agents]
             raise ValueError(f"actions must cover exactly the live agents; missing {missing}, unknown {extra}")
-        try:
-            act = np.array([actions[a] for a in self.agents], dtype=np.float64)
-        except (ValueError, TypeError) as e:
-            raise ValueError(f"each action must be a sequence of 2 numbers: {e}") from None
-        if act.shape != (len(self.agents), 2):
-            shapes = {a: np.shape(actions[a]) for a in self.agents}
-            raise ValueError(f"each action must have shape (2,), got {shapes}")
+        rows, bad = [], {}
+        for a in self.agents:
+            try:
+                row = np.asarray(actions[a], dtype=np.float64)
+            except (ValueError, TypeError):
+                raise ValueError(f"action of {a} must be a sequence of 2 numbers, got {actions[a]!r}") from None
+            if row.shape != (2,):
+                bad[a] = row.shape
+            rows.append(row)
+        if bad:
+            raise ValueError(f"each action must have shape (2,), got {bad}")
+        act = np.stack(rows)
         if not np.isfinite(act).all():
             bad = [a for a, row in zip(self.agents, act, strict=True) if not np.isfinite(row).all()]
             raise ValueError(f"non-finite action for {bad}: {[actions[a] for a in bad]}")

@@ -49,8 +49,8 @@ FORMATION_NPARAM = 7
 
 @njit(cache=True)
 def wrap_angle(a):
-    """Angle wrapped to ``[-pi, pi]`` (atan2 keeps it exact near the branch cut)."""
-    return math.atan2(math.sin(a), math.cos(a))
+    """Angle wrapped to ``[-pi, pi)``."""
+    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
 
 
 @njit(cache=True)
@@ -160,7 +160,14 @@ class FormationSpec:
         n = self.n_followers
         if not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"n_followers must be a positive integer, got {n!r}")
-        parents = tuple(range(n)) if self.parents is None else tuple(int(p) for p in self.parents)
+        if self.parents is None:
+            parents = tuple(range(n))
+        else:
+            raw = tuple(self.parents)
+            bad = [p for p in raw if isinstance(p, bool) or not float(p).is_integer()]
+            if bad:
+                raise ValueError(f"parents must be integers, got {bad} in {raw}")
+            parents = tuple(int(p) for p in raw)
         object.__setattr__(self, "parents", parents)
         _check_tree(parents, n)
         d_des = _per_follower("d_des", self.d_des, n)

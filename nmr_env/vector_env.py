@@ -1,0 +1,136 @@
+"""Batched vector env: B independent teams in one process, on the same compiled engine.
+
+Gymnasium ``VectorEnv`` semantics with ``num_envs = B`` teams. A team's observation is the
+``(n, 16)`` array of its followers' observations (the layout of :class:`nmr_env.env.FormationEnv`),
+its action the ``(n, 2)`` residuals, its reward the sum over followers; the per-follower rewards
+are ``infos["agent_rewards"]`` ``(B, n)``, which is what a parameter-shared policy trains on.
+
+Autoreset is ``SAME_STEP``: a team that ends in a step is reset in that same step; the returned
+observation is the new episode's first, and ``infos["final_obs"]`` ``(B, n, 16)`` holds the
+last observation of the ended episodes where the mask ``infos["_final_obs"]`` is true, with
+``infos["final_info"]`` (objects: per-follower SPEC section 6 metrics and the end status).
+
+Seeding: ``reset(seed=s)`` seeds team ``b`` with ``s + b`` (or ``seed[b]`` for a list), so team
+``b`` follows exactly the episodes of a single :class:`~nmr_env.env.FormationEnv` reset with
+that seed and then reset without one. ``parallel=True`` spreads the teams over numba's threads
+(``numba.set_num_threads``); teams are independent, so results do not depend on the count.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from . import engine as E
+from .env import (
+    _STATUS_NAMES, EnvConfig, episode_track, make_engine, merge_configs, observation_bounds,
+)
+from .metrics import summarize
+from .scenario import ScenarioConfig
+
+__all__ = ["FormationVectorEnv"]
+
+
+class FormationVectorEnv(VectorEnv):
+    """B teams of the formation task (see the module docstring).
+
+    Args:
+        num_envs: number of teams B.
+        parallel: advance the teams on numba's thread pool.
+        scenario, config, **kwargs: as :class:`nmr_env.env.FormationEnv`.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int, scenario: ScenarioConfig | None = None,
+                 config: EnvConfig | None = None, parallel: bool = False, **kwargs):
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        scenario, config = merge_configs(scenario, config, kwargs)
+        if config.render_mode is not None:
+            raise ValueError("FormationVectorEnv does not render; use FormationEnv for render_mode")
+        self.scenario, self.config = scenario, config
+        self.num_envs = int(num_envs)
+        self.parallel = bool(parallel)
+        n = scenario.spec.n_followers
+        self.n_followers = n
+        self.engine, self.controller, self.trigger = make_engine(scenario, config, self.num_envs)
+        self._limits = np.array(config.residual_limit)
+        self._decimation = int(config.decimation)
+        self._track, self._n_agent_steps = episode_track(scenario, self._decimation)
+        low, high = observation_bounds(scenario.spec)
+        self.single_observation_space = spaces.Box(np.tile(low, (n, 1)), np.tile(high, (n, 1)),
+                                                   dtype=np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (n, 2), dtype=np.float32)
+        self.observation_space = spaces.Box(np.tile(low, (self.num_envs, n, 1)),
+                                            np.tile(high, (self.num_envs, n, 1)), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.num_envs, n, 2), dtype=np.float32)
+        self._rngs = [np.random.default_rng() for _ in range(self.num_envs)]
+        self._agent_steps = np.zeros(self.num_envs, dtype=np.int64)
+        self._reset_mask = np.zeros(self.num_envs, dtype=np.bool_)
+        self._started = False
+
+    def _reset_team(self, b: int) -> None:
+        ep = self.scenario.build(self._rngs[b])
+        self.engine.reset_team(b, ep.states, ep.plant_rows, ep.dist_rows)
+        self._agent_steps[b] = 0
+
+    def reset(self, *, seed: int | Sequence[int] | None = None, options: dict | None = None):
+        del options  # the episode is fully described by the config and seed
+        if seed is not None:
+            seeds = [seed + b for b in range(self.num_envs)] if np.isscalar(seed) else list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed list must have {self.num_envs} entries, got {len(seeds)}")
+            self._rngs = [np.random.default_rng(s) for s in seeds]
+        for b in range(self.num_envs):
+            self._reset_team(b)
+        self.engine.measure(self._track)
+        self._started = True
+        return self.engine.obs.copy(), {}
+
+    def _parse_actions(self, actions) -> np.ndarray:
+        act = np.asarray(actions, dtype=np.float64)
+        expected = (self.num_envs, self.n_followers, 2)
+        if act.shape != expected:
+            raise ValueError(f"actions must have shape {expected} (teams, followers, 2), got {act.shape}")
+        if not np.isfinite(act).all():
+            bad = np.argwhere(~np.isfinite(act))[:5].tolist()
+            raise ValueError(f"non-finite actions at (team, follower, channel) {bad}")
+        return np.clip(act, -1.0, 1.0)
+
+    def step(self, actions):
+        if not self._started:
+            raise RuntimeError("step() called before reset()")
+        act = self._parse_actions(actions)
+        eng = self.engine
+        np.multiply(act, self._limits, out=eng.residual)
+        eng.advance(self._track, self._decimation, parallel=self.parallel)
+        self._agent_steps += 1
+        agent_rewards = eng.reward.copy()
+        terminated = eng.status != E.RUNNING
+        truncated = ~terminated & (self._agent_steps >= self._n_agent_steps)
+        cost = eng.metrics[:, :, E.MT_STOP].copy()
+        infos = {"agent_rewards": agent_rewards, "cost": cost, "status": eng.status.copy()}
+        ended = terminated | truncated
+        obs = eng.obs.copy()
+        if ended.any():
+            final_info = np.full(self.num_envs, None, dtype=object)
+            for b in np.flatnonzero(ended):
+                per, team = summarize(eng.metrics[b], eng.record[b], self.scenario.spec, self.scenario.dt)
+                status = E.RUNNING if truncated[b] else int(eng.status[b])
+                final_info[b] = {"episode_metrics": per, "team_metrics": team,
+                                 "status": _STATUS_NAMES[status]}
+                self._reset_team(b)
+            infos["final_obs"] = obs
+            infos["_final_obs"] = ended
+            infos["final_info"] = final_info
+            infos["_final_info"] = ended
+            eng.measure(self._track, active=ended)
+            obs = eng.obs.copy()
+        return obs, agent_rewards.sum(axis=1), terminated, truncated, infos
+
+    def close_extras(self, **kwargs):
+        self._started = False
