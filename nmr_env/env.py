@@ -348,7 +348,7 @@ class FormationEnv(ParallelEnv):
             try:
                 row = np.asarray(actions[a], dtype=np.float64)
             except (ValueError, TypeError):
-                raise ValueError(f"action of {a} must be a sequence of 2 numbers, got {actions[a]!r}") from None
+                raise ValueError(f"each action must be a sequence of 2 numbers; {a} got {actions[a]!r}") from None
             if row.shape != (2,):
                 bad[a] = row.shape
             rows.append(row)

@@ -26,7 +26,12 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 
 from . import engine as E
 from .env import (
-    _STATUS_NAMES, EnvConfig, episode_track, make_engine, merge_configs, observation_bounds,
+    _STATUS_NAMES,
+    EnvConfig,
+    episode_track,
+    make_engine,
+    merge_configs,
+    observation_bounds,
 )
 from .metrics import summarize
 from .scenario import ScenarioConfig
