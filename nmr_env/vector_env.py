@@ -44,14 +44,16 @@ class FormationVectorEnv(VectorEnv):
 
     Args:
         num_envs: number of teams B.
-        parallel: advance the teams on numba's thread pool.
+        parallel: advance the teams on numba's thread pool: ``True``, ``False`` or ``"auto"``
+            (threads from 16 teams on, where they pay for their start-up; below that a pool
+            only adds synchronisation, and it spins badly when the cores are shared).
         scenario, config, **kwargs: as :class:`nmr_env.env.FormationEnv`.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
     def __init__(self, num_envs: int, scenario: ScenarioConfig | None = None,
-                 config: EnvConfig | None = None, parallel: bool = False, **kwargs):
+                 config: EnvConfig | None = None, parallel: bool | str = "auto", **kwargs):
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         scenario, config = merge_configs(scenario, config, kwargs)
@@ -59,7 +61,9 @@ class FormationVectorEnv(VectorEnv):
             raise ValueError("FormationVectorEnv does not render; use FormationEnv for render_mode")
         self.scenario, self.config = scenario, config
         self.num_envs = int(num_envs)
-        self.parallel = bool(parallel)
+        if parallel not in (True, False, "auto"):
+            raise ValueError(f"parallel must be True, False or 'auto', got {parallel!r}")
+        self.parallel = self.num_envs >= 16 if parallel == "auto" else bool(parallel)
         n = scenario.spec.n_followers
         self.n_followers = n
         self.engine, self.controller, self.trigger = make_engine(scenario, config, self.num_envs)
