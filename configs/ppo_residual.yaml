@@ -1,8 +1,10 @@
-# PPO residual on the paper expert (the shipped policy's config).
+# PPO residual on the paper expert: the main job's config and the shipped policy's.
+# Shipped policy: python -m training.train --config configs/ppo_residual.yaml --total-timesteps 6000000
+# One env copy per training world (cycled); evaluation uses other seeds (100000+).
 name: ppo_residual
 seed: 0
-total_timesteps: 400000
-n_envs: 4
+total_timesteps: 6000000
+n_envs: 6
 env:
   base_controller: paper
   residual_limit: [100.0, 10.0]
@@ -13,6 +15,8 @@ train_scenarios:
   - {param_spread: 0.2}
   - {position_noise: 0.3, heading_noise: 0.15}
   - {disturbance_amplitude: 5.0, disturbance_random: true}
+  - {leader: circle}
+  - {leader: figure_eight}
 ppo:
   learning_rate: 3.0e-4
   n_steps: 256
@@ -26,4 +30,4 @@ ppo:
 eval:
   freq: 100000
   n_seeds: 4
-checkpoint_freq: 100000
+checkpoint_freq: 500000

@@ -331,6 +331,13 @@ def write_results(results: Sequence[EpisodeResult], out: Path, meta: Mapping[str
     return doc
 
 
+def _reward_weights(kwargs: Mapping[str, Any]) -> dict[str, float]:
+    """The effective reward weights (defaults filled in) of env keyword arguments."""
+    from dataclasses import asdict
+
+    return asdict(EnvConfig(reward=kwargs.get("reward", {})).reward)
+
+
 def _jsonable(d: Mapping[str, Any]) -> dict[str, Any]:
     return {k: (int(v) if isinstance(v, (int, np.integer)) else float(v)) for k, v in d.items()}
 
@@ -357,8 +364,11 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
                   plots: bool = True, training_runs: Mapping[str, Path] | None = None,
                   extra: str = "") -> dict:
     """Evaluate, write results under ``out`` and the markdown report (used by training.main)."""
+    import torch
+
     from .report import write_report
 
+    torch.set_num_threads(1)  # small MLPs: one thread is several times faster than two
     pols = [make_policy(p, model) for p in policies]
     names = list(SCENARIOS) if not scenarios else list(scenarios)
     unknown = [s for s in names if s not in SCENARIOS]
@@ -370,7 +380,7 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
     t0 = time.perf_counter()
     results = evaluate_suite(pols, {s: SCENARIOS[s] for s in names}, seeds, env_kwargs(ref))
     meta = {"policies": [p.name for p in pols], "scenarios": {s: SCENARIOS[s] for s in names},
-            "seeds": seeds, "reward": env_kwargs(ref).get("reward", {}),
+            "seeds": seeds, "reward": _reward_weights(env_kwargs(ref)),
             "models": {p.name: str(p.model_dir) for p in pols if p.model_dir is not None},
             "wall_s": time.perf_counter() - t0}
     out = Path(out)

@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = ROOT / "configs" / "ppo_residual.yaml"
 DEFAULT_SHIPPED = ROOT / "models" / "ppo_residual"
 # Fits the 10-minute budget of the main job on 2 cores together with the evaluation.
-DEFAULT_BUDGET = 2_000_000
+DEFAULT_BUDGET = 1_500_000
 
 
 def main(argv: Sequence[str] | None = None) -> Path:

@@ -5,7 +5,8 @@ Written by :func:`write_report` into the evaluation directory:
 - ``report.md``: per-scenario tables of every policy, the target check of each learned
   policy against ``expert`` (RMS z_d at least 40% lower, no more trigger events, zero
   violations, better return), and the figures;
-- ``fig_errors_<scenario>.png``: z_d and z_phi of every follower over time (first seed);
+- ``fig_errors_<scenario>.png``: z_d and z_phi of every follower over time (first seed),
+  expert vs the learned policies;
 - ``fig_triggers_<scenario>.png``: cumulative trigger events over time;
 - ``fig_trajectories_<scenario>.png``: leader and follower paths, expert vs learned;
 - ``fig_training_<run>.png``: training curves (monitor returns, periodic evaluation).
@@ -32,7 +33,7 @@ TABLE_METRICS = (
     ("saving_paper", "saving_paper", "{:.3f}"),
     ("saving_per_channel", "saving_per_channel", "{:.3f}"),
     ("violations", "violations", "{:.2f}"),
-    ("max_zd_ratio", "max |z_d|/kb_d", "{:.3f}"),
+    ("max_zd_ratio", "max \\|z_d\\|/kb_d", "{:.3f}"),
     ("energy", "energy [N²m²s]", "{:.3g}"),
 )
 RMS_TARGET = 0.40  # issue 4: RMS z_d at least 40% lower than the expert's
@@ -90,7 +91,8 @@ def write_report(out: Path, doc: Mapping[str, Any], results: Sequence[Any] | Non
         f"({seeds[0]}..{seeds[-1]}, identical for every policy); mean ± 95% t-interval over seeds. "
         "Team metrics (SPEC §6): RMS over followers and samples, events = n_v + n_omega summed "
         "over followers, return = per-follower episode return with one set of reward weights "
-        f"for every policy: `{meta.get('reward', {})}`.",
+        f"for every policy: `{meta.get('reward', {})}`. Scenarios without randomisation "
+        "(paper, circle, figure_eight) give the same episode for every seed.",
         "",
     ]
     if extra:
@@ -139,6 +141,10 @@ def plot_all(out: Path, results: Sequence[Any], policies: Sequence[str], scenari
 
     matplotlib.use("Agg")
     traces = {(r.policy, r.scenario): r.trace for r in results if r.trace is not None}
+    # Overlays compare the expert with the learned policies; continuous updating would swamp
+    # the trigger plot and draws the same paths as the expert.
+    shown = [p for p in policies if p == "expert" or p.startswith("ppo")]
+    policies = shown if len(shown) > 1 else [p for p in policies if p != "expert_continuous"]
     figs = []
     # Error curves and triggers for every scenario; trajectories for the first two and paper.
     for scen in scenarios:

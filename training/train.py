@@ -140,6 +140,8 @@ class FixedSeedEvalCallback(BaseCallback):
         if not path.exists():
             with open(path, "w", newline="") as f:
                 csv.writer(f).writerow([*self.FIELDS, *(f"expert_{k}" for k in self.FIELDS[1:])])
+        # The starting point of the curves (the expert itself for a zero-initialised residual).
+        self.evaluate()
 
     def _on_step(self) -> bool:
         if self.num_timesteps < self.next_eval:

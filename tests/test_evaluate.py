@@ -1,0 +1,122 @@
+"""Evaluation harness: identical seeded scenarios for every policy, output schema, statistics."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from training import config as C  # noqa: E402
+from training.evaluate import (  # noqa: E402
+    REPORT_METRICS,
+    SCENARIOS,
+    evaluate_main,
+    make_policy,
+    mean_ci95,
+    t_quantile_975,
+)
+from training.report import target_check  # noqa: E402
+from training.train import build_model, make_vec_env, save_run, wrap  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def zero_model(tmp_path_factory):
+    """An untrained (zero-residual) model directory on the paper expert."""
+    cfg = C.from_dict(C.TrainConfig, {"name": "zero", "n_envs": 1, "progress_bar": False,
+                                      "env": {"base_controller": "paper", "residual_limit": [100.0, 10.0]}})
+    venv = wrap(make_vec_env(cfg), cfg, None)
+    model = build_model(cfg, venv)
+    out = tmp_path_factory.mktemp("zero")
+    save_run(model, cfg, out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def evaluation(zero_model, tmp_path_factory):
+    out = tmp_path_factory.mktemp("eval")
+    doc = evaluate_main(["expert", "expert_continuous", f"ppo_residual={zero_model}"], out,
+                        n_seeds=2, scenarios=["paper", "random_init"], config=None, plots=True)
+    return out, doc
+
+
+def test_output_schema(evaluation):
+    out, doc = evaluation
+    assert set(doc) == {"meta", "metrics", "summary", "episodes"}
+    assert doc["meta"]["seeds"] == [100_000, 100_001]
+    assert doc["meta"]["policies"] == ["expert", "expert_continuous", "ppo_residual"]
+    assert doc["metrics"] == list(REPORT_METRICS)
+    row = doc["summary"][0]
+    assert set(row) == {"policy", "scenario", "metric", "mean", "ci95", "n"}
+    assert len(doc["summary"]) == 3 * 2 * len(REPORT_METRICS)
+    ep = doc["episodes"][0]
+    assert set(ep) == {"policy", "scenario", "seed", "team", "followers"}
+    for key in ("n_v", "n_omega", "saving_paper", "saving_per_channel", "rms_zd", "rms_zphi",
+                "violations", "energy", "return", "events"):
+        assert key in ep["team"], key
+    assert len(ep["followers"]) == 4 and "iae_zd" in ep["followers"][0]
+    on_disk = json.loads((out / "results.json").read_text())
+    assert on_disk["summary"] == json.loads(json.dumps(doc["summary"]))
+    with open(out / "episodes.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 3 * 2 * 2 and set(REPORT_METRICS) <= set(rows[0])
+    with open(out / "summary.csv") as f:
+        assert len(list(csv.DictReader(f))) == len(doc["summary"])
+    report = (out / "report.md").read_text()
+    assert "## Target check (issue 4)" in report and "### paper" in report and "### random_init" in report
+    for name in ("fig_errors_paper.png", "fig_triggers_paper.png", "fig_trajectories_paper.png",
+                 "fig_errors_random_init.png"):
+        assert (out / name).exists(), name
+        assert f"({name})" in report
+    traces = np.load(out / "traces.npz")
+    assert traces["expert/paper/z_d"].shape == (1000, 4)
+    assert traces["expert/paper/xy"].shape == (1001, 5, 2)
+
+
+def test_same_seeds_for_every_policy_and_zero_residual_is_expert(evaluation):
+    _, doc = evaluation
+    eps = {(e["policy"], e["scenario"], e["seed"]): e["team"] for e in doc["episodes"]}
+    for scen in ("paper", "random_init"):
+        for seed in (100_000, 100_001):
+            # the untrained residual is the expert, on every scenario and seed
+            assert eps[("ppo_residual", scen, seed)] == eps[("expert", scen, seed)]
+    # randomised starts differ between seeds, the paper scenario does not
+    assert eps[("expert", "random_init", 100_000)] != eps[("expert", "random_init", 100_001)]
+    assert eps[("expert", "paper", 100_000)] == eps[("expert", "paper", 100_001)]
+    # continuous updating: an event per channel and sample (-100% paper saving ratio)
+    cont = eps[("expert_continuous", "paper", 100_000)]
+    assert cont["saving_paper"] == pytest.approx(-1.0)
+    assert cont["events"] > eps[("expert", "paper", 100_000)]["events"]
+
+
+def test_target_check_rows(evaluation):
+    _, doc = evaluation
+    rows = target_check(doc, "ppo_residual")
+    assert [r["scenario"] for r in rows] == ["paper"]
+    assert rows[0]["rms_zd_reduction"] == pytest.approx(0.0)
+    assert not rows[0]["rms_ok"] and rows[0]["events_ok"] and not rows[0]["return_ok"]
+
+
+def test_confidence_interval():
+    assert t_quantile_975(19) == pytest.approx(2.0930, abs=1e-3)
+    assert t_quantile_975(9) == pytest.approx(2.2622, abs=1e-3)
+    assert t_quantile_975(4) == pytest.approx(2.7764, abs=2e-3)
+    m, h = mean_ci95([1.0, 2.0, 3.0, 4.0, 5.0])
+    assert m == 3.0 and h == pytest.approx(2.7764 * math.sqrt(2.5) / math.sqrt(5), rel=1e-3)
+    assert math.isnan(mean_ci95([1.0])[1])
+
+
+def test_policy_and_scenario_names(zero_model):
+    with pytest.raises(ValueError, match="unknown policy 'expret'"):
+        make_policy("expret")
+    with pytest.raises(ValueError, match="needs a model directory"):
+        make_policy("ppo_residual")
+    with pytest.raises(FileNotFoundError, match="no model.zip"):
+        make_policy(f"ppo_residual={zero_model / 'nowhere'}")
+    assert {"paper", "circle", "figure_eight", "plant_pm20", "disturbance", "random_init"} <= set(SCENARIOS)
+    with pytest.raises(ValueError, match="unknown scenario"):
+        evaluate_main(["expert"], zero_model / "x", n_seeds=1, scenarios=["mars"])
