@@ -52,12 +52,9 @@ from .controller import (
 )
 from .dynamics import P_B, P_R, rk4_step, wheel_to_body, wheel_torques
 from .formation import (
-    F_DCOL,
-    F_DCON,
     F_DDES,
     F_KBD,
     F_KBPHI,
-    F_PHICON,
     F_PHIDES,
     barrier_value,
     constraint_violated,
@@ -107,6 +104,7 @@ S_KD, S_KPHI, S_VSCALE, S_WSCALE, S_TAUSCALE = range(5)
 RW_ERR, RW_BARRIER, RW_TRIGGER, RW_EFFORT, RW_VIOLATION, RW_LIMV, RW_LIMW = range(7)
 OBS_DIM = 16
 BLF_CAP = 10.0
+F32_MAX = 3.0e38  # unbounded observation entries must survive the cast to float32
 
 
 @njit(cache=True)
@@ -295,6 +293,7 @@ def advance_team(
 
 @njit(cache=True)
 def _clip_finite(x, lo, hi):
+    """``x`` clipped to ``[lo, hi]``; 0 when not finite (a diverged state)."""
     if not math.isfinite(x):
         return 0.0
     return min(hi, max(lo, x))
@@ -310,30 +309,28 @@ def observe_team(b, record, held, frows, scales, trig, obs):
         vs = scales[S_VSCALE]
         ws = scales[S_WSCALE]
         ts = scales[S_TAUSCALE]
-        # The terminal sample of a violating episode lies just outside (7)-(8); clipping keeps the
-        # observation inside its documented Box (and a diverged state finite).
-        o[0] = _clip_finite(r[R_ZD] / f[F_KBD], -(f[F_DDES] - f[F_DCOL]) / f[F_KBD],
-                            (f[F_DCON] - f[F_DDES]) / f[F_KBD])
-        o[1] = _clip_finite(r[R_ZPHI] / f[F_KBPHI], -(f[F_PHICON] + f[F_PHIDES]) / f[F_KBPHI],
-                            (f[F_PHICON] - f[F_PHIDES]) / f[F_KBPHI])
-        o[2] = (r[R_V] - r[R_ALPHA_V]) / vs
-        o[3] = (r[R_OMEGA] - r[R_ALPHA_W]) / ws
-        o[4] = r[R_V] / vs
-        o[5] = r[R_OMEGA] / ws
-        o[6] = r[R_VJ] / vs
-        o[7] = r[R_OMEGAJ] / ws
-        o[8] = math.sin(r[R_GAMMA])
-        o[9] = math.cos(r[R_GAMMA])
-        o[10] = r[R_WV] / ts
-        o[11] = r[R_WW] / ts
-        o[12] = held[b, i, 0] / ts
-        o[13] = held[b, i, 1] / ts
+        # Inside the barrier set |z| < kb these lie in (-1, 1); the terminal sample of an ended
+        # episode lies just outside, and a diverged state is not finite: clip and clean so the
+        # observation stays in its documented Box.
+        o[0] = _clip_finite(r[R_ZD] / f[F_KBD], -1.0, 1.0)
+        o[1] = _clip_finite(r[R_ZPHI] / f[F_KBPHI], -1.0, 1.0)
+        o[2] = _clip_finite((r[R_V] - r[R_ALPHA_V]) / vs, -F32_MAX, F32_MAX)
+        o[3] = _clip_finite((r[R_OMEGA] - r[R_ALPHA_W]) / ws, -F32_MAX, F32_MAX)
+        o[4] = _clip_finite(r[R_V] / vs, -F32_MAX, F32_MAX)
+        o[5] = _clip_finite(r[R_OMEGA] / ws, -F32_MAX, F32_MAX)
+        o[6] = _clip_finite(r[R_VJ] / vs, -F32_MAX, F32_MAX)
+        o[7] = _clip_finite(r[R_OMEGAJ] / ws, -F32_MAX, F32_MAX)
+        o[8] = _clip_finite(math.sin(r[R_GAMMA]), -1.0, 1.0)
+        o[9] = _clip_finite(math.cos(r[R_GAMMA]), -1.0, 1.0)
+        o[10] = _clip_finite(r[R_WV] / ts, -F32_MAX, F32_MAX)
+        o[11] = _clip_finite(r[R_WW] / ts, -F32_MAX, F32_MAX)
+        o[12] = _clip_finite(held[b, i, 0] / ts, -F32_MAX, F32_MAX)
+        o[13] = _clip_finite(held[b, i, 1] / ts, -F32_MAX, F32_MAX)
         for c in range(2):
             th = threshold(held[b, i, c], trig)
             m = 0.0
             if th > 0.0:
-                m = 1.0 - abs(r[R_CV + c] - held[b, i, c]) / th
-                m = min(1.0, max(-1.0, m))
+                m = _clip_finite(1.0 - abs(r[R_CV + c] - held[b, i, c]) / th, -1.0, 1.0)
             o[14 + c] = m
 
 

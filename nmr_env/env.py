@@ -86,7 +86,8 @@ class EnvConfig:
     render_mode: str | None = None
 
     def __post_init__(self):
-        if not isinstance(self.decimation, (int, np.integer)) or self.decimation < 1:
+        if isinstance(self.decimation, bool) or not isinstance(self.decimation, (int, np.integer)) \
+                or self.decimation < 1:
             raise ValueError(f"decimation must be a positive integer, got {self.decimation!r}")
         lim = tuple(float(x) for x in np.broadcast_to(self.residual_limit, (2,)))
         if not all(math.isfinite(x) and x > 0 for x in lim):
@@ -166,17 +167,11 @@ def merge_configs(scenario, config, kwargs) -> tuple[ScenarioConfig, EnvConfig]:
 
 def observation_bounds(spec) -> tuple[np.ndarray, np.ndarray]:
     """``(low, high)`` of one agent's observation (see the table in :class:`FormationEnv`)."""
-    from .formation import F_DCOL, F_DCON, F_DDES, F_PHICON, F_PHIDES
-
-    r = spec.rows
+    del spec  # every follower's bounds are the same once normalised by its barrier bounds
     low = np.full(E.OBS_DIM, -np.inf, np.float32)
     high = np.full(E.OBS_DIM, np.inf, np.float32)
-    low[0] = np.min(-(r[:, F_DDES] - r[:, F_DCOL]) / spec.kb_d)
-    high[0] = np.max((r[:, F_DCON] - r[:, F_DDES]) / spec.kb_d)
-    low[1] = np.min(-(r[:, F_PHICON] + r[:, F_PHIDES]) / spec.kb_phi)
-    high[1] = np.max((r[:, F_PHICON] - r[:, F_PHIDES]) / spec.kb_phi)
-    low[8:10], high[8:10] = -1.0, 1.0
-    low[14:16], high[14:16] = -1.0, 1.0
+    for k in (0, 1, 8, 9, 14, 15):
+        low[k], high[k] = -1.0, 1.0
     return low, high
 
 
@@ -215,14 +210,14 @@ class FormationEnv(ParallelEnv):
 
     ``Box(low, high, (16,), float32)`` per agent, measured at the end of the control period
     (``kb`` are the barrier bounds, ``alpha`` the virtual controls (16)-(17) with gains
-    ``obs_k_d``, ``obs_k_phi``; scales default to 1 m/s, 1 rad/s, 10 N m). Entries 0-1 of the
-    terminal observation of a violating episode are clipped to the bounds (non-finite values
-    of a diverged state read 0):
+    ``obs_k_d``, ``obs_k_phi``; scales default to 1 m/s, 1 rad/s, 10 N m). Entries 0-1 lie in
+    ``(-1, 1)`` during an episode (the barrier set); in the terminal observation of an ended
+    episode they are clipped to ``[-1, 1]``, and non-finite values of a diverged state read 0:
 
     | Num | Observation                                   | Min   | Max  | Unit |
     |-----|-----------------------------------------------|-------|------|------|
-    | 0   | distance error ``z_d / kb_d``                 | ``-(d_des-d_col)/kb_d`` | ``(d_con-d_des)/kb_d`` | - |
-    | 1   | bearing error ``z_phi / kb_phi``  | ``-(phi_con+phi_des)/kb_phi`` | ``(phi_con-phi_des)/kb_phi`` | - |
+    | 0   | distance error ``z_d / kb_d``                 | -1    | 1    | - |
+    | 1   | bearing error ``z_phi / kb_phi``              | -1    | 1    | - |
     | 2   | ``(v - alpha_v) / v_scale``                   | -Inf  | Inf  | - |
     | 3   | ``(omega - alpha_omega) / omega_scale``       | -Inf  | Inf  | - |
     | 4   | own ``v / v_scale``                           | -Inf  | Inf  | - |
@@ -362,6 +357,8 @@ class FormationEnv(ParallelEnv):
 
     def step(self, actions):
         if not self.agents:
+            if self._agent_step == 0 and not self._trail:
+                raise RuntimeError("step() called before reset(); call reset() first")
             raise RuntimeError("step() called after the episode ended; call reset() first")
         act = self._parse_actions(actions)
         eng = self.engine

@@ -158,7 +158,7 @@ class FormationSpec:
 
     def __post_init__(self):
         n = self.n_followers
-        if not isinstance(n, (int, np.integer)) or n < 1:
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"n_followers must be a positive integer, got {n!r}")
         if self.parents is None:
             parents = tuple(range(n))
@@ -229,34 +229,36 @@ class FormationSpec:
                     placed.add(i)
         return order
 
-    def check_poses(self, poses: np.ndarray) -> None:
-        """Raise ``ValueError`` naming the follower whose initial pose violates (7)-(8) or lies
-        outside the barrier set ``|z| < kb`` (tighter for asymmetric constraints).
+    def infeasibility(self, poses: np.ndarray) -> str | None:
+        """Why ``poses`` (``(n + 1, 3)``, leader first) cannot start an episode, or ``None``.
 
-        ``poses`` is ``(n + 1, 3)``: the leader first, then the followers.
+        A start must satisfy (7)-(8) and lie inside the barrier set ``|z| < kb`` (the tighter of
+        the two for asymmetric constraints, where the BLF laws stop being defined).
         """
         poses = np.asarray(poses, np.float64)
         if poses.shape != (self.n_followers + 1, 3):
             raise ValueError(f"poses must have shape {(self.n_followers + 1, 3)}, got {poses.shape}")
-        parent_poses = poses[list(self.parents)]
-        d, phi, _ = geometry(poses[1:], parent_poses)
+        d, phi, _ = geometry(poses[1:], poses[list(self.parents)])
         bad = np.flatnonzero(self.violations(d, phi))
         if bad.size:
             i = int(bad[0])
             r = self._rows[i]
-            raise ValueError(
-                f"initial pose of follower {i + 1} violates the constraints: d={d[i]:.4g} m "
-                f"(need {r[F_DCOL]:g} < d < {r[F_DCON]:g}), phi={phi[i]:.4g} rad "
-                f"(need |phi| < {r[F_PHICON]:g}) relative to robot {self.parents[i]}"
-            )
+            return (f"initial pose of follower {i + 1} violates the constraints: d={d[i]:.4g} m "
+                    f"(need {r[F_DCOL]:g} < d < {r[F_DCON]:g}), phi={phi[i]:.4g} rad "
+                    f"(need |phi| < {r[F_PHICON]:g}) relative to robot {self.parents[i]}")
         z_d, z_phi = self.errors(d, phi)
         outside = np.flatnonzero((np.abs(z_d) >= self.kb_d) | (np.abs(z_phi) >= self.kb_phi))
         if outside.size:
             i = int(outside[0])
-            raise ValueError(
-                f"initial pose of follower {i + 1} is outside the barrier set: |z_d|={abs(z_d[i]):.4g} "
-                f"(need < kb_d={self.kb_d[i]:g}), |z_phi|={abs(z_phi[i]):.4g} (need < kb_phi={self.kb_phi[i]:g})"
-            )
+            return (f"initial pose of follower {i + 1} is outside the barrier set: |z_d|={abs(z_d[i]):.4g} "
+                    f"(need < kb_d={self.kb_d[i]:g}), |z_phi|={abs(z_phi[i]):.4g} (need < kb_phi={self.kb_phi[i]:g})")
+        return None
+
+    def check_poses(self, poses: np.ndarray) -> None:
+        """Raise ``ValueError`` saying why ``poses`` cannot start an episode (see :meth:`infeasibility`)."""
+        reason = self.infeasibility(poses)
+        if reason is not None:
+            raise ValueError(reason)
 
 
 def _check_tree(parents: tuple[int, ...], n: int) -> None:

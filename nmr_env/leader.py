@@ -111,13 +111,28 @@ class FigureEightLeader(Leader):
         v = np.hypot(xd, yd)
         if np.any(v < 1e-9):
             raise ValueError("figure-eight parameters give a zero-speed point (heading undefined)")
-        psi = _continuous_heading(np.arctan2(yd, xd), t)
+        psi = self._continuous_heading(t, np.arctan2(yd, xd))
         omega = (xd * ydd - yd * xdd) / v**2
         v_dot = (xd * xdd + yd * ydd) / v
         return np.stack(
             [self.ax * np.sin(self.wx * t), self.ay * np.sin(self.wy * t), psi, v, omega, v_dot],
             axis=1,
         )
+
+    def _continuous_heading(self, t: np.ndarray, psi: np.ndarray) -> np.ndarray:
+        """Heading continuous in time from ``t = 0`` whatever times are sampled together: the
+        number of turns comes from a reference unwrapped on a grid anchored at 0, fine enough
+        (200 points per period of the faster component) that it turns far less than pi between
+        grid points."""
+        step = 2.0 * math.pi / max(abs(self.wx), abs(self.wy)) / 200.0
+        lo, hi = min(float(t.min()), 0.0), max(float(t.max()), 0.0)
+        grid = np.concatenate([-np.arange(0.0, -lo + step, step)[::-1], np.arange(step, hi + step, step)])
+        ref = np.unwrap(np.arctan2(self.ay * self.wy * np.cos(self.wy * grid),
+                                   self.ax * self.wx * np.cos(self.wx * grid)))
+        ref -= ref[np.searchsorted(grid, 0.0)]  # heading at t = 0 is its principal value
+        ref += math.atan2(self.ay * self.wy, self.ax * self.wx)
+        turns = np.round((np.interp(t, grid, ref) - psi) / (2.0 * math.pi))
+        return psi + 2.0 * math.pi * turns
 
 
 @dataclass(frozen=True)
@@ -195,14 +210,6 @@ class SampledLeader(Leader):
         outside = (t < self._t[0]) | (t > self._t[-1])
         out[outside, 3:] = 0.0
         return out
-
-
-def _continuous_heading(psi: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Unwrap along increasing time so a heading sampled out of order is still continuous."""
-    order = np.argsort(t, kind="stable")
-    out = np.empty_like(psi)
-    out[order] = np.unwrap(psi[order])
-    return out
 
 
 _BY_NAME: dict[str, type[Leader]] = {

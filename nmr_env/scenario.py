@@ -170,7 +170,7 @@ class ScenarioConfig:
                 trial = poses.copy()
                 trial[1:, :2] += rng.normal(0.0, self.position_noise, (n, 2))
                 trial[1:, 2] += rng.normal(0.0, self.heading_noise, n)
-                if not self._spec.violations(*_geometry_of(self._spec, trial)[:2]).any():
+                if self._spec.infeasibility(trial) is None:
                     poses = trial
                     break
             else:
@@ -198,12 +198,6 @@ class ScenarioConfig:
         """``(n_steps + 1 + extra_steps, 6)`` leader rows at every physics sample."""
         t = np.arange(self.n_steps + 1 + extra_steps) * self.dt
         return self._leader.sample(t)
-
-
-def _geometry_of(spec: FormationSpec, poses: np.ndarray):
-    from .formation import geometry
-
-    return geometry(poses[1:], poses[list(spec.parents)])
 
 
 @dataclass

@@ -355,14 +355,6 @@ def test_divergence_terminates_with_status_diverged(make_env):
     assert rew["follower_1"] < -10.0 and np.isfinite(rew["follower_1"])
 
 
-@pytest.mark.xfail(
-    reason="BUG: nmr_env/engine.py observe_team (lines ~313-330) only sanitises entries 0-1 "
-    "(_clip_finite); entries 2-7 and 12-13 are copied from the non-finite record of a diverged "
-    "follower, so its terminal observation holds inf/NaN (e.g. obs[3] = nan, obs[12] = inf) and is "
-    "not in observation_space, although the comment there says clipping keeps 'a diverged "
-    "state finite'",
-    strict=True,
-)
 def test_diverged_terminal_observation_is_finite_and_in_space(make_env):
     env, obs, *_ = _force_divergence(make_env)
     space = env.observation_space("follower_1")

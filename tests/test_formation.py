@@ -290,15 +290,6 @@ def test_scenario_rejects_infeasible_explicit_poses():
     ScenarioConfig(initial_poses=poses)  # the feasible one is accepted
 
 
-@pytest.mark.xfail(
-    reason="BUG: nmr_env/scenario.py ScenarioConfig.build redraws noisy initial poses only "
-    "until spec.violations() (constraints (7)-(8)) is clear, not until they lie in the barrier "
-    "set |z| < kb that FormationSpec.check_poses enforces at construction; with asymmetric "
-    "constraints (d_des=3.5 -> kb_d=0.5) and position_noise=0.3, seeds 4, 7, 11, 13, 17, ... "
-    "start outside it and the env's episode is already over at reset (status barrier_exit, "
-    "cost 1.0 on the first step, no physics step run)",
-    strict=True,
-)
 def test_noisy_starts_stay_in_the_barrier_set():
     cfg = ScenarioConfig(d_des=3.5, spacing=(3.6, 3.4, 3.7, 3.3), position_noise=0.3)
     spec = cfg.spec
