@@ -1,12 +1,16 @@
 # Two entry points for a fresh clone: `make report` (main job) and `make test`.
-# Both create .venv on first use. torch is pinned and installed first so that
-# stable-baselines3 does not pull a CUDA build.
+# Both create their venvs on first use. torch is pinned and installed first so that
+# stable-baselines3 (and Ray) do not pull a CUDA build. Ray pins gymnasium 1.2.2, so the
+# Ray/RLlib tests run in a second venv (.venv-ray) beside the main one.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+RAY_VENV := .venv-ray
+RAY_BIN := $(RAY_VENV)/bin
+RAY_STAMP := $(RAY_VENV)/.installed
 
-.PHONY: setup report test lint bench clean
+.PHONY: setup report test lint bench sweep clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -15,19 +19,32 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -e ".[train,dev]"
 	touch $(STAMP)
 
+$(RAY_STAMP): pyproject.toml
+	$(PY) -m venv $(RAY_VENV)
+	$(RAY_BIN)/pip install --upgrade pip
+	$(RAY_BIN)/pip install torch==2.13.0
+	$(RAY_BIN)/pip install -e ".[train,dev,ray]"
+	touch $(RAY_STAMP)
+
 setup: $(STAMP)
 
 report: $(STAMP)
 	$(BIN)/python -m training.main --out runs/report
 
-test: $(STAMP)
+test: $(STAMP) $(RAY_STAMP)
 	$(BIN)/python -m pytest -q
+	$(RAY_BIN)/python -m pytest -q tests/test_ray.py tests/test_env_api.py
+
+sweep: $(RAY_STAMP)
+	$(RAY_BIN)/python -m training.sweep --config configs/ppo_residual.yaml --out runs/sweep
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
 bench: $(STAMP)
+	$(BIN)/pip install -e ".[bench]"
 	$(BIN)/python -m benchmarks.bench_env
+	$(BIN)/python -m benchmarks.bench_scale --out docs/benchmarks
 
 clean:
-	rm -rf $(VENV) runs
+	rm -rf $(VENV) $(RAY_VENV) runs
