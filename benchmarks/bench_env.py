@@ -23,17 +23,26 @@ from nmr_env.env import resolve_controller
 from nmr_env.formation_v0 import parallel_env
 
 
+def rate(step, seconds: float) -> float:
+    """Calls of ``step()`` per second over about ``seconds`` of wall time."""
+    calls, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        step()
+        calls += 1
+    return calls / (time.perf_counter() - start)
+
+
 def env_steps_per_second(expert: str, n_followers: int, seconds: float = 2.0) -> float:
     env = parallel_env(base_controller=expert, n_followers=n_followers)
     env.reset(seed=0)
     actions = {a: np.zeros(2, np.float32) for a in env.possible_agents}
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
+
+    def step():
         if not env.agents:
             env.reset()
         env.step(actions)
-        steps += 1
-    return steps / (time.perf_counter() - start)
+
+    return rate(step, seconds)
 
 
 def episode_seconds(expert: str) -> float:

@@ -23,7 +23,6 @@ import os
 import platform
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 FULL = {"B": (1, 32, 1024), "n": (4, 16, 64)}
@@ -40,6 +39,7 @@ def run_ours(B: int, n: int, seconds: float, threads: int) -> dict:
     import numba
     import numpy as np
 
+    from benchmarks.bench_env import rate
     from nmr_env.vector_env import FormationVectorEnv
 
     numba.set_num_threads(threads)
@@ -47,64 +47,49 @@ def run_ours(B: int, n: int, seconds: float, threads: int) -> dict:
     env.reset(seed=0)
     act = np.zeros((B, n, 2), np.float32)
     env.step(act)
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        env.step(act)
-        steps += 1
-    dt = time.perf_counter() - start
-    return {"agent_steps_per_s": steps * B * n / dt, "robot_physics_steps_per_s": steps * B * n * 20 / dt,
-            "env_steps_per_s": steps * B / dt}
+    steps = rate(lambda: env.step(act), seconds)
+    return {"agent_steps_per_s": steps * B * n, "robot_physics_steps_per_s": steps * B * n * 20,
+            "env_steps_per_s": steps * B}
 
 
 def run_single(seconds: float) -> dict:
-    import numpy as np
+    from benchmarks.bench_env import env_steps_per_second
 
-    from nmr_env.formation_v0 import parallel_env
-
-    env = parallel_env(base_controller="paper")
-    env.reset(seed=0)
-    acts = {a: np.zeros(2, np.float32) for a in env.possible_agents}
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        if not env.agents:
-            env.reset()
-        env.step(acts)
-        steps += 1
-    dt = time.perf_counter() - start
-    return {"env_steps_per_s": steps / dt, "agent_steps_per_s": steps * 4 / dt}
+    steps = env_steps_per_second("paper", 4, seconds)
+    return {"env_steps_per_s": steps, "agent_steps_per_s": steps * 4}
 
 
 def run_vmas(B: int, seconds: float, threads: int) -> dict:
     import torch
     import vmas
 
+    from benchmarks.bench_env import rate
+
     torch.set_num_threads(threads)
     env = vmas.make_env("navigation", num_envs=B, device="cpu", continuous_actions=True, n_agents=4, seed=0)
     env.reset()
     acts = [torch.zeros(B, 2) for _ in env.agents]
     env.step(acts)
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        env.step(acts)
-        steps += 1
-    dt = time.perf_counter() - start
-    return {"agent_steps_per_s": steps * B * 4 / dt, "env_steps_per_s": steps * B / dt}
+    steps = rate(lambda: env.step(acts), seconds)
+    return {"agent_steps_per_s": steps * B * 4, "env_steps_per_s": steps * B}
 
 
 def run_mpe(seconds: float) -> dict:
     import numpy as np
     from mpe2 import simple_spread_v3
 
+    from benchmarks.bench_env import rate
+
     env = simple_spread_v3.parallel_env(continuous_actions=True)
     env.reset(seed=0)
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
+
+    def step():
         if not env.agents:
             env.reset()
         env.step({a: np.zeros(5, np.float32) for a in env.agents})
-        steps += 1
-    dt = time.perf_counter() - start
-    return {"env_steps_per_s": steps / dt, "agent_steps_per_s": steps * 3 / dt}
+
+    steps = rate(step, seconds)
+    return {"env_steps_per_s": steps, "agent_steps_per_s": steps * 3}
 
 
 def _child(spec: dict) -> None:
