@@ -9,7 +9,7 @@ env:
   # full torque: the paper scenario needs about +-95 N m on tau_v (damping at 1.4 m/s)
   residual_limit: [150.0, 50.0]
   decimation: 20
-  reward: {error: 10.0, barrier: 0.1, trigger: 0.01, effort: 0.001, violation: 10.0}
+  reward: {error: 20.0, barrier: 0.1, trigger: 0.01, effort: 0.001, violation: 200.0}
 train_scenarios:
   - {}
   - {param_spread: 0.2}
@@ -19,6 +19,7 @@ train_scenarios:
   - {leader: figure_eight}
 ppo:
   learning_rate: 3.0e-4
+  lr_schedule: linear
   n_steps: 256
   batch_size: 1024
   n_epochs: 10

@@ -56,7 +56,9 @@ class PPOConfig:
     """stable-baselines3 PPO hyper-parameters (one policy shared by every follower slot)."""
 
     learning_rate: float = 3e-4
-    """Adam step size."""
+    """Adam step size (initial value under a linear schedule)."""
+    lr_schedule: str = "constant"
+    """constant, or linear: decay to 0 over the budget (late updates shrink as the noise does)."""
     n_steps: int = 256
     """Agent steps collected per slot between updates (rollout = n_steps * slots)."""
     batch_size: int = 1024
@@ -88,6 +90,8 @@ class PPOConfig:
 
     def __post_init__(self):
         _check(self.learning_rate > 0, "ppo.learning_rate", self.learning_rate, "> 0")
+        _check(self.lr_schedule in ("constant", "linear"), "ppo.lr_schedule", self.lr_schedule,
+               "constant or linear")
         _check(self.n_steps >= 1, "ppo.n_steps", self.n_steps, ">= 1")
         _check(self.batch_size >= 2, "ppo.batch_size", self.batch_size, ">= 2")
         _check(self.n_epochs >= 1, "ppo.n_epochs", self.n_epochs, ">= 1")

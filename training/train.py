@@ -21,7 +21,7 @@ import json
 import platform
 import re
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from functools import partial
 from pathlib import Path
@@ -60,10 +60,13 @@ def build_model(cfg: TrainConfig, venv: VecNormalize) -> PPO:
     pc = cfg.ppo
     arch = list(pc.net_arch)
     slots = venv.num_envs
+    lr: float | Callable[[float], float] = pc.learning_rate
+    if pc.lr_schedule == "linear":
+        lr = partial(_linear, pc.learning_rate)
     return PPO(
         ResidualActorCriticPolicy,
         venv,
-        learning_rate=pc.learning_rate,
+        learning_rate=lr,
         n_steps=pc.n_steps,
         batch_size=min(pc.batch_size, pc.n_steps * slots),
         n_epochs=pc.n_epochs,
@@ -84,6 +87,11 @@ def build_model(cfg: TrainConfig, venv: VecNormalize) -> PPO:
         device=cfg.device,
         verbose=0,
     )
+
+
+def _linear(initial: float, progress_remaining: float) -> float:
+    """SB3 schedule: ``progress_remaining`` goes from 1 to 0 over the run."""
+    return initial * progress_remaining
 
 
 # ---------------------------------------------------------------------------
@@ -109,10 +117,11 @@ class EpisodeMetricsCallback(BaseCallback):
 class FixedSeedEvalCallback(BaseCallback):
     """``EvalCallback`` for the multi-agent env: deterministic episodes on fixed seeds.
 
-    Every ``freq`` agent steps it runs the policy (observations normalised with the current
-    training statistics) and, once at the start, the expert alone on the same seeds; logs
-    ``eval/*`` and ``eval/expert_*`` to TensorBoard, appends a row to ``evaluations.csv``
-    and keeps the best model by mean return in ``best/``.
+    At the start and every ``freq`` agent steps it runs the policy (observations normalised
+    with the current training statistics); once at the start it also runs the zero action on
+    the same seeds (``expert_*``: the expert alone, or zero torque when training from
+    scratch). It logs ``eval/*`` to TensorBoard, appends a row to ``evaluations.csv`` and
+    keeps the best model by mean return in ``best/``.
     """
 
     FIELDS = ("timesteps", "return", "rms_zd", "rms_zphi", "events", "violations")
