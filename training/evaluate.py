@@ -285,7 +285,10 @@ def mean_ci95(values: Sequence[float]) -> tuple[float, float]:
         return math.nan, math.nan
     if x.size < 2:
         return float(x.mean()), math.nan
-    return float(x.mean()), float(t_quantile_975(x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+    mean = float(x.mean())
+    half = float(t_quantile_975(x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+    # identical episodes (deterministic scenarios) leave float round-off, not spread
+    return mean, 0.0 if half <= 1e-12 * max(1.0, abs(mean)) else half
 
 
 def summarize(results: Sequence[EpisodeResult]) -> list[dict[str, Any]]:
