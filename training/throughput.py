@@ -95,6 +95,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--config", default="configs/ppo_residual.yaml")
     p.add_argument("--steps", type=int, default=200_000, help="agent steps per PPO measurement")
+    p.add_argument("--repeats", type=int, default=2, help="interleaved repeats (best is reported)")
     a = p.parse_args(argv)
     cfg = load_config(a.config)
     cfg = replace(cfg, progress_bar=False)
@@ -108,11 +109,15 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
 
     zero = ZeroVecEnv(slots, base.observation_space, base.action_space)
     zero_venv = VecNormalize(VecMonitor(zero), norm_obs=cfg.normalize.obs, norm_reward=cfg.normalize.reward)
-    zero_sps = ppo_rate(cfg, zero_venv, a.steps)
+    real_venv = wrap(base, cfg, None)
+    # Interleaved repeats, best of each: the machine is shared, a single timing is noisy.
+    zero_runs, real_runs = [], []
+    for _ in range(a.repeats):
+        zero_runs.append(ppo_rate(cfg, zero_venv, a.steps))
+        real_runs.append(ppo_rate(cfg, real_venv, a.steps))
+    zero_sps, real_sps = max(zero_runs), max(real_runs)
     print(f"PPO end to end on a zero-cost VecEnv (same spaces, {slots} slots): "
           f"{zero_sps:,.0f} agent-steps/s", flush=True)
-
-    real_sps = ppo_rate(cfg, wrap(base, cfg, None), a.steps)
     print(f"PPO end to end on the real env: {real_sps:,.0f} agent-steps/s "
           f"({100 * real_sps / zero_sps:.0f}% of the zero-cost ceiling; the env alone runs "
           f"{env_sps / real_sps:.1f}x faster than PPO consumes it)", flush=True)
