@@ -165,3 +165,19 @@ def test_shipped_configs_load():
     assert paths
     for p in paths:
         C.load_config(p)
+
+
+@pytest.mark.slow
+def test_a_short_real_run_beats_the_expert(tmp_path):
+    """The shipped config, 400k agent steps (~1 min): RMS z_d already drops below the expert's."""
+    root = Path(__file__).resolve().parents[1]
+    cfg = C.load_config(root / "configs" / "ppo_residual.yaml", total_timesteps=400_000,
+                        checkpoint_freq=0, progress_bar=False, eval={"freq": 0})
+    _, model, vecnorm = load_model(train(cfg, tmp_path / "short"))
+    kw = C.env_kwargs(cfg, {"param_spread": 0.2})
+    seeds = [100_000, 100_001]
+    learned = [t for t, _, _ in run_episodes(kw, sb3_act(model, vecnorm), seeds)]
+    expert = [t for t, _, _ in run_episodes(kw, None, seeds)]
+    assert all(t["violations"] == 0 for t in learned)
+    assert np.mean([t["rms_zd"] for t in learned]) < 0.9 * np.mean([t["rms_zd"] for t in expert])
+    assert np.mean([t["return"] for t in learned]) > np.mean([t["return"] for t in expert])
