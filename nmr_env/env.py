@@ -32,9 +32,14 @@ OBSERVATION_FIELDS = (
 
 @dataclass(frozen=True)
 class RewardWeights:
-    """Weights of the per-agent reward (see :class:`FormationEnv`, Rewards)."""
+    """Weights of the per-agent reward (see :class:`FormationEnv`, Rewards).
 
-    error: float = 1.0
+    The defaults are those the shipped policy was trained with (``configs/ppo_residual.yaml``):
+    with ``error = 1`` most of the expert's return was trigger cost, and a violation penalty of
+    10 cost less than the rest of an episode, so a policy could learn to end episodes early.
+    """
+
+    error: float = 20.0
     """On the mean of ``(z_d/kb_d)^2 + (z_phi/kb_phi)^2`` over the control period."""
     barrier: float = 0.1
     """On the mean BLF value ``V_11 + V_12`` (14)-(15), capped at 10 each."""
@@ -42,8 +47,9 @@ class RewardWeights:
     """Per trigger event (either channel) during the control period."""
     effort: float = 0.001
     """On ``|a|^2`` of the normalised residual action."""
-    violation: float = 10.0
-    """Subtracted once from the follower that ends the episode (see Episode End)."""
+    violation: float = 200.0
+    """Subtracted once from the follower that ends the episode (see Episode End); larger than what
+    the rest of an episode costs, so ending early never pays."""
 
     def __post_init__(self):
         for f in fields(self):
@@ -243,7 +249,9 @@ class FormationEnv(ParallelEnv):
              + effort  * |a|^2 )
             - violation * [this follower left (7)-(8)]
 
-    Weights are :class:`RewardWeights`. ``info[agent]["cost"]`` is the Safety-Gymnasium style
+    Weights are :class:`RewardWeights`. At the end of an episode ``info[agent]`` also holds
+    ``episode_metrics`` (this follower's SPEC section 6 metrics), ``episode_team`` (team totals)
+    and ``status``. ``info[agent]["cost"]`` is the Safety-Gymnasium style
     constraint cost: 1.0 at the step this follower ends the episode (leaves (7)-(8) or the
     barrier set, or diverges), else 0.0; ``violation`` is subtracted from that follower.
 
@@ -389,6 +397,7 @@ class FormationEnv(ParallelEnv):
             per, team = summarize(eng.metrics[0], rec, self.scenario.spec, self.scenario.dt)
             for i, a in enumerate(agents):
                 infos[a]["episode_metrics"] = per[i]
+                infos[a]["episode_team"] = team
                 infos[a]["status"] = _STATUS_NAMES[status]
             self.agents = []
         if self.render_mode is not None:
