@@ -51,3 +51,20 @@ def test_bad_input():
     with pytest.raises(ValueError, match="same number of followers"):
         BatchedVecEnv([FormationVectorEnv(1, **KW), FormationVectorEnv(1, n_followers=2, **KW)])
     assert env.get_attr("num_envs") == [2] * 8
+
+
+def test_batched_training_run_saves_and_reloads(tmp_path):
+    """``batched: true`` trains through the batched env (one vector env per scenario) end to end."""
+    from tests.test_training_smoke import TINY
+    from training import config as C
+    from training.evaluate import load_model
+    from training.train import make_vec_env, train
+
+    cfg = C.from_dict(C.TrainConfig, {**TINY, "batched": True, "n_envs": 3})
+    venv = make_vec_env(cfg)
+    assert isinstance(venv, BatchedVecEnv)
+    assert [v.num_envs for v in venv.vec_envs] == [2, 1]  # copies 0, 2 -> scenario 0; copy 1 -> 1
+    run = train(cfg, tmp_path / "batched")
+    loaded_cfg, model, vecnorm = load_model(run)
+    assert loaded_cfg.batched and model.num_timesteps >= cfg.total_timesteps
+    assert vecnorm.obs_rms.count > 1

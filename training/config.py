@@ -156,6 +156,9 @@ class TrainConfig:
     """Training budget in agent steps (one step of one follower)."""
     n_envs: int = 4
     """Env copies in the process; slots = n_envs * n_followers."""
+    batched: bool = False
+    """Simulate the copies as teams of batched vector envs (one per training scenario, on numba's
+    threads from 16 teams) instead of one PettingZoo env each; same worlds, fewer Python calls."""
     env: Mapping[str, Any] = field(default_factory=lambda: {"base_controller": "paper"})
     """Keyword arguments of nmr_env.formation_v0.parallel_env shared by every copy."""
     train_scenarios: tuple[Mapping[str, Any], ...] = ({},)

@@ -4,10 +4,14 @@
 
 Prints agent-steps per second (one step of one follower) of:
 
-1. the env alone through :class:`training.vec_adapter.PettingZooVecEnv` (random actions);
+1. the env alone through :class:`training.vec_adapter.PettingZooVecEnv` and through
+   :class:`training.batched_adapter.BatchedVecEnv` (random actions);
 2. PPO end to end on a zero-cost VecEnv with the same spaces and slot count (returns zeros):
    the cost of SB3 and torch alone, the ceiling for any env;
-3. PPO end to end on the real env (the config's settings, no evaluation or checkpoints).
+3. PPO end to end on the real env through each adapter (the config's settings, no evaluation
+   or checkpoints).
+
+``--n-envs`` overrides the config's number of env copies (teams).
 
 If (3) is close to (2), the learner, not the env, limits training speed.
 """
@@ -96,32 +100,42 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
     p.add_argument("--config", default="configs/ppo_residual.yaml")
     p.add_argument("--steps", type=int, default=200_000, help="agent steps per PPO measurement")
     p.add_argument("--repeats", type=int, default=2, help="interleaved repeats (best is reported)")
+    p.add_argument("--n-envs", type=int, default=None, help="env copies (default: the config's)")
     a = p.parse_args(argv)
-    cfg = load_config(a.config)
+    cfg = load_config(a.config, n_envs=a.n_envs)
     cfg = replace(cfg, progress_bar=False)
     torch.set_num_threads(cfg.torch_threads)
 
     base = make_vec_env(cfg)
+    batched = make_vec_env(replace(cfg, batched=True))
     slots = base.num_envs
     env_sps = env_rate(base, max(a.steps // slots, 10))
+    bat_sps = env_rate(batched, max(a.steps // slots, 10))
     print(f"env through PettingZooVecEnv ({cfg.n_envs} copies, {slots} slots): "
           f"{env_sps:,.0f} agent-steps/s", flush=True)
+    print(f"env through BatchedVecEnv (same worlds, {len(batched.vec_envs)} vector envs): "
+          f"{bat_sps:,.0f} agent-steps/s", flush=True)
 
     zero = ZeroVecEnv(slots, base.observation_space, base.action_space)
     zero_venv = VecNormalize(VecMonitor(zero), norm_obs=cfg.normalize.obs, norm_reward=cfg.normalize.reward)
     real_venv = wrap(base, cfg, None)
+    bat_venv = wrap(batched, cfg, None)
     # Interleaved repeats, best of each: the machine is shared, a single timing is noisy.
-    zero_runs, real_runs = [], []
+    runs: dict[str, list[float]] = {"zero": [], "real": [], "batched": []}
     for _ in range(a.repeats):
-        zero_runs.append(ppo_rate(cfg, zero_venv, a.steps))
-        real_runs.append(ppo_rate(cfg, real_venv, a.steps))
-    zero_sps, real_sps = max(zero_runs), max(real_runs)
+        runs["zero"].append(ppo_rate(cfg, zero_venv, a.steps))
+        runs["real"].append(ppo_rate(cfg, real_venv, a.steps))
+        runs["batched"].append(ppo_rate(cfg, bat_venv, a.steps))
+    zero_sps, real_sps, bat_ppo = (max(runs[k]) for k in ("zero", "real", "batched"))
     print(f"PPO end to end on a zero-cost VecEnv (same spaces, {slots} slots): "
           f"{zero_sps:,.0f} agent-steps/s", flush=True)
     print(f"PPO end to end on the real env: {real_sps:,.0f} agent-steps/s "
           f"({100 * real_sps / zero_sps:.0f}% of the zero-cost ceiling; the env alone runs "
           f"{env_sps / real_sps:.1f}x faster than PPO consumes it)", flush=True)
-    return {"env": env_sps, "ppo_zero_env": zero_sps, "ppo_real_env": real_sps}
+    print(f"PPO end to end on the batched env: {bat_ppo:,.0f} agent-steps/s "
+          f"({100 * bat_ppo / zero_sps:.0f}% of the zero-cost ceiling)", flush=True)
+    return {"env": env_sps, "env_batched": bat_sps, "ppo_zero_env": zero_sps, "ppo_real_env": real_sps,
+            "ppo_batched_env": bat_ppo}
 
 
 if __name__ == "__main__":

@@ -35,7 +35,9 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 from nmr_env.formation_v0 import parallel_env
+from nmr_env.vector_env import FormationVectorEnv
 
+from .batched_adapter import BatchedVecEnv
 from .config import TrainConfig, env_kwargs, load_config, save_config
 from .policies import ACTIVATIONS, ResidualActorCriticPolicy
 from .vec_adapter import PettingZooVecEnv
@@ -43,13 +45,20 @@ from .vec_adapter import PettingZooVecEnv
 __all__ = ["EpisodeMetricsCallback", "FixedSeedEvalCallback", "make_vec_env", "train"]
 
 
-def make_vec_env(cfg: TrainConfig, n_envs: int | None = None) -> PettingZooVecEnv:
-    """``n_envs`` env copies (copy c uses ``train_scenarios[c % len]``) as one SB3 VecEnv."""
+def make_vec_env(cfg: TrainConfig, n_envs: int | None = None) -> PettingZooVecEnv | BatchedVecEnv:
+    """``n_envs`` env copies (copy c uses ``train_scenarios[c % len]``) as one SB3 VecEnv.
+
+    With ``cfg.batched`` the copies of each scenario are the teams of one batched vector env.
+    """
     n = cfg.n_envs if n_envs is None else n_envs
-    return PettingZooVecEnv([partial(parallel_env, **env_kwargs(cfg, copy=c)) for c in range(n)])
+    if not cfg.batched:
+        return PettingZooVecEnv([partial(parallel_env, **env_kwargs(cfg, copy=c)) for c in range(n)])
+    k = len(cfg.train_scenarios)
+    teams = [len(range(s, n, k)) for s in range(min(k, n))]
+    return BatchedVecEnv([FormationVectorEnv(B, **env_kwargs(cfg, copy=s)) for s, B in enumerate(teams)])
 
 
-def wrap(venv: PettingZooVecEnv, cfg: TrainConfig, monitor_file: Path | None) -> VecNormalize:
+def wrap(venv: PettingZooVecEnv | BatchedVecEnv, cfg: TrainConfig, monitor_file: Path | None) -> VecNormalize:
     venv = VecMonitor(venv, str(monitor_file) if monitor_file else None)
     nc = cfg.normalize
     return VecNormalize(venv, norm_obs=nc.obs, norm_reward=nc.reward, clip_obs=nc.clip_obs,
