@@ -55,6 +55,7 @@ def run_ours(B: int, n: int, seconds: float, threads: int) -> dict:
 def run_single(seconds: float) -> dict:
     from benchmarks.bench_env import env_steps_per_second
 
+    env_steps_per_second("paper", 4, 0.2)  # warm-up: loads the numba cache
     steps = env_steps_per_second("paper", 4, seconds)
     return {"env_steps_per_s": steps, "agent_steps_per_s": steps * 4}
 
