@@ -120,8 +120,12 @@ def _parent_state(b, k, j, states, plant, leader):
 
 
 @njit(cache=True)
-def _measure(b, i, k, states, plant, leader, parents, frows, scales, record):
-    """Measure follower ``i`` at track row ``k``; fill ``record``. Returns the status code."""
+def _measure(b, i, k, states, plant, leader, parents, frows, scales, record, for_obs):
+    """Measure follower ``i`` at track row ``k``; fill ``record``. Returns the status code.
+
+    ``for_obs``: also compute the virtual controls the observation reports (only the last
+    measurement of a call is observed, so the physics samples skip their four trig calls).
+    """
     xj, yj, psij, vj, wj = _parent_state(b, k, parents[i], states, plant, leader)
     s = states[b, i]
     p = plant[b, i]
@@ -146,9 +150,10 @@ def _measure(b, i, k, states, plant, leader, parents, frows, scales, record):
         return VIOLATED
     if abs(z_d) >= f[F_KBD] or abs(z_phi) >= f[F_KBPHI]:
         return BARRIER_EXIT
-    a_v, a_w = virtual_controls(d, phi, gamma, v, vj, z_d, z_phi, scales[S_KD], scales[S_KPHI])
-    r[R_ALPHA_V] = a_v
-    r[R_ALPHA_W] = a_w
+    if for_obs:
+        a_v, a_w = virtual_controls(d, phi, gamma, v, vj, z_d, z_phi, scales[S_KD], scales[S_KPHI])
+        r[R_ALPHA_V] = a_v
+        r[R_ALPHA_W] = a_w
     return RUNNING
 
 
@@ -193,7 +198,7 @@ def advance_team(
         first = row == 0
         # 1. measure every follower at t_k, then control and trigger.
         for i in range(n):
-            code = _measure(b, i, row, states, plant, leader, parents, frows, scales, record)
+            code = _measure(b, i, row, states, plant, leader, parents, frows, scales, record, False)
             if code != RUNNING:
                 _stop(b, i, code, status, metrics)
                 return
@@ -285,7 +290,7 @@ def advance_team(
         step_count[b] += 1
     # 3. measure at t_K for the observation.
     for i in range(n):
-        code = _measure(b, i, step_count[b], states, plant, leader, parents, frows, scales, record)
+        code = _measure(b, i, step_count[b], states, plant, leader, parents, frows, scales, record, True)
         if code != RUNNING:
             _stop(b, i, code, status, metrics)
             return
