@@ -22,10 +22,12 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from nmr_env.vector_env import FormationVectorEnv
 
+from .vec_adapter import SlotActions
+
 __all__ = ["BatchedVecEnv"]
 
 
-class BatchedVecEnv(VecEnv):
+class BatchedVecEnv(SlotActions, VecEnv):
     """SB3 vector env over batched formation envs with identical follower spaces."""
 
     def __init__(self, vec_envs: Sequence[FormationVectorEnv]):
@@ -45,7 +47,6 @@ class BatchedVecEnv(VecEnv):
         self._slot_offsets = [o * self.n_agents for o in self._team_offsets]
         self.n_teams = sum(self._teams)
         super().__init__(self.n_teams * self.n_agents, obs_space, act_space)
-        self._actions: np.ndarray | None = None
         self._base_seed: int | None = None
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
@@ -63,20 +64,13 @@ class BatchedVecEnv(VecEnv):
         self._base_seed = None  # as in DummyVecEnv, a seed applies to one reset only
         return np.concatenate(parts)
 
-    def step_async(self, actions: np.ndarray) -> None:
-        actions = np.asarray(actions)
-        if actions.shape[0] != self.num_envs:
-            raise ValueError(f"expected {self.num_envs} actions (one per slot), got shape {actions.shape}")
-        self._actions = actions
-
     def step_wait(self) -> VecEnvStepReturn:
-        if self._actions is None:
-            raise RuntimeError("step_wait() called without step_async()")
+        actions = self._take_actions()
         n = self.n_agents
         obs_parts, rew_parts, done_parts = [], [], []
         infos: list[dict[str, Any]] = []
         for env, start, B in zip(self.vec_envs, self._slot_offsets, self._teams, strict=True):
-            act = self._actions[start : start + B * n].reshape(B, n, -1)
+            act = actions[start : start + B * n].reshape(B, n, -1)
             obs, _, term, trunc, info = env.step(act)
             obs_parts.append(obs.reshape(B * n, -1))
             rew_parts.append(info["agent_rewards"].reshape(-1))
@@ -90,7 +84,6 @@ class BatchedVecEnv(VecEnv):
                         slot["terminal_observation"] = info["final_obs"][b, i].copy()
                         slot["episode_metrics"] = info["final_info"][b]["episode_metrics"][i]
                     infos.append(slot)
-        self._actions = None
         return (np.concatenate(obs_parts), np.concatenate(rew_parts).astype(np.float32),
                 np.concatenate(done_parts), infos)
 

@@ -161,6 +161,15 @@ def plot_all(out: Path, results: Sequence[Any], policies: Sequence[str], scenari
     return figs
 
 
+def _save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _plot_errors(path: Path, tr: Mapping[str, Mapping[str, np.ndarray]], scen: str) -> Path:
     import matplotlib.pyplot as plt
 
@@ -177,10 +186,7 @@ def _plot_errors(path: Path, tr: Mapping[str, Mapping[str, np.ndarray]], scen: s
     axes[0].legend(loc="upper right", fontsize=8)
     for ax in axes:
         ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _plot_triggers(path: Path, tr: Mapping[str, Mapping[str, np.ndarray]], scen: str) -> Path:
@@ -197,10 +203,7 @@ def _plot_triggers(path: Path, tr: Mapping[str, Mapping[str, np.ndarray]], scen:
     ax.set_title(f"{scen}: trigger sequences per follower (first seed)")
     ax.legend(fontsize=7, ncol=len(tr))
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _plot_trajectories(path: Path, tr: Mapping[str, Mapping[str, np.ndarray]], scen: str) -> Path:
@@ -220,10 +223,7 @@ def _plot_trajectories(path: Path, tr: Mapping[str, Mapping[str, np.ndarray]], s
     ax.set_title(f"{scen}: paths (first seed)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
@@ -270,7 +270,4 @@ def _plot_training(path: Path, run: Path, name: str) -> Path | None:
     for ax in axes:
         ax.set_xlabel("agent steps")
         ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)

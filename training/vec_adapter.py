@@ -38,10 +38,29 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
-__all__ = ["PettingZooVecEnv"]
+__all__ = ["PettingZooVecEnv", "SlotActions"]
 
 
-class PettingZooVecEnv(VecEnv):
+class SlotActions:
+    """``step_async`` of a VecEnv with one action row per slot, and its guard in ``step_wait``."""
+
+    num_envs: int
+    _actions: np.ndarray | None = None
+
+    def step_async(self, actions: np.ndarray) -> None:
+        actions = np.asarray(actions)
+        if actions.shape[0] != self.num_envs:
+            raise ValueError(f"expected {self.num_envs} actions (one per slot), got shape {actions.shape}")
+        self._actions = actions
+
+    def _take_actions(self) -> np.ndarray:
+        if self._actions is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        actions, self._actions = self._actions, None
+        return actions
+
+
+class PettingZooVecEnv(SlotActions, VecEnv):
     """SB3 vector env over copies of a PettingZoo ``ParallelEnv`` with homogeneous agents.
 
     Args:
@@ -76,7 +95,6 @@ class PettingZooVecEnv(VecEnv):
         self.buf_obs = np.zeros((self.num_envs, *obs_space.shape), dtype=obs_space.dtype)
         self.buf_rews = np.zeros(self.num_envs, dtype=np.float32)
         self.buf_dones = np.zeros(self.num_envs, dtype=bool)
-        self._actions: np.ndarray | None = None
 
     # -- slot bookkeeping -----------------------------------------------------------------
     def _slots(self, copy: int) -> range:
@@ -113,19 +131,12 @@ class PettingZooVecEnv(VecEnv):
         self._reset_options()
         return self.buf_obs.copy()
 
-    def step_async(self, actions: np.ndarray) -> None:
-        actions = np.asarray(actions)
-        if actions.shape[0] != self.num_envs:
-            raise ValueError(f"expected {self.num_envs} actions (one per slot), got shape {actions.shape}")
-        self._actions = actions
-
     def step_wait(self) -> VecEnvStepReturn:
-        if self._actions is None:
-            raise RuntimeError("step_wait() called without step_async()")
+        actions = self._take_actions()
         infos_out: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         for c, env in enumerate(self.envs):
             sl = self._slots(c)
-            act = {a: self._actions[s] for a, s in zip(self.agents, sl, strict=True)}
+            act = {a: actions[s] for a, s in zip(self.agents, sl, strict=True)}
             obs, rew, term, trunc, infos = env.step(act)
             terminated = [bool(term[a]) for a in self.agents]
             truncated = [bool(trunc[a]) for a in self.agents]
@@ -149,7 +160,6 @@ class PettingZooVecEnv(VecEnv):
                 for a, s in zip(self.agents, sl, strict=True):
                     self.reset_infos[s] = reset_infos.get(a, {})
             self._write_obs(c, obs)
-        self._actions = None
         return self.buf_obs.copy(), self.buf_rews.copy(), self.buf_dones.copy(), infos_out
 
     def close(self) -> None:
