@@ -38,6 +38,7 @@ __all__ = [
     "MEAS_SIZE",
     "ComputedTorqueController",
     "Controller",
+    "check_controller",
     "compile_kernel",
 ]
 
@@ -72,6 +73,37 @@ def compile_kernel(fn):
     if config.DISABLE_JIT:
         return fn
     return cfunc(CONTROLLER_SIGNATURE, cache=True)(fn)
+
+
+def check_controller(controller: Any) -> None:
+    """Raise a clear error unless ``controller`` satisfies :class:`Controller` as the engine needs.
+
+    A kernel that is not a ``cfunc`` of :data:`CONTROLLER_SIGNATURE` would either fail deep in
+    numba's typing or force the engine to recompile in every process.
+    """
+    if not isinstance(controller, Controller):
+        missing = [a for a in ("name", "kernel", "params", "state_size") if not hasattr(controller, a)]
+        raise TypeError(f"controller {controller!r} lacks the Controller attribute(s) {missing}")
+    kernel = controller.kernel
+    if config.DISABLE_JIT:
+        if not callable(kernel):
+            raise TypeError(f"controller {controller.name!r}: kernel must be callable, got {type(kernel).__name__}")
+    else:
+        from numba.core.ccallback import CFunc
+
+        if not isinstance(kernel, CFunc) or kernel._sig != CONTROLLER_SIGNATURE:
+            raise TypeError(
+                f"controller {controller.name!r}: kernel must be built with nmr_env.compile_kernel (a numba "
+                f"cfunc of signature {CONTROLLER_SIGNATURE}), got {type(kernel).__name__}"
+            )
+    params = np.asarray(controller.params)
+    if params.ndim != 1 or params.size == 0 or not np.issubdtype(params.dtype, np.number) \
+            or not np.isfinite(params).all():
+        raise ValueError(f"controller {controller.name!r}: params must be a non-empty finite 1-D numeric array, "
+                         f"got {params!r}")
+    size = controller.state_size
+    if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
+        raise ValueError(f"controller {controller.name!r}: state_size must be an integer >= 1, got {size!r}")
 
 
 @runtime_checkable
@@ -159,4 +191,4 @@ def _zero(meas, params, state, out):
 
 
 # The engine's kernel when there is no expert: the action is then the full torque.
-_zero_kernel = compile_kernel(_zero)
+ZERO_KERNEL = compile_kernel(_zero)

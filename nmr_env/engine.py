@@ -49,6 +49,8 @@ from .controller import (
     OUT_SIZE,
     OUT_WOMEGA,
     OUT_WV,
+    ZERO_KERNEL,
+    check_controller,
 )
 from .dynamics import P_B, P_R, rk4_step, wheel_to_body, wheel_torques
 from .formation import (
@@ -424,8 +426,6 @@ class Engine:
 
     def __init__(self, spec, controller, trigger, n_teams=1, dt=1e-3, tau_max=math.inf,
                  scales=(9.0, 9.0, 1.0, 1.0, 10.0), weights=(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0)):
-        from .controller import _zero_kernel
-
         self.spec = spec
         self.controller = controller
         self.trigger = trigger
@@ -434,8 +434,9 @@ class Engine:
         B, n = int(n_teams), spec.n_followers
         self.n_teams, self.n = B, n
         if controller is None:
-            self._kernel, self._cparams, ns = _zero_kernel, np.zeros(1), 1
+            self._kernel, self._cparams, ns = ZERO_KERNEL, np.zeros(1), 1
         else:
+            check_controller(controller)
             self._kernel, ns = controller.kernel, max(int(controller.state_size), 1)
             self._cparams = np.ascontiguousarray(controller.params, dtype=np.float64)
         self.parents = np.asarray(spec.parents, dtype=np.int64)

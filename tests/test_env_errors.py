@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -233,3 +234,52 @@ def test_centralised_view_reports_the_same_errors():
 def test_reference_controller_rejects_non_positive_gains(name):
     with pytest.raises(ValueError, match=rf"ComputedTorqueController\.{name} must be > 0, got -1"):
         ComputedTorqueController(**{name: -1.0})
+
+
+# ---------------------------------------------------------------------------
+# User controllers are checked before anything is compiled against them
+# ---------------------------------------------------------------------------
+
+
+def _user_controller(**over):
+    from dataclasses import dataclass
+
+    from nmr_env.controller import ZERO_KERNEL
+
+    @dataclass
+    class UserController:
+        name: str = "user"
+        kernel: object = ZERO_KERNEL
+        params: object = (1.0,)
+        state_size: object = 1
+
+    return UserController(**over)
+
+
+def test_a_valid_user_controller_is_accepted(make_env):
+    env = make_env(base_controller=_user_controller())
+    env.reset(seed=0)
+    env.step({a: np.zeros(2) for a in env.agents})
+
+
+@pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT") == "1", reason="any callable is a kernel without JIT")
+def test_a_plain_njit_kernel_is_rejected_with_the_fix(make_env):
+    from numba import njit
+
+    @njit
+    def kernel(meas, params, state, out):
+        out[0] = 0.0
+
+    with pytest.raises(TypeError, match="compile_kernel"):
+        make_env(base_controller=_user_controller(kernel=kernel))
+
+
+@pytest.mark.parametrize(("over", "exc", "match"), [
+    ({"params": (1.0, float("nan"))}, ValueError, "params must be"),
+    ({"params": ()}, ValueError, "params must be"),
+    ({"state_size": 0}, ValueError, "state_size must be"),
+    ({"state_size": True}, ValueError, "state_size must be"),
+])
+def test_bad_user_controller_fields(make_env, over, exc, match):
+    with pytest.raises(exc, match=match):
+        make_env(base_controller=_user_controller(**over))
