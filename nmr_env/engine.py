@@ -103,7 +103,7 @@ DIST_NPARAM = 7
 
 # Observation scales and reward weights.
 S_KD, S_KPHI, S_VSCALE, S_WSCALE, S_TAUSCALE = range(5)
-RW_ERR, RW_BARRIER, RW_TRIGGER, RW_EFFORT, RW_VIOLATION, RW_LIMV, RW_LIMW = range(7)
+RW_ERR, RW_BARRIER, RW_TRIGGER, RW_EFFORT, RW_VIOLATION, RW_LIMV, RW_LIMW, RW_SMOOTH = range(8)
 OBS_DIM = 16
 BLF_CAP = 10.0
 F32_MAX = 3.0e38  # unbounded observation entries must survive the cast to float32
@@ -342,15 +342,21 @@ def observe_team(b, record, held, frows, scales, trig, obs):
 
 
 @njit(cache=True)
-def reward_team(b, chunk, residual, status, metrics, weights, reward):
-    """Per-follower reward of the last call (see :mod:`nmr_env.env`, Rewards)."""
+def reward_team(b, chunk, residual, prev_residual, status, metrics, weights, reward):
+    """Per-follower reward of the last call (see :mod:`nmr_env.env`, Rewards); remembers the
+    residual for the next call's smoothness term."""
     for i in range(chunk.shape[1]):
         ch = chunk[b, i]
         ns = max(ch[CH_NSAMP], 1.0)
         ev = residual[b, i, 0] / weights[RW_LIMV]
         ew = residual[b, i, 1] / weights[RW_LIMW]
+        dv = ev - prev_residual[b, i, 0] / weights[RW_LIMV]
+        dw = ew - prev_residual[b, i, 1] / weights[RW_LIMW]
         rew = -(weights[RW_ERR] * ch[CH_ERR] / ns + weights[RW_BARRIER] * ch[CH_BLF] / ns
-                + weights[RW_TRIGGER] * ch[CH_EVENTS] + weights[RW_EFFORT] * (ev * ev + ew * ew))
+                + weights[RW_TRIGGER] * ch[CH_EVENTS] + weights[RW_EFFORT] * (ev * ev + ew * ew)
+                + weights[RW_SMOOTH] * (dv * dv + dw * dw))
+        prev_residual[b, i, 0] = residual[b, i, 0]
+        prev_residual[b, i, 1] = residual[b, i, 1]
         if metrics[b, i, MT_STOP] > 0.0:
             rew -= weights[RW_VIOLATION]
         reward[b, i] = rew
@@ -359,8 +365,8 @@ def reward_team(b, chunk, residual, status, metrics, weights, reward):
 @njit(cache=True)
 def _advance_one(
     b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
-    held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record, log,
-    weights, obs, reward,
+    held, residual, prev_residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record,
+    log, weights, obs, reward,
 ):
     meas = np.zeros(MEAS_SIZE)
     out = np.zeros(OUT_SIZE)
@@ -370,30 +376,30 @@ def _advance_one(
         record, log, meas, out,
     )
     observe_team(b, record, held, frows, scales, trig, obs)
-    reward_team(b, chunk, residual, status, metrics, weights, reward)
+    reward_team(b, chunk, residual, prev_residual, status, metrics, weights, reward)
 
 
 @njit(cache=True)
 def advance(
     ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
-    held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record, log,
-    weights, obs, reward, active,
+    held, residual, prev_residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record,
+    log, weights, obs, reward, active,
 ):
     """Advance the active teams one after another and write their observations and rewards."""
     for b in range(states.shape[0]):
         if active[b]:
             _advance_one(
                 b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows,
-                scales, trig, held, residual, leader, t0, dt, n_steps, step_count, status,
-                metrics, chunk, record, log, weights, obs, reward,
+                scales, trig, held, residual, prev_residual, leader, t0, dt, n_steps, step_count,
+                status, metrics, chunk, record, log, weights, obs, reward,
             )
 
 
 @njit(cache=True, parallel=True)
 def advance_parallel(
     ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
-    held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record, log,
-    weights, obs, reward, active,
+    held, residual, prev_residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record,
+    log, weights, obs, reward, active,
 ):
     """:func:`advance` with teams spread over numba's threads (teams are independent, so the
     result does not depend on the thread count)."""
@@ -401,8 +407,8 @@ def advance_parallel(
         if active[b]:
             _advance_one(
                 b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows,
-                scales, trig, held, residual, leader, t0, dt, n_steps, step_count, status,
-                metrics, chunk, record, log, weights, obs, reward,
+                scales, trig, held, residual, prev_residual, leader, t0, dt, n_steps, step_count,
+                status, metrics, chunk, record, log, weights, obs, reward,
             )
 
 
@@ -421,11 +427,12 @@ class Engine:
         dt: physics step [s].
         tau_max: wheel torque saturation [N m] (``inf`` = none).
         scales: observation gains and scales ``(k_d, k_phi, v_scale, omega_scale, tau_scale)``.
-        weights: reward weights ``(err, barrier, trigger, effort, violation, lim_v, lim_omega)``.
+        weights: reward weights ``(err, barrier, trigger, effort, violation, lim_v, lim_omega,
+            smoothness)``.
     """
 
     def __init__(self, spec, controller, trigger, n_teams=1, dt=1e-3, tau_max=math.inf,
-                 scales=(9.0, 9.0, 1.0, 1.0, 10.0), weights=(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0)):
+                 scales=(9.0, 9.0, 1.0, 1.0, 10.0), weights=(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0)):
         self.spec = spec
         self.controller = controller
         self.trigger = trigger
@@ -450,6 +457,7 @@ class Engine:
         self.dist = np.zeros((B, n, DIST_NPARAM))
         self.held = np.zeros((B, n, 2))
         self.residual = np.zeros((B, n, 2))
+        self.prev_residual = np.zeros((B, n, 2))
         self.t0 = np.zeros(B)
         self.step_count = np.zeros(B, dtype=np.int64)
         self.status = np.zeros(B, dtype=np.int64)
@@ -469,6 +477,7 @@ class Engine:
         self.ctrl_state[b] = 0.0
         self.held[b] = 0.0
         self.residual[b] = 0.0
+        self.prev_residual[b] = 0.0
         self.t0[b] = t0
         self.step_count[b] = 0
         self.status[b] = RUNNING
@@ -493,7 +502,7 @@ class Engine:
         kernel(
             self._kernel, self._cparams, self.ctrl_state, self.states, self.plant, self.dist,
             self.tau_max, self.parents, self.frows, self.scales, self.trig, self.held,
-            self.residual, track, self.t0, self.dt, int(n_steps), self.step_count, self.status,
+            self.residual, self.prev_residual, track, self.t0, self.dt, int(n_steps), self.step_count, self.status,
             self.metrics, self.chunk, self.record, self._no_log if log is None else log,
             self.weights, self.obs, self.reward, self._all if active is None else active,
         )

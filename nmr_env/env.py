@@ -50,6 +50,9 @@ class RewardWeights:
     violation: float = 200.0
     """Subtracted once from the follower that ends the episode (see Episode End); larger than what
     the rest of an episode costs, so ending early never pays."""
+    smoothness: float = 0.0
+    """On ``|a - a_prev|^2``, the change of the normalised residual since the last agent step: a
+    residual that moves every period moves the command, and so triggers events."""
 
     def __post_init__(self):
         for f in fields(self):
@@ -154,7 +157,8 @@ def make_engine(scenario: ScenarioConfig, config: EnvConfig, n_teams: int):
     engine = E.Engine(
         scenario.spec, controller, trigger, n_teams=n_teams, dt=scenario.dt, tau_max=config.tau_max,
         scales=(config.obs_k_d, config.obs_k_phi, config.v_scale, config.omega_scale, config.tau_scale),
-        weights=(rw.error, rw.barrier, rw.trigger, rw.effort, rw.violation, *config.residual_limit),
+        weights=(rw.error, rw.barrier, rw.trigger, rw.effort, rw.violation, *config.residual_limit,
+                 rw.smoothness),
     )
     return engine, controller, trigger
 
@@ -246,7 +250,8 @@ class FormationEnv(ParallelEnv):
         r = -( error   * mean((z_d/kb_d)^2 + (z_phi/kb_phi)^2)
              + barrier * mean(V_11 + V_12)          # BLFs (14)-(15), each capped at 10
              + trigger * (events in the period)     # both channels
-             + effort  * |a|^2 )
+             + effort  * |a|^2
+             + smoothness * |a - a_prev|^2 )       # a_prev = 0 at the first step
             - violation * [this follower left (7)-(8)]
 
     Weights are :class:`RewardWeights`. At the end of an episode ``info[agent]`` also holds

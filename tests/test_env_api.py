@@ -440,3 +440,18 @@ def test_env_docstring_documents_the_contract():
     assert "clipped" in doc  # out-of-range actions are clipped, and that is documented
     assert isinstance(formation_v0.parallel_env(base_controller=None), FormationEnv)
     assert CentralizedFormationEnv.metadata["render_modes"] == ["human", "rgb_array"]
+
+
+def test_smoothness_term_penalises_residual_changes(make_env):
+    weights = {"error": 0.0, "barrier": 0.0, "trigger": 0.0, "effort": 0.0, "violation": 0.0, "smoothness": 2.0}
+    env = make_env(reward=weights)
+    env.reset(seed=0)
+    actions = [np.array([0.5, -0.2]), np.array([0.5, -0.2]), np.array([-0.5, 0.3])]
+    prev = np.zeros(2)
+    for a in actions:
+        _, rew, *_ = env.step({ag: a for ag in env.agents})
+        assert rew["follower_1"] == pytest.approx(-2.0 * np.sum((a - prev) ** 2), abs=1e-12)
+        prev = a
+    env.reset(seed=0)  # a new episode starts from a_prev = 0 again
+    _, rew, *_ = env.step({ag: actions[2] for ag in env.agents})
+    assert rew["follower_2"] == pytest.approx(-2.0 * np.sum(actions[2] ** 2), abs=1e-12)
