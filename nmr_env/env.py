@@ -175,9 +175,9 @@ def merge_configs(scenario, config, kwargs) -> tuple[ScenarioConfig, EnvConfig]:
     return scenario, config
 
 
-def observation_bounds(spec) -> tuple[np.ndarray, np.ndarray]:
-    """``(low, high)`` of one agent's observation (see the table in :class:`FormationEnv`)."""
-    del spec  # every follower's bounds are the same once normalised by its barrier bounds
+def observation_bounds() -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` of one agent's observation (see the table in :class:`FormationEnv`); the
+    same for every follower, since the errors are normalised by its barrier bounds."""
     low = np.full(E.OBS_DIM, -np.inf, np.float32)
     high = np.full(E.OBS_DIM, np.inf, np.float32)
     for k in (0, 1, 8, 9, 14, 15):
@@ -309,7 +309,7 @@ class FormationEnv(ParallelEnv):
         self._decimation = int(config.decimation)
         # The leader is sampled once for the whole episode (plus the tail of the last period).
         self._track, self._n_agent_steps = episode_track(scenario, self._decimation)
-        self._obs_space = spaces.Box(*observation_bounds(scenario.spec), dtype=np.float32)
+        self._obs_space = spaces.Box(*observation_bounds(), dtype=np.float32)
         self._act_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self._rng = np.random.default_rng()
         self._agent_step = 0

@@ -112,15 +112,28 @@ def constraint_violated(d, phi, f):
 # ---------------------------------------------------------------------------
 
 
+@njit(cache=True)
+def _geometry_batch(f, p, out):
+    for k in range(f.shape[0]):
+        out[k, 0], out[k, 1], out[k, 2] = relative_geometry(f[k, 0], f[k, 1], f[k, 2], p[k, 0], p[k, 1], p[k, 2])
+
+
 def geometry(follower: np.ndarray, parent: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(d, phi, gamma)`` for poses with a leading batch axis: ``(..., 3)`` rows ``(x, y, psi)``."""
-    f = np.asarray(follower, np.float64)
-    p = np.asarray(parent, np.float64)
-    dx, dy = p[..., 0] - f[..., 0], p[..., 1] - f[..., 1]
-    c, s = np.cos(f[..., 2]), np.sin(f[..., 2])
-    phi = np.arctan2(-s * dx + c * dy, c * dx + s * dy)
-    gamma = np.angle(np.exp(1j * (phi + f[..., 2] - p[..., 2])))
-    return np.hypot(dx, dy), phi, gamma
+    """``(d, phi, gamma)`` for poses with a leading batch axis: ``(..., 3)`` rows ``(x, y, psi)``.
+
+    A batch loop over :func:`relative_geometry`, the kernel the engine measures with.
+    """
+    f, p = np.broadcast_arrays(np.asarray(follower, np.float64), np.asarray(parent, np.float64))
+    shape = f.shape[:-1]
+    out = np.empty((int(np.prod(shape)), 3))
+    _geometry_batch(np.ascontiguousarray(f.reshape(-1, 3)), np.ascontiguousarray(p.reshape(-1, 3)), out)
+    return out[:, 0].reshape(shape), out[:, 1].reshape(shape), out[:, 2].reshape(shape)
+
+
+@njit(cache=True)
+def _violations_batch(d, phi, rows, out):
+    for i in range(d.shape[0]):
+        out[i] = constraint_violated(d[i], phi[i], rows[i])
 
 
 def _per_follower(name: str, value, n: int) -> np.ndarray:
@@ -215,9 +228,12 @@ class FormationSpec:
         return np.asarray(d) - self._rows[:, F_DDES], np.asarray(phi) - self._rows[:, F_PHIDES]
 
     def violations(self, d: np.ndarray, phi: np.ndarray) -> np.ndarray:
-        """Boolean mask of followers outside (7)-(8)."""
-        r = self._rows
-        return ~((r[:, F_DCOL] < d) & (d < r[:, F_DCON]) & (np.abs(phi) < r[:, F_PHICON]))
+        """Boolean mask of followers outside (7)-(8) (the engine's :func:`constraint_violated`)."""
+        d = np.ascontiguousarray(np.broadcast_to(np.asarray(d, np.float64), (self.n_followers,)))
+        phi = np.ascontiguousarray(np.broadcast_to(np.asarray(phi, np.float64), (self.n_followers,)))
+        out = np.empty(self.n_followers, dtype=np.bool_)
+        _violations_batch(d, phi, np.ascontiguousarray(self._rows), out)
+        return out
 
     def topological_order(self) -> list[int]:
         """Followers (1-based) ordered so that every parent comes before its children."""

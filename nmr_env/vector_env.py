@@ -70,7 +70,7 @@ class FormationVectorEnv(VectorEnv):
         self._limits = np.array(config.residual_limit)
         self._decimation = int(config.decimation)
         self._track, self._n_agent_steps = episode_track(scenario, self._decimation)
-        low, high = observation_bounds(scenario.spec)
+        low, high = observation_bounds()
         self.single_observation_space = spaces.Box(np.tile(low, (n, 1)), np.tile(high, (n, 1)),
                                                    dtype=np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, (n, 2), dtype=np.float32)
