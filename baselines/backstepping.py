@@ -34,13 +34,13 @@ makes the trigger counts depend on how the command crosses zero.
 
 from __future__ import annotations
 
-import math
-
 from numba import njit
 
 from nmr_env.formation import barrier_gradient
+from nmr_env.jit import HOT
+from nmr_env.vecmath import tanh4
 
-__all__ = ["et_command", "rho_omega", "rho_v", "robust_gain"]
+__all__ = ["et_command", "et_commands", "rho_omega", "rho_v", "robust_gain"]
 
 
 @njit(cache=True)
@@ -50,20 +50,20 @@ def robust_gain(mbar, lambar, lam):
     return x * x
 
 
-@njit(cache=True)
-def rho_v(z_v, f_hat, h_dot, z_d, phi, kb_d, c_v, q_v, m1bar, use_barrier):
+@njit(**HOT)
+def rho_v(z_v, f_hat, h_dot, z_d, cos_phi, kb_d, c_v, q_v, m1bar, use_barrier):
     """Linear-velocity control ``rho_v`` of (30) [N m].
 
-    ``f_hat = G1 . phi1(v)``; ``use_barrier`` (bool) drops the BLF term ``cos(phi) z_d /
-    (kb_d^2 - z_d^2)`` for the no-barrier comparison baseline.
+    ``f_hat = G1 . phi1(v)``; ``cos_phi = cos(phi)``; ``use_barrier`` (bool) drops the BLF term
+    ``cos(phi) z_d / (kb_d^2 - z_d^2)`` for the no-barrier comparison baseline.
     """
     u = -(c_v + 0.5 + q_v) * z_v - f_hat + h_dot
     if use_barrier:
-        u += math.cos(phi) * barrier_gradient(z_d, kb_d)
+        u += cos_phi * barrier_gradient(z_d, kb_d)
     return u / m1bar
 
 
-@njit(cache=True)
+@njit(**HOT)
 def rho_omega(z_omega, f_hat, h_dot, z_phi, kb_phi, c_omega, q_omega, m2bar, use_barrier):
     """Angular-velocity control ``rho_omega`` of (31) [N m]; ``f_hat = G2 . phi2(omega)``."""
     u = -(c_omega + 0.5 + q_omega) * z_omega - f_hat + h_dot
@@ -72,10 +72,19 @@ def rho_omega(z_omega, f_hat, h_dot, z_phi, kb_phi, c_omega, q_omega, m2bar, use
     return u / m2bar
 
 
-@njit(cache=True)
-def et_command(rho, z, lam, lambar, eps):
-    """Event-triggered law (32)-(33): the command ``w`` the trigger rule samples [N m].
+@njit(**HOT)
+def et_commands(rho_v, z_v, rho_omega, z_omega, lam, lambar, eps):
+    """Event-triggered law (32)-(33) for both channels: ``(w_v, w_omega)`` [N m].
 
-    ``w = -(1 + lambda)(rho tanh(z rho / eps) + lambar tanh(z lambar / eps))``.
+    ``w = -(1 + lambda)(rho tanh(z rho / eps) + lambar tanh(z lambar / eps))``; the four
+    ``tanh`` are evaluated in one call (:mod:`nmr_env.vecmath`).
     """
-    return -(1.0 + lam) * (rho * math.tanh(z * rho / eps) + lambar * math.tanh(z * lambar / eps))
+    t = tanh4((z_v * rho_v / eps, z_v * lambar / eps, z_omega * rho_omega / eps, z_omega * lambar / eps))
+    k = -(1.0 + lam)
+    return k * (rho_v * t[0] + lambar * t[1]), k * (rho_omega * t[2] + lambar * t[3])
+
+
+@njit(**HOT)
+def et_command(rho, z, lam, lambar, eps):
+    """Event-triggered law (32)-(33) for one channel: the command ``w`` the trigger samples [N m]."""
+    return et_commands(rho, z, 0.0, 0.0, lam, lambar, eps)[0]

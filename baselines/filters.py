@@ -25,23 +25,34 @@ import math
 
 from numba import njit
 
-__all__ = ["filter_rate", "filter_step"]
+from nmr_env.jit import HOT
+
+__all__ = ["filter_decay", "filter_rate", "filter_step"]
 
 
-@njit(cache=True)
+@njit(**HOT)
 def filter_rate(h, alpha, delta):
     """``h_dot = (alpha - h) / delta`` of (10)-(11) at the current sample."""
     return (alpha - h) / delta
 
 
 @njit(cache=True)
-def filter_step(h, alpha, delta, dt):
+def filter_decay(delta, dt):
+    """``exp(-dt / delta)``: the factor by which ``h - alpha`` shrinks over one held sample."""
+    return math.exp(-dt / delta)
+
+
+@njit(**HOT)
+def filter_step(h, alpha, delta, dt, decay=-1.0):
     """Advance (10)-(11) by one sample with ``alpha`` held: returns ``(h_next, h_dot)``.
 
     ``h_dot`` is the derivative at the start of the sample (with the current ``h``), which is
     what the controls (30)-(31) use at this sample; ``h_next`` is the exact solution at
-    ``t + dt``.
+    ``t + dt``. ``decay``: :func:`filter_decay` of ``(delta, dt)`` when the caller has it
+    (both channels share it); computed here when left negative.
     """
+    if decay < 0.0:
+        decay = filter_decay(delta, dt)
     h_dot = filter_rate(h, alpha, delta)
-    h_next = alpha + (h - alpha) * math.exp(-dt / delta)
+    h_next = alpha + (h - alpha) * decay
     return h_next, h_dot

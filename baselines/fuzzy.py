@@ -32,16 +32,23 @@ import math
 import numpy as np
 from numba import njit
 
+from nmr_env.jit import HOT
+from nmr_env.vecmath import exp4
+
 __all__ = [
     "N_RULES",
     "SIGMA_CORRECTED",
     "SIGMA_PAPER_PRINTED",
+    "FACTORED_MAX",
     "adaptive_step",
     "basis",
+    "basis_from",
+    "exponents",
     "fuzzy_basis",
     "fuzzy_basis_into",
     "fuzzy_estimate",
     "memberships",
+    "memberships_from",
 ]
 
 N_RULES = 5
@@ -60,9 +67,34 @@ def _logistic(x):
     return e / (1.0 + e)
 
 
-@njit(cache=True)
-def memberships(kappa):
-    """The five membership grades ``(mu1, ..., mu5)`` of Section 4 at ``kappa`` (not normalised)."""
+# Inside |kappa| <= FACTORED_MAX the grades are computed from three exponentials instead of
+# five (no overflow there: exp(2.5 * 20) ~ 5e21); outside, from the definitions.
+FACTORED_MAX = 20.0
+_E2 = math.exp(-2.0)
+_E75 = math.exp(7.5)
+
+
+@njit(**HOT)
+def exponents(kappa):
+    """The arguments ``(-kappa^2 / 2, 2 kappa, 5 kappa / 2)`` whose exponentials
+    :func:`memberships_from` combines (``kappa`` clipped to ``[-FACTORED_MAX, FACTORED_MAX]``, so
+    they never overflow; outside it the definitions are used instead)."""
+    k = min(max(kappa, -FACTORED_MAX), FACTORED_MAX)
+    return -0.5 * k * k, 2.0 * k, 2.5 * k
+
+
+@njit(**HOT)
+def memberships_from(kappa, g, q, p):
+    """The five membership grades ``(mu1, ..., mu5)`` of Section 4 at ``kappa`` (not normalised),
+    given ``(g, q, p) = exp(exponents(kappa))``.
+
+    The definitions factor exactly: ``mu2 = g e^-2 / q``, ``mu3 = g``, ``mu4 = g e^-2 q``,
+    ``mu1 = 1 / (1 + e^7.5 p)``, ``mu5 = 1 / (1 + e^7.5 / p)``: three exponentials instead of
+    five, equal to the definitions to a few ulp (tested against them).
+    """
+    if abs(kappa) <= FACTORED_MAX:
+        ge = g * _E2
+        return 1.0 / (1.0 + _E75 * p), ge / q, g, ge * q, 1.0 / (1.0 + _E75 / p)
     return (
         _logistic(-2.5 * (3.0 + kappa)),
         math.exp(-0.5 * (kappa + 2.0) ** 2),
@@ -72,16 +104,32 @@ def memberships(kappa):
     )
 
 
-@njit(cache=True)
+@njit(**HOT)
+def memberships(kappa):
+    """The five membership grades ``(mu1, ..., mu5)`` of Section 4 at ``kappa`` (not normalised)."""
+    a, b, c = exponents(kappa)
+    g, q, p, _ = exp4((a, b, c, 0.0))
+    return memberships_from(kappa, g, q, p)
+
+
+@njit(**HOT)
+def basis_from(kappa, g, q, p):
+    """Normalised fuzzy basis from :func:`memberships_from` (see :func:`fuzzy_basis`)."""
+    m1, m2, m3, m4, m5 = memberships_from(kappa, g, q, p)
+    inv = 1.0 / (m1 + m2 + m3 + m4 + m5)
+    return (m1 * inv, m2 * inv, m3 * inv, m4 * inv, m5 * inv)
+
+
+@njit(**HOT)
 def fuzzy_basis(kappa):
     """Normalised fuzzy basis ``phi(kappa)`` of Lemma 1 as a 5-tuple summing to 1.
 
     The sum of the grades never falls below ~0.5 (the sigmoids take over outside [-3, 3]), so
     the division is always well conditioned.
     """
-    m1, m2, m3, m4, m5 = memberships(kappa)
-    inv = 1.0 / (m1 + m2 + m3 + m4 + m5)
-    return (m1 * inv, m2 * inv, m3 * inv, m4 * inv, m5 * inv)
+    a, b, c = exponents(kappa)
+    g, q, p, _ = exp4((a, b, c, 0.0))
+    return basis_from(kappa, g, q, p)
 
 
 @njit(cache=True)
@@ -92,7 +140,7 @@ def fuzzy_basis_into(kappa, out):
         out[k] = phi[k]
 
 
-@njit(cache=True)
+@njit(**HOT)
 def fuzzy_estimate(weights, phi):
     """FLS output ``G . phi`` (eqs. 21-22 with the estimated weights): the drift estimate."""
     acc = 0.0
@@ -101,7 +149,7 @@ def fuzzy_estimate(weights, phi):
     return acc
 
 
-@njit(cache=True)
+@njit(**HOT)
 def adaptive_step(weights, phi, z, gain, sigma, sign, dt):
     """One forward-Euler step of (36)-(37) on ``weights`` in place.
 

@@ -35,14 +35,16 @@ import numpy as np
 from numba import njit
 
 from nmr_env.controller import (
+    M_COSGAMMA,
+    M_COSPHI,
     M_D,
     M_DT,
     M_FIRST,
-    M_GAMMA,
     M_KBD,
     M_KBPHI,
     M_OMEGA,
-    M_PHI,
+    M_SINGAMMA,
+    M_SINPHI,
     M_V,
     M_VJ,
     M_ZD,
@@ -55,8 +57,9 @@ from nmr_env.controller import (
     compile_kernel,
 )
 from nmr_env.formation import virtual_controls
+from nmr_env.vecmath import exp4
 
-from .backstepping import et_command, rho_omega, rho_v, robust_gain
+from .backstepping import et_commands, rho_omega, rho_v, robust_gain
 from .config import PaperControllerConfig
 from .filters import filter_step
 from .fuzzy import (
@@ -64,7 +67,8 @@ from .fuzzy import (
     SIGMA_CORRECTED,
     SIGMA_PAPER_PRINTED,
     adaptive_step,
-    fuzzy_basis,
+    basis_from,
+    exponents,
     fuzzy_estimate,
 )
 
@@ -87,8 +91,8 @@ PARAM_NAMES = (
 
 def _paper_kernel(meas, params, state, out):
     alpha_v, alpha_omega = virtual_controls(
-        meas[M_D], meas[M_PHI], meas[M_GAMMA], meas[M_V], meas[M_VJ], meas[M_ZD], meas[M_ZPHI],
-        params[P_KD], params[P_KPHI],
+        meas[M_D], meas[M_COSPHI], meas[M_SINPHI], meas[M_COSGAMMA], meas[M_SINGAMMA], meas[M_V],
+        meas[M_VJ], meas[M_ZD], meas[M_ZPHI], params[P_KD], params[P_KPHI],
     )
     # Initialise from the measurement rather than trusting the caller's reset: h(0) = alpha(0)
     # (10)-(11) and G(0) = 0 (SPEC section 4).
@@ -98,26 +102,35 @@ def _paper_kernel(meas, params, state, out):
         for k in range(S_G1, S_G2 + N_RULES):
             state[k] = 0.0
     dt = meas[M_DT]
-    h1_next, h1_dot = filter_step(state[S_H1], alpha_v, params[P_DELTA], dt)
-    h2_next, h2_dot = filter_step(state[S_H2], alpha_omega, params[P_DELTA], dt)
-    z_v = meas[M_V] - state[S_H1]
-    z_omega = meas[M_OMEGA] - state[S_H2]
+    # The seven exponentials of the sample in two vector calls: the fuzzy bases of both
+    # channels (three each) and the filter decay exp(-dt / delta).
+    v = meas[M_V]
+    omega = meas[M_OMEGA]
+    a1, b1, c1 = exponents(v)
+    a2, b2, c2 = exponents(omega)
+    e1 = exp4((a1, b1, c1, -dt / params[P_DELTA]))
+    e2 = exp4((a2, b2, c2, 0.0))
+    h1_next, h1_dot = filter_step(state[S_H1], alpha_v, params[P_DELTA], dt, e1[3])
+    h2_next, h2_dot = filter_step(state[S_H2], alpha_omega, params[P_DELTA], dt, e1[3])
+    z_v = v - state[S_H1]
+    z_omega = omega - state[S_H2]
 
-    phi1 = fuzzy_basis(meas[M_V])
-    phi2 = fuzzy_basis(meas[M_OMEGA])
+    phi1 = basis_from(v, e1[0], e1[1], e1[2])
+    phi2 = basis_from(omega, e2[0], e2[1], e2[2])
     g1 = state[S_G1:S_G1 + N_RULES]
     g2 = state[S_G2:S_G2 + N_RULES]
     barrier = params[P_BARRIER] != 0.0
     r_v = rho_v(
-        z_v, fuzzy_estimate(g1, phi1), h1_dot, meas[M_ZD], meas[M_PHI], meas[M_KBD],
+        z_v, fuzzy_estimate(g1, phi1), h1_dot, meas[M_ZD], meas[M_COSPHI], meas[M_KBD],
         params[P_CV], params[P_QV], params[P_M1BAR], barrier,
     )
     r_omega = rho_omega(
         z_omega, fuzzy_estimate(g2, phi2), h2_dot, meas[M_ZPHI], meas[M_KBPHI],
         params[P_COMEGA], params[P_QOMEGA], params[P_M2BAR], barrier,
     )
-    out[OUT_WV] = et_command(r_v, z_v, params[P_LAM], params[P_LAMBAR], params[P_EPS])
-    out[OUT_WOMEGA] = et_command(r_omega, z_omega, params[P_LAM], params[P_LAMBAR], params[P_EPS])
+    out[OUT_WV], out[OUT_WOMEGA] = et_commands(
+        r_v, z_v, r_omega, z_omega, params[P_LAM], params[P_LAMBAR], params[P_EPS]
+    )
 
     state[S_H1] = h1_next
     state[S_H2] = h2_next

@@ -32,6 +32,7 @@ from numba import cfunc, config, types
 
 from .dynamics import RobotParams, drift
 from .formation import virtual_controls
+from .jit import HOT
 
 __all__ = [
     "CONTROLLER_SIGNATURE",
@@ -58,8 +59,12 @@ __all__ = [
     M_KBD,  # barrier bound kb_d [m]
     M_KBPHI,  # barrier bound kb_phi [rad]
     M_FIRST,  # 1.0 at the first sample of an episode, else 0.0
-) = range(14)
-MEAS_SIZE = 14
+    M_COSPHI,  # cos phi
+    M_SINPHI,  # sin phi
+    M_COSGAMMA,  # cos gamma
+    M_SINGAMMA,  # sin gamma
+) = range(18)
+MEAS_SIZE = 18
 OUT_WV, OUT_WOMEGA = 0, 1
 OUT_SIZE = 2
 
@@ -72,7 +77,8 @@ def compile_kernel(fn):
     """Compile a controller kernel to a ``cfunc`` of :data:`CONTROLLER_SIGNATURE` (cached)."""
     if config.DISABLE_JIT:
         return fn
-    return cfunc(CONTROLLER_SIGNATURE, cache=True)(fn)
+    # the hot loop's compiler options (nmr_env.jit)
+    return cfunc(CONTROLLER_SIGNATURE, **HOT)(fn)
 
 
 def check_controller(controller: Any) -> None:
@@ -134,8 +140,8 @@ class Controller(Protocol):
 
 def _computed_torque(meas, params, state, out):
     alpha_v, alpha_omega = virtual_controls(
-        meas[M_D], meas[M_PHI], meas[M_GAMMA], meas[M_V], meas[M_VJ], meas[M_ZD], meas[M_ZPHI],
-        params[CT_KD], params[CT_KPHI],
+        meas[M_D], meas[M_COSPHI], meas[M_SINPHI], meas[M_COSGAMMA], meas[M_SINGAMMA], meas[M_V],
+        meas[M_VJ], meas[M_ZD], meas[M_ZPHI], params[CT_KD], params[CT_KPHI],
     )
     f_v, f_omega = drift(
         meas[M_V], meas[M_OMEGA], params[CT_B], params[CT_M11], params[CT_M12], params[CT_C],

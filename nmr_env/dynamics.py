@@ -32,6 +32,8 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 from numba import njit
 
+from .jit import HOT
+
 __all__ = [
     "PLANT_NPARAM",
     "RobotParams",
@@ -154,7 +156,7 @@ class RobotParams:
 # ---------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(**HOT)
 def wheel_torques(tau_v, tau_omega, tau_max):
     """Body channels to wheel torques, ``tau1 = (tau_v + tau_omega)/2``; optional saturation."""
     tau1 = 0.5 * (tau_v + tau_omega)
@@ -170,39 +172,47 @@ def wheel_torques(tau_v, tau_omega, tau_max):
     return tau1, tau2
 
 
-@njit(cache=True)
-def derivative_cs(cos_psi, sin_psi, w1, w2, tau1, tau2, p):
-    """Right-hand side of eq. 1 for one robot given ``cos psi, sin psi``; ``p`` is a plant row.
+@njit(**HOT)
+def body_rates(w1, w2, tau1, tau2, half_r, k_psi, m11_det, m12_det, c, d11, d22):
+    """``(v / 2, psi_dot, w1_dot, w2_dot)`` of eq. 1 with the plant constants pre-divided.
 
-    Returns ``(x_dot, y_dot, psi_dot, w1_dot, w2_dot)``. ``M`` is inverted in closed form
-    (2x2, symmetric); ``C`` is skew so it does no work (energy test).
+    ``half_r = r / 2``, ``k_psi = r / (2 b)``, ``m11_det = m11 / det M``, ``m12_det = m12 / det M``
+    (:func:`plant_constants`): ``M`` is inverted in closed form (2x2, symmetric) and no division
+    is left in an RK4 stage. ``C`` is skew, so it does no work (energy test).
     """
-    r = p[P_R]
-    b = p[P_B]
-    m11 = p[P_M11]
-    m12 = p[P_M12]
-    c = p[P_C]
-    half_v = 0.5 * r * (w1 + w2)
-    psi_dot = 0.5 * r * (w1 - w2) / b
-    rhs1 = -c * psi_dot * w2 - p[P_D11] * w1 + tau1
-    rhs2 = c * psi_dot * w1 - p[P_D22] * w2 + tau2
+    half_v = half_r * (w1 + w2)
+    psi_dot = k_psi * (w1 - w2)
+    rhs1 = -c * psi_dot * w2 - d11 * w1 + tau1
+    rhs2 = c * psi_dot * w1 - d22 * w2 + tau2
+    return half_v, psi_dot, m11_det * rhs1 - m12_det * rhs2, m11_det * rhs2 - m12_det * rhs1
+
+
+@njit(**HOT)
+def plant_constants(r, b, m11, m12):
+    """``(r / 2, r / (2 b), m11 / det M, m12 / det M)`` for :func:`body_rates`."""
     det = m11 * m11 - m12 * m12
-    return (
-        half_v * cos_psi,
-        half_v * sin_psi,
-        psi_dot,
-        (m11 * rhs1 - m12 * rhs2) / det,
-        (m11 * rhs2 - m12 * rhs1) / det,
-    )
+    return 0.5 * r, 0.5 * r / b, m11 / det, m12 / det
+
+
+@njit(**HOT)
+def derivative_cs(cos_psi, sin_psi, w1, w2, tau1, tau2, r, b, m11, m12, c, d11, d22):
+    """Right-hand side of eq. 1 for one robot given ``cos psi, sin psi`` and its plant parameters.
+
+    Returns ``(x_dot, y_dot, psi_dot, w1_dot, w2_dot)`` (see :func:`body_rates`).
+    """
+    half_r, k_psi, m11_det, m12_det = plant_constants(r, b, m11, m12)
+    half_v, psi_dot, w1_dot, w2_dot = body_rates(w1, w2, tau1, tau2, half_r, k_psi, m11_det, m12_det, c, d11, d22)
+    return half_v * cos_psi, half_v * sin_psi, psi_dot, w1_dot, w2_dot
 
 
 @njit(cache=True)
 def derivative(psi, w1, w2, tau1, tau2, p):
-    """Right-hand side of eq. 1 at heading ``psi`` (see :func:`derivative_cs`)."""
-    return derivative_cs(math.cos(psi), math.sin(psi), w1, w2, tau1, tau2, p)
+    """Right-hand side of eq. 1 at heading ``psi`` for a plant row ``p`` (see :func:`derivative_cs`)."""
+    return derivative_cs(math.cos(psi), math.sin(psi), w1, w2, tau1, tau2,
+                         p[P_R], p[P_B], p[P_M11], p[P_M12], p[P_C], p[P_D11], p[P_D22])
 
 
-@njit(cache=True)
+@njit(**HOT)
 def rotate(cos_a, sin_a, delta):
     """``(cos(a + delta), sin(a + delta))`` from ``cos a, sin a``.
 
@@ -220,29 +230,43 @@ def rotate(cos_a, sin_a, delta):
     return cos_a * cd - sin_a * sd, sin_a * cd + cos_a * sd
 
 
+@njit(**HOT)
+def rk4(x, y, psi, w1, w2, c0, s0, tau1, tau2, r, b, m11, m12, c, d11, d22, dt):
+    """One classical RK4 step of eq. 1 with held wheel torques; returns the new ``(x, y, psi, w1, w2)``.
+
+    ``c0, s0`` are ``cos psi, sin psi`` of the start state: the engine has them from the
+    measurement of the same sample, so a step makes no trigonometric call of its own.
+    """
+    hr, kp, m1d, m2d = plant_constants(r, b, m11, m12)
+    v1, c1, d1, e1 = body_rates(w1, w2, tau1, tau2, hr, kp, m1d, m2d, c, d11, d22)
+    h = 0.5 * dt
+    cs2, sn2 = rotate(c0, s0, h * c1)
+    v2, c2, d2, e2 = body_rates(w1 + h * d1, w2 + h * e1, tau1, tau2, hr, kp, m1d, m2d, c, d11, d22)
+    cs3, sn3 = rotate(c0, s0, h * c2)
+    v3, c3, d3, e3 = body_rates(w1 + h * d2, w2 + h * e2, tau1, tau2, hr, kp, m1d, m2d, c, d11, d22)
+    cs4, sn4 = rotate(c0, s0, dt * c3)
+    v4, c4, d4, e4 = body_rates(w1 + dt * d3, w2 + dt * e3, tau1, tau2, hr, kp, m1d, m2d, c, d11, d22)
+    k = dt / 6.0
+    return (
+        x + k * (v1 * c0 + 2.0 * v2 * cs2 + 2.0 * v3 * cs3 + v4 * cs4),
+        y + k * (v1 * s0 + 2.0 * v2 * sn2 + 2.0 * v3 * sn3 + v4 * sn4),
+        psi + k * (c1 + 2.0 * c2 + 2.0 * c3 + c4),
+        w1 + k * (d1 + 2.0 * d2 + 2.0 * d3 + d4),
+        w2 + k * (e1 + 2.0 * e2 + 2.0 * e3 + e4),
+    )
+
+
 @njit(cache=True)
 def rk4_step(s, tau1, tau2, p, dt):
-    """Advance one robot state row ``s`` in place by one RK4 step with held wheel torques."""
-    x, y, psi, w1, w2 = s[0], s[1], s[2], s[3], s[4]
-    c0 = math.cos(psi)
-    s0 = math.sin(psi)
-    a1, b1, c1, d1, e1 = derivative_cs(c0, s0, w1, w2, tau1, tau2, p)
-    h = 0.5 * dt
-    cs, sn = rotate(c0, s0, h * c1)
-    a2, b2, c2, d2, e2 = derivative_cs(cs, sn, w1 + h * d1, w2 + h * e1, tau1, tau2, p)
-    cs, sn = rotate(c0, s0, h * c2)
-    a3, b3, c3, d3, e3 = derivative_cs(cs, sn, w1 + h * d2, w2 + h * e2, tau1, tau2, p)
-    cs, sn = rotate(c0, s0, dt * c3)
-    a4, b4, c4, d4, e4 = derivative_cs(cs, sn, w1 + dt * d3, w2 + dt * e3, tau1, tau2, p)
-    k = dt / 6.0
-    s[0] = x + k * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-    s[1] = y + k * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-    s[2] = psi + k * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
-    s[3] = w1 + k * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
-    s[4] = w2 + k * (e1 + 2.0 * e2 + 2.0 * e3 + e4)
+    """Advance one robot state row ``s`` in place by one RK4 step (:func:`rk4`) for a plant row ``p``."""
+    psi = s[2]
+    s[0], s[1], s[2], s[3], s[4] = rk4(
+        s[0], s[1], psi, s[3], s[4], math.cos(psi), math.sin(psi), tau1, tau2,
+        p[P_R], p[P_B], p[P_M11], p[P_M12], p[P_C], p[P_D11], p[P_D22], dt,
+    )
 
 
-@njit(cache=True)
+@njit(**HOT)
 def wheel_to_body(w1, w2, r, b):
     """``(v, omega)`` from wheel speeds: ``v = r (w1 + w2)/2``, ``omega = r (w1 - w2)/(2 b)``."""
     return 0.5 * r * (w1 + w2), 0.5 * r * (w1 - w2) / b

@@ -31,6 +31,8 @@ import numpy as np
 from numba import njit, prange
 
 from .controller import (
+    M_COSGAMMA,
+    M_COSPHI,
     M_D,
     M_DT,
     M_FIRST,
@@ -40,6 +42,8 @@ from .controller import (
     M_OMEGA,
     M_OMEGAJ,
     M_PHI,
+    M_SINGAMMA,
+    M_SINPHI,
     M_T,
     M_V,
     M_VJ,
@@ -52,18 +56,24 @@ from .controller import (
     ZERO_KERNEL,
     check_controller,
 )
-from .dynamics import P_B, P_R, rk4_step, wheel_to_body, wheel_torques
+from .dynamics import P_B, P_C, P_D11, P_D22, P_M11, P_M12, P_R, rk4, wheel_to_body, wheel_torques
 from .formation import (
+    F_DCOL,
+    F_DCON,
     F_DDES,
     F_KBD,
     F_KBPHI,
+    F_PHICON,
     F_PHIDES,
-    barrier_value,
+    bearing_terms,
+    blf_capped_sum,
     constraint_violated,
-    relative_geometry,
+    parent_in_frame,
     virtual_controls,
 )
+from .jit import HOT
 from .trigger import is_event, threshold
+from .vecmath import atan2_4, cos4, sin4
 
 # Team status codes. BARRIER_EXIT: a follower left the barrier set |z| < kb while still inside
 # (7)-(8) -- only possible with asymmetric constraints, where kb = min(...) is the tighter
@@ -85,9 +95,10 @@ N_CHUNK = 4
 # Latest measurement per follower.
 (
     R_D, R_PHI, R_GAMMA, R_ZD, R_ZPHI, R_V, R_OMEGA, R_VJ, R_OMEGAJ, R_ALPHA_V, R_ALPHA_W, R_WV,
-    R_WW, R_CV, R_CW,
-) = range(15)
-N_RECORD = 15
+    R_WW, R_CV, R_CW, R_COSPSI, R_SINPSI, R_COSPHI, R_SINPHI, R_COSGAMMA, R_SINGAMMA,
+    R_XT, R_YT, R_PSIJ, R_COSJ, R_SINJ,
+) = range(26)
+N_RECORD = 26  # R_XT .. R_SINJ: scratch of the measurement (parent in the follower's frame, parent heading)
 
 # Per-sample log per follower (only written when a log array is passed).
 (
@@ -109,57 +120,12 @@ BLF_CAP = 10.0
 F32_MAX = 3.0e38  # unbounded observation entries must survive the cast to float32
 
 
-@njit(cache=True)
-def _parent_state(b, k, j, states, plant, leader):
-    """``(x, y, psi, v, omega)`` of robot ``j`` (0 = leader track row ``k``) as its follower measures it."""
-    if j == 0:
-        row = leader[k]
-        return row[0], row[1], row[2], row[3], row[4]
-    s = states[b, j - 1]
-    p = plant[b, j - 1]
-    v, w = wheel_to_body(s[3], s[4], p[P_R], p[P_B])
-    return s[0], s[1], s[2], v, w
+# The hot loop indexes arrays with scalars only and calls no function that takes an array
+# (except the controller): numba pairs every array a function binds with an atomic
+# reference-count increment and decrement, which were a tenth of the run time.
 
 
-@njit(cache=True)
-def _measure(b, i, k, states, plant, leader, parents, frows, scales, record, for_obs):
-    """Measure follower ``i`` at track row ``k``; fill ``record``. Returns the status code.
-
-    ``for_obs``: also compute the virtual controls the observation reports (only the last
-    measurement of a call is observed, so the physics samples skip their four trig calls).
-    """
-    xj, yj, psij, vj, wj = _parent_state(b, k, parents[i], states, plant, leader)
-    s = states[b, i]
-    p = plant[b, i]
-    v, w = wheel_to_body(s[3], s[4], p[P_R], p[P_B])
-    d, phi, gamma = relative_geometry(s[0], s[1], s[2], xj, yj, psij)
-    f = frows[i]
-    z_d = d - f[F_DDES]
-    z_phi = phi - f[F_PHIDES]
-    r = record[b, i]
-    r[R_D] = d
-    r[R_PHI] = phi
-    r[R_GAMMA] = gamma
-    r[R_ZD] = z_d
-    r[R_ZPHI] = z_phi
-    r[R_V] = v
-    r[R_OMEGA] = w
-    r[R_VJ] = vj
-    r[R_OMEGAJ] = wj
-    if not (math.isfinite(d) and math.isfinite(phi) and math.isfinite(v) and math.isfinite(w)):
-        return DIVERGED
-    if constraint_violated(d, phi, f):
-        return VIOLATED
-    if abs(z_d) >= f[F_KBD] or abs(z_phi) >= f[F_KBPHI]:
-        return BARRIER_EXIT
-    if for_obs:
-        a_v, a_w = virtual_controls(d, phi, gamma, v, vj, z_d, z_phi, scales[S_KD], scales[S_KPHI])
-        r[R_ALPHA_V] = a_v
-        r[R_ALPHA_W] = a_w
-    return RUNNING
-
-
-@njit(cache=True)
+@njit(**HOT)
 def _stop(b, i, code, status, metrics):
     status[b] = code
     metrics[b, i, MT_STOP] = 1.0
@@ -167,135 +133,229 @@ def _stop(b, i, code, status, metrics):
         metrics[b, i, MT_VIOL] += 1.0
 
 
-@njit(cache=True)
-def _record_event(met, ch, idx_n, idx_last, idx_min, t):
-    if met[idx_n] > 0.0:
-        gap = t - met[idx_last]
-        if gap < met[idx_min]:
-            met[idx_min] = gap
-    met[idx_n] += 1.0
-    met[idx_last] = t
-    ch[CH_EVENTS] += 1.0
+@njit(**HOT)
+def _record_event(metrics, chunk, b, i, idx_n, idx_last, idx_min, t):
+    if metrics[b, i, idx_n] > 0.0:
+        gap = t - metrics[b, i, idx_last]
+        if gap < metrics[b, i, idx_min]:
+            metrics[b, i, idx_min] = gap
+    metrics[b, i, idx_n] += 1.0
+    metrics[b, i, idx_last] = t
+    chunk[b, i, CH_EVENTS] += 1.0
 
 
-@njit(cache=True)
+@njit(**HOT)
 def advance_team(
     b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales,
     trig, held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record,
-    log, meas, out,
+    log, meas, cstate, out,
 ):
-    """Advance team ``b`` by ``n_steps`` physics steps (see the module header for the order)."""
+    """Advance team ``b`` by ``n_steps`` physics steps (see the module header for the order).
+
+    ``meas``, ``cstate`` and ``out`` are scratch vectors of the controller call.
+    """
     n = states.shape[1]
+    last = n - 1
+    ns = ctrl_state.shape[2]
     for i in range(n):
         for c in range(chunk.shape[2]):
             chunk[b, i, c] = 0.0
     if status[b] != RUNNING:
         return
     logging = log.shape[0] > 0
-    for k in range(n_steps):
+    k = 0
+    while True:
+        final = k == n_steps  # the measurement at t_K, for the observation
         row = step_count[b]
-        if row + 1 >= leader.shape[0]:
+        if not final and row + 1 >= leader.shape[0]:
             return  # the track ends here: nothing to measure the next sample against
         t = t0[b] + row * dt
         first = row == 0
-        # 1. measure every follower at t_k, then control and trigger.
+
+        # 1. measure every follower at t_k (eqs. 4-9); trigonometry four followers at a time.
+        for g in range(0, n, 4):
+            psi4 = (states[b, g, 2], states[b, min(g + 1, last), 2], states[b, min(g + 2, last), 2],
+                    states[b, min(g + 3, last), 2])
+            c4 = cos4(psi4)
+            s4 = sin4(psi4)
+            for q in range(min(4, n - g)):
+                i = g + q
+                record[b, i, R_COSPSI] = c4[q]
+                record[b, i, R_SINPSI] = s4[q]
+                v, w = wheel_to_body(states[b, i, 3], states[b, i, 4], plant[b, i, P_R], plant[b, i, P_B])
+                record[b, i, R_V] = v
+                record[b, i, R_OMEGA] = w
+        lpsi = leader[row, 2]
+        lcos = math.cos(lpsi)
+        lsin = math.sin(lpsi)
         for i in range(n):
-            code = _measure(b, i, row, states, plant, leader, parents, frows, scales, record, False)
+            j = parents[i]
+            if j == 0:
+                xj, yj, psij, cj, sj = leader[row, 0], leader[row, 1], lpsi, lcos, lsin
+                vj, wj = leader[row, 3], leader[row, 4]
+            else:
+                xj, yj, psij = states[b, j - 1, 0], states[b, j - 1, 1], states[b, j - 1, 2]
+                cj, sj = record[b, j - 1, R_COSPSI], record[b, j - 1, R_SINPSI]
+                vj, wj = record[b, j - 1, R_V], record[b, j - 1, R_OMEGA]
+            xt, yt, d = parent_in_frame(states[b, i, 0], states[b, i, 1], record[b, i, R_COSPSI],
+                                        record[b, i, R_SINPSI], xj, yj)
+            record[b, i, R_XT] = xt
+            record[b, i, R_YT] = yt
+            record[b, i, R_D] = d
+            record[b, i, R_PSIJ] = psij
+            record[b, i, R_COSJ] = cj
+            record[b, i, R_SINJ] = sj
+            record[b, i, R_VJ] = vj
+            record[b, i, R_OMEGAJ] = wj
+        for g in range(0, n, 4):
+            i1, i2, i3 = min(g + 1, last), min(g + 2, last), min(g + 3, last)
+            phi4 = atan2_4((record[b, g, R_YT], record[b, i1, R_YT], record[b, i2, R_YT], record[b, i3, R_YT]),
+                           (record[b, g, R_XT], record[b, i1, R_XT], record[b, i2, R_XT], record[b, i3, R_XT]))
+            for q in range(min(4, n - g)):
+                record[b, g + q, R_PHI] = phi4[q]
+        for i in range(n):
+            d = record[b, i, R_D]
+            phi = record[b, i, R_PHI]
+            v = record[b, i, R_V]
+            w = record[b, i, R_OMEGA]
+            gamma, cp, sp, cg, sg = bearing_terms(
+                phi, record[b, i, R_XT], record[b, i, R_YT], d, states[b, i, 2], record[b, i, R_COSPSI],
+                record[b, i, R_SINPSI], record[b, i, R_PSIJ], record[b, i, R_COSJ], record[b, i, R_SINJ],
+            )
+            z_d = d - frows[i, F_DDES]
+            z_phi = phi - frows[i, F_PHIDES]
+            record[b, i, R_GAMMA] = gamma
+            record[b, i, R_COSPHI] = cp
+            record[b, i, R_SINPHI] = sp
+            record[b, i, R_COSGAMMA] = cg
+            record[b, i, R_SINGAMMA] = sg
+            record[b, i, R_ZD] = z_d
+            record[b, i, R_ZPHI] = z_phi
+            code = RUNNING
+            if not (math.isfinite(d) and math.isfinite(phi) and math.isfinite(v) and math.isfinite(w)):
+                code = DIVERGED
+            elif constraint_violated(d, phi, frows[i, F_DCOL], frows[i, F_DCON], frows[i, F_PHICON]):
+                code = VIOLATED
+            elif abs(z_d) >= frows[i, F_KBD] or abs(z_phi) >= frows[i, F_KBPHI]:
+                code = BARRIER_EXIT
             if code != RUNNING:
                 _stop(b, i, code, status, metrics)
                 return
+            if final:
+                a_v, a_w = virtual_controls(d, cp, sp, cg, sg, v, record[b, i, R_VJ], z_d, z_phi,
+                                            scales[S_KD], scales[S_KPHI])
+                record[b, i, R_ALPHA_V] = a_v
+                record[b, i, R_ALPHA_W] = a_w
+        if final:
+            return
+
+        # 2. control and trigger every follower.
         for i in range(n):
-            r = record[b, i]
-            f = frows[i]
+            kb_d = frows[i, F_KBD]
+            kb_phi = frows[i, F_KBPHI]
+            z_d = record[b, i, R_ZD]
+            z_phi = record[b, i, R_ZPHI]
             meas[M_T] = t
             meas[M_DT] = dt
-            meas[M_D] = r[R_D]
-            meas[M_PHI] = r[R_PHI]
-            meas[M_GAMMA] = r[R_GAMMA]
-            meas[M_V] = r[R_V]
-            meas[M_OMEGA] = r[R_OMEGA]
-            meas[M_VJ] = r[R_VJ]
-            meas[M_OMEGAJ] = r[R_OMEGAJ]
-            meas[M_ZD] = r[R_ZD]
-            meas[M_ZPHI] = r[R_ZPHI]
-            meas[M_KBD] = f[F_KBD]
-            meas[M_KBPHI] = f[F_KBPHI]
+            meas[M_D] = record[b, i, R_D]
+            meas[M_PHI] = record[b, i, R_PHI]
+            meas[M_GAMMA] = record[b, i, R_GAMMA]
+            meas[M_V] = record[b, i, R_V]
+            meas[M_OMEGA] = record[b, i, R_OMEGA]
+            meas[M_VJ] = record[b, i, R_VJ]
+            meas[M_OMEGAJ] = record[b, i, R_OMEGAJ]
+            meas[M_ZD] = z_d
+            meas[M_ZPHI] = z_phi
+            meas[M_KBD] = kb_d
+            meas[M_KBPHI] = kb_phi
             meas[M_FIRST] = 1.0 if first else 0.0
+            meas[M_COSPHI] = record[b, i, R_COSPHI]
+            meas[M_SINPHI] = record[b, i, R_SINPHI]
+            meas[M_COSGAMMA] = record[b, i, R_COSGAMMA]
+            meas[M_SINGAMMA] = record[b, i, R_SINGAMMA]
             out[OUT_WV] = 0.0
             out[OUT_WOMEGA] = 0.0
-            ctrl(meas, ctrl_params, ctrl_state[b, i], out)
-            r[R_WV] = out[OUT_WV]
-            r[R_WW] = out[OUT_WOMEGA]
-            r[R_CV] = out[OUT_WV] + residual[b, i, 0]
-            r[R_CW] = out[OUT_WOMEGA] + residual[b, i, 1]
-            met = metrics[b, i]
-            ch = chunk[b, i]
-            ev_v = is_event(r[R_CV], held[b, i, 0], first, trig)
+            # through a scratch copy: a row view ctrl_state[b, i] would cost a reference-count pair
+            for c in range(ns):
+                cstate[c] = ctrl_state[b, i, c]
+            ctrl(meas, ctrl_params, cstate, out)
+            for c in range(ns):
+                ctrl_state[b, i, c] = cstate[c]
+            w_v = out[OUT_WV]
+            w_w = out[OUT_WOMEGA]
+            c_v = w_v + residual[b, i, 0]
+            c_w = w_w + residual[b, i, 1]
+            record[b, i, R_WV] = w_v
+            record[b, i, R_WW] = w_w
+            record[b, i, R_CV] = c_v
+            record[b, i, R_CW] = c_w
+            ev_v = is_event(c_v, held[b, i, 0], first, trig)
             if ev_v:
-                held[b, i, 0] = r[R_CV]
-                _record_event(met, ch, MT_NEV_V, MT_LAST_EV_V, MT_MIN_IET_V, t)
-            ev_w = is_event(r[R_CW], held[b, i, 1], first, trig)
+                held[b, i, 0] = c_v
+                _record_event(metrics, chunk, b, i, MT_NEV_V, MT_LAST_EV_V, MT_MIN_IET_V, t)
+            ev_w = is_event(c_w, held[b, i, 1], first, trig)
             if ev_w:
-                held[b, i, 1] = r[R_CW]
-                _record_event(met, ch, MT_NEV_W, MT_LAST_EV_W, MT_MIN_IET_W, t)
+                held[b, i, 1] = c_w
+                _record_event(metrics, chunk, b, i, MT_NEV_W, MT_LAST_EV_W, MT_MIN_IET_W, t)
             # metrics of the sample (errors at t_k, torque applied over [t_k, t_k+1)).
-            zd_n = r[R_ZD] / f[F_KBD]
-            zphi_n = r[R_ZPHI] / f[F_KBPHI]
-            ch[CH_ERR] += zd_n * zd_n + zphi_n * zphi_n
+            zd_n = z_d / kb_d
+            zphi_n = z_phi / kb_phi
+            chunk[b, i, CH_ERR] += zd_n * zd_n + zphi_n * zphi_n
             # capped: the BLF is infinite on the barrier (asymmetric constraints reach it first)
-            ch[CH_BLF] += min(barrier_value(r[R_ZD], f[F_KBD]), BLF_CAP) + min(
-                barrier_value(r[R_ZPHI], f[F_KBPHI]), BLF_CAP
-            )
-            ch[CH_NSAMP] += 1.0
-            met[MT_SUM_ZD2] += r[R_ZD] * r[R_ZD]
-            met[MT_SUM_ZPHI2] += r[R_ZPHI] * r[R_ZPHI]
-            met[MT_SUM_ABS_ZD] += abs(r[R_ZD])
-            met[MT_SUM_ABS_ZPHI] += abs(r[R_ZPHI])
-            met[MT_MAX_ZD_RATIO] = max(met[MT_MAX_ZD_RATIO], abs(zd_n))
-            met[MT_MAX_ZPHI_RATIO] = max(met[MT_MAX_ZPHI_RATIO], abs(zphi_n))
+            chunk[b, i, CH_BLF] += blf_capped_sum(z_d, kb_d, z_phi, kb_phi, BLF_CAP)
+            chunk[b, i, CH_NSAMP] += 1.0
+            metrics[b, i, MT_SUM_ZD2] += z_d * z_d
+            metrics[b, i, MT_SUM_ZPHI2] += z_phi * z_phi
+            metrics[b, i, MT_SUM_ABS_ZD] += abs(z_d)
+            metrics[b, i, MT_SUM_ABS_ZPHI] += abs(z_phi)
+            metrics[b, i, MT_MAX_ZD_RATIO] = max(metrics[b, i, MT_MAX_ZD_RATIO], abs(zd_n))
+            metrics[b, i, MT_MAX_ZPHI_RATIO] = max(metrics[b, i, MT_MAX_ZPHI_RATIO], abs(zphi_n))
             u_v = held[b, i, 0]
             u_w = held[b, i, 1]
-            met[MT_PEAK_TV] = max(met[MT_PEAK_TV], abs(u_v))
-            met[MT_PEAK_TW] = max(met[MT_PEAK_TW], abs(u_w))
-            met[MT_SUM_TV2] += u_v * u_v
-            met[MT_SUM_TW2] += u_w * u_w
-            met[MT_NSAMP] += 1.0
+            metrics[b, i, MT_PEAK_TV] = max(metrics[b, i, MT_PEAK_TV], abs(u_v))
+            metrics[b, i, MT_PEAK_TW] = max(metrics[b, i, MT_PEAK_TW], abs(u_w))
+            metrics[b, i, MT_SUM_TV2] += u_v * u_v
+            metrics[b, i, MT_SUM_TW2] += u_w * u_w
+            metrics[b, i, MT_NSAMP] += 1.0
             if logging:
-                s = states[b, i]
-                lg = log[b, k, i]
-                lg[L_X] = s[0]
-                lg[L_Y] = s[1]
-                lg[L_PSI] = s[2]
-                lg[L_V] = r[R_V]
-                lg[L_OMEGA] = r[R_OMEGA]
-                lg[L_D] = r[R_D]
-                lg[L_PHI] = r[R_PHI]
-                lg[L_ZD] = r[R_ZD]
-                lg[L_ZPHI] = r[R_ZPHI]
-                lg[L_WV] = r[R_WV]
-                lg[L_WW] = r[R_WW]
-                lg[L_UV] = u_v
-                lg[L_UW] = u_w
-                lg[L_EVV] = 1.0 if ev_v else 0.0
-                lg[L_EVW] = 1.0 if ev_w else 0.0
-        # 2. every plant advances with its held torque.
+                log[b, k, i, L_X] = states[b, i, 0]
+                log[b, k, i, L_Y] = states[b, i, 1]
+                log[b, k, i, L_PSI] = states[b, i, 2]
+                log[b, k, i, L_V] = record[b, i, R_V]
+                log[b, k, i, L_OMEGA] = record[b, i, R_OMEGA]
+                log[b, k, i, L_D] = record[b, i, R_D]
+                log[b, k, i, L_PHI] = record[b, i, R_PHI]
+                log[b, k, i, L_ZD] = z_d
+                log[b, k, i, L_ZPHI] = z_phi
+                log[b, k, i, L_WV] = w_v
+                log[b, k, i, L_WW] = w_w
+                log[b, k, i, L_UV] = u_v
+                log[b, k, i, L_UW] = u_w
+                log[b, k, i, L_EVV] = 1.0 if ev_v else 0.0
+                log[b, k, i, L_EVW] = 1.0 if ev_w else 0.0
+
+        # 3. every plant advances one RK4 step with its held torque, from the heading measured above.
         for i in range(n):
             tau1, tau2 = wheel_torques(held[b, i, 0], held[b, i, 1], tau_max)
-            dr = dist[b, i]
-            tau1 += dr[D_BIAS1]
-            tau2 += dr[D_BIAS2]
-            if dr[D_AMP1] != 0.0 or dr[D_AMP2] != 0.0:
-                ph = 2.0 * math.pi * dr[D_FREQ] * t
-                tau1 += dr[D_AMP1] * math.sin(ph + dr[D_PHASE1])
-                tau2 += dr[D_AMP2] * math.sin(ph + dr[D_PHASE2])
-            rk4_step(states[b, i], tau1, tau2, plant[b, i], dt)
+            tau1 += dist[b, i, D_BIAS1]
+            tau2 += dist[b, i, D_BIAS2]
+            if dist[b, i, D_AMP1] != 0.0 or dist[b, i, D_AMP2] != 0.0:
+                ph = 2.0 * math.pi * dist[b, i, D_FREQ] * t
+                tau1 += dist[b, i, D_AMP1] * math.sin(ph + dist[b, i, D_PHASE1])
+                tau2 += dist[b, i, D_AMP2] * math.sin(ph + dist[b, i, D_PHASE2])
+            x, y, psi, w1, w2 = rk4(
+                states[b, i, 0], states[b, i, 1], states[b, i, 2], states[b, i, 3], states[b, i, 4],
+                record[b, i, R_COSPSI], record[b, i, R_SINPSI], tau1, tau2, plant[b, i, P_R],
+                plant[b, i, P_B], plant[b, i, P_M11], plant[b, i, P_M12], plant[b, i, P_C],
+                plant[b, i, P_D11], plant[b, i, P_D22], dt,
+            )
+            states[b, i, 0] = x
+            states[b, i, 1] = y
+            states[b, i, 2] = psi
+            states[b, i, 3] = w1
+            states[b, i, 4] = w2
         step_count[b] += 1
-    # 3. measure at t_K for the observation.
-    for i in range(n):
-        code = _measure(b, i, step_count[b], states, plant, leader, parents, frows, scales, record, True)
-        if code != RUNNING:
-            _stop(b, i, code, status, metrics)
-            return
+        k += 1
 
 
 @njit(cache=True)
@@ -327,8 +387,8 @@ def observe_team(b, record, held, frows, scales, trig, obs):
         o[5] = _clip_finite(r[R_OMEGA] / ws, -F32_MAX, F32_MAX)
         o[6] = _clip_finite(r[R_VJ] / vs, -F32_MAX, F32_MAX)
         o[7] = _clip_finite(r[R_OMEGAJ] / ws, -F32_MAX, F32_MAX)
-        o[8] = _clip_finite(math.sin(r[R_GAMMA]), -1.0, 1.0)
-        o[9] = _clip_finite(math.cos(r[R_GAMMA]), -1.0, 1.0)
+        o[8] = _clip_finite(r[R_SINGAMMA], -1.0, 1.0)
+        o[9] = _clip_finite(r[R_COSGAMMA], -1.0, 1.0)
         o[10] = _clip_finite(r[R_WV] / ts, -F32_MAX, F32_MAX)
         o[11] = _clip_finite(r[R_WW] / ts, -F32_MAX, F32_MAX)
         o[12] = _clip_finite(held[b, i, 0] / ts, -F32_MAX, F32_MAX)
@@ -370,10 +430,11 @@ def _advance_one(
 ):
     meas = np.zeros(MEAS_SIZE)
     out = np.zeros(OUT_SIZE)
+    cstate = np.zeros(ctrl_state.shape[2])
     advance_team(
         b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales,
         trig, held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk,
-        record, log, meas, out,
+        record, log, meas, cstate, out,
     )
     observe_team(b, record, held, frows, scales, trig, obs)
     reward_team(b, chunk, residual, prev_residual, status, metrics, weights, reward)

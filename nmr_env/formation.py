@@ -25,15 +25,21 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from .jit import HOT
+
 __all__ = [
     "FORMATION_NPARAM",
     "FormationSpec",
     "barrier_value",
+    "bearing_terms",
+    "blf_capped_sum",
     "constraint_violated",
     "error_rates",
     "geometry",
+    "parent_in_frame",
     "place_behind",
     "relative_geometry",
+    "relative_pose",
     "virtual_controls",
 ]
 
@@ -47,23 +53,58 @@ FORMATION_NPARAM = 7
 # ---------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(**HOT)
 def wrap_angle(a):
     """Angle wrapped to ``[-pi, pi)``."""
-    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
+    return a - 2.0 * math.pi * math.floor((a + math.pi) * (0.5 / math.pi))
+
+
+@njit(**HOT)
+def parent_in_frame(xi, yi, cos_i, sin_i, xj, yj):
+    """Parent position in follower i's body frame: ``(x~, y~, d)`` of eqs. (4)-(5); the bearing is
+    ``phi = atan2(y~, x~)``."""
+    dx = xj - xi
+    dy = yj - yi
+    return cos_i * dx + sin_i * dy, -sin_i * dx + cos_i * dy, math.sqrt(dx * dx + dy * dy)
+
+
+@njit(**HOT)
+def bearing_terms(phi, xt, yt, d, psii, cos_i, sin_i, psij, cos_j, sin_j):
+    """``(gamma, cos phi, sin phi, cos gamma, sin gamma)`` from the bearing ``phi`` (eq. 6).
+
+    The cosines and sines come from the same rotation that defines ``phi`` (``cos phi = x~ / d``)
+    and the angle-sum identities for ``gamma = phi + psi_i - psi_j``: no trigonometric call.
+    """
+    if d > 0.0:
+        cp, sp = xt / d, yt / d
+    else:
+        cp, sp = 1.0, 0.0  # atan2(0, 0) = 0
+    cr = cos_i * cos_j + sin_i * sin_j
+    sr = sin_i * cos_j - cos_i * sin_j
+    return wrap_angle(phi + psii - psij), cp, sp, cp * cr - sp * sr, sp * cr + cp * sr
+
+
+@njit(**HOT)
+def relative_pose(xi, yi, psii, cos_i, sin_i, xj, yj, psij, cos_j, sin_j):
+    """Eqs. (4)-(6) given the headings' cosines and sines.
+
+    Returns ``(d, phi, gamma, cos phi, sin phi, cos gamma, sin gamma)``
+    (:func:`parent_in_frame`, ``atan2``, :func:`bearing_terms`; the engine runs the same three
+    steps with the ``atan2`` of four followers in one call).
+    """
+    xt, yt, d = parent_in_frame(xi, yi, cos_i, sin_i, xj, yj)
+    phi = math.atan2(yt, xt)
+    gamma, cp, sp, cg, sg = bearing_terms(phi, xt, yt, d, psii, cos_i, sin_i, psij, cos_j, sin_j)
+    return d, phi, gamma, cp, sp, cg, sg
 
 
 @njit(cache=True)
 def relative_geometry(xi, yi, psii, xj, yj, psij):
     """``(d, phi, gamma)`` of follower i with respect to its parent j (eqs. 4-6)."""
-    dx = xj - xi
-    dy = yj - yi
-    c = math.cos(psii)
-    s = math.sin(psii)
-    xt = c * dx + s * dy
-    yt = -s * dx + c * dy
-    phi = math.atan2(yt, xt)
-    return math.sqrt(dx * dx + dy * dy), phi, wrap_angle(phi + psii - psij)
+    d, phi, gamma, _, _, _, _ = relative_pose(
+        xi, yi, psii, math.cos(psii), math.sin(psii), xj, yj, psij, math.cos(psij), math.sin(psij)
+    )
+    return d, phi, gamma
 
 
 @njit(cache=True)
@@ -74,7 +115,7 @@ def error_rates(d, phi, gamma, v, omega, v_j):
     return zd_dot, zphi_dot
 
 
-@njit(cache=True)
+@njit(**HOT)
 def barrier_value(z, kb):
     """Log-type BLF ``0.5 log(kb^2 / (kb^2 - z^2))`` of eqs. (14)-(15); ``inf`` outside ``|z| < kb``."""
     gap = kb * kb - z * z
@@ -83,28 +124,45 @@ def barrier_value(z, kb):
     return 0.5 * math.log(kb * kb / gap)
 
 
-@njit(cache=True)
+@njit(**HOT)
+def blf_capped_sum(z_d, kb_d, z_phi, kb_phi, cap):
+    """``min(V(z_d), cap) + min(V(z_phi), cap)`` with ``V`` = :func:`barrier_value` (the reward's
+    barrier term), with one logarithm instead of two when neither term is capped."""
+    gap_d = kb_d * kb_d - z_d * z_d
+    gap_phi = kb_phi * kb_phi - z_phi * z_phi
+    limit = math.exp(2.0 * cap)
+    if gap_d > 0.0 and gap_phi > 0.0:
+        r_d = kb_d * kb_d / gap_d
+        r_phi = kb_phi * kb_phi / gap_phi
+        if r_d < limit and r_phi < limit:
+            return 0.5 * math.log(r_d * r_phi)
+    return min(barrier_value(z_d, kb_d), cap) + min(barrier_value(z_phi, kb_phi), cap)
+
+
+@njit(**HOT)
 def barrier_gradient(z, kb):
     """``z / (kb^2 - z^2)``: the BLF's derivative, the barrier term of the controls (30)-(31)."""
     return z / (kb * kb - z * z)
 
 
-@njit(cache=True)
-def virtual_controls(d, phi, gamma, v, v_j, z_d, z_phi, k_d, k_phi):
+@njit(**HOT)
+def virtual_controls(d, cos_phi, sin_phi, cos_gamma, sin_gamma, v, v_j, z_d, z_phi, k_d, k_phi):
     """Kinematic virtual controls ``(alpha_v, alpha_omega)`` of eqs. (16)-(17).
 
     They make (12)-(13) read ``z_d_dot = -k_d z_d``, ``z_phi_dot = -k_phi z_phi`` when
     ``v = alpha_v`` and ``omega = alpha_omega``; ``cos phi > 0`` inside the constraint set.
+    The angles enter through their cosines and sines (:func:`relative_pose` gives them).
     """
-    alpha_v = (v_j * math.cos(gamma) + k_d * z_d) / math.cos(phi)
-    alpha_omega = (v * math.sin(phi) - v_j * math.sin(gamma)) / d + k_phi * z_phi
+    alpha_v = (v_j * cos_gamma + k_d * z_d) / cos_phi
+    alpha_omega = (v * sin_phi - v_j * sin_gamma) / d + k_phi * z_phi
     return alpha_v, alpha_omega
 
 
-@njit(cache=True)
-def constraint_violated(d, phi, f):
-    """Whether (7)-(8) fail for a follower row ``f``: ``d_col < d < d_con``, ``|phi| < phi_con``."""
-    return not (f[F_DCOL] < d < f[F_DCON] and abs(phi) < f[F_PHICON])
+@njit(**HOT)
+def constraint_violated(d, phi, d_col, d_con, phi_con):
+    """Whether (7)-(8) fail: ``d_col < d < d_con``, ``|phi| < phi_con`` (``F_DCOL``, ``F_DCON``,
+    ``F_PHICON`` of a follower row)."""
+    return not (d_col < d < d_con and abs(phi) < phi_con)
 
 
 # ---------------------------------------------------------------------------
@@ -133,7 +191,7 @@ def geometry(follower: np.ndarray, parent: np.ndarray) -> tuple[np.ndarray, np.n
 @njit(cache=True)
 def _violations_batch(d, phi, rows, out):
     for i in range(d.shape[0]):
-        out[i] = constraint_violated(d[i], phi[i], rows[i])
+        out[i] = constraint_violated(d[i], phi[i], rows[i, F_DCOL], rows[i, F_DCON], rows[i, F_PHICON])
 
 
 def _per_follower(name: str, value, n: int) -> np.ndarray:

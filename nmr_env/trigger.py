@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .jit import HOT
+
 __all__ = ["TRIGGER_MODES", "TriggerConfig", "apply_trigger", "inter_event_times"]
 
 TRIGGER_MODES = ("relative", "every_sample", "absolute")
@@ -55,7 +57,7 @@ class TriggerConfig:
         return np.array([TRIGGER_MODES.index(self.mode), self.lam, self.lam2], dtype=np.float64)
 
 
-@njit(cache=True)
+@njit(**HOT)
 def threshold(u, tp):
     """Event threshold for held torque ``u`` under trigger parameters ``tp``."""
     mode = int(tp[T_MODE])
@@ -66,7 +68,7 @@ def threshold(u, tp):
     return 0.0
 
 
-@njit(cache=True)
+@njit(**HOT)
 def is_event(w, u, first, tp):
     """Whether a new value is sent: always at the first sample, then by the rule of ``tp``."""
     if first or int(tp[T_MODE]) == MODE_EVERY_SAMPLE:

@@ -18,6 +18,7 @@ from baselines import BASELINES, PaperController, PaperControllerConfig, evaluat
 from baselines.backstepping import et_command, rho_omega, rho_v, robust_gain
 from baselines.filters import filter_step
 from baselines.fuzzy import (
+    FACTORED_MAX,
     SIGMA_CORRECTED,
     SIGMA_PAPER_PRINTED,
     adaptive_step,
@@ -54,11 +55,31 @@ def test_memberships_at_known_points():
         [0.5, math.exp(-0.5), math.exp(-4.5), math.exp(-12.5), 1.0 / (1.0 + math.exp(15.0))],
         rtol=1e-14,
     )
-    # kappa = 2: peak of mu4.
+    # kappa = 2: peak of mu4 (the factored form is exact to a few ulp, not bit for bit).
     m = memberships(2.0)
-    assert m[3] == 1.0
+    assert m[3] == pytest.approx(1.0, rel=4e-16)
     assert m[2] == pytest.approx(math.exp(-2.0), rel=1e-14)
     assert m[4] == pytest.approx(1.0 / (1.0 + math.exp(2.5)), rel=1e-14)
+
+
+def _definition(k):
+    """Section 4's grades written out directly: five exponentials."""
+    return np.array([1 / (1 + np.exp(2.5 * (3 + k))), np.exp(-(k + 2) ** 2 / 2), np.exp(-k**2 / 2),
+                     np.exp(-(k - 2) ** 2 / 2), 1 / (1 + np.exp(-2.5 * (k - 3)))])
+
+
+def test_factored_memberships_match_the_definitions_to_a_few_ulp():
+    # The kernel combines three exponentials instead of five; on both sides of FACTORED_MAX
+    # (where it switches to the definitions) it must agree with them.
+    k = np.concatenate([np.linspace(-25.0, 25.0, 20001), [-FACTORED_MAX, FACTORED_MAX, 0.0, 2.0, -2.0]])
+    with np.errstate(over="ignore"):
+        expected = _definition(k)
+    got = np.array([memberships(x) for x in k]).T
+    # exp(-a) is only as exact as its argument a: both forms carry a relative error of about
+    # |a| ulp, so the bound scales with each grade's exponent.
+    a = np.abs([2.5 * (3 + k), (k + 2) ** 2 / 2, k**2 / 2, (k - 2) ** 2 / 2, 2.5 * (k - 3)])
+    bound = 8 * np.finfo(float).eps * (1.0 + a) * expected + 1e-300
+    assert np.all(np.abs(got - expected) <= bound)
 
 
 def test_basis_is_a_partition_of_unity_over_a_grid():
@@ -168,9 +189,9 @@ def test_robust_gain_value():
 def test_barrier_terms_of_the_controls():
     # Everything but the BLF term is zero: rho_v = cos(phi) z_d / (kb^2 - z_d^2) / m1bar.
     # z_d = 0.5, kb = 1, phi = pi/3: 0.5 * 0.5 / 0.75 = 1/3.
-    r = rho_v(0.0, 0.0, 0.0, 0.5, math.pi / 3, 1.0, 20.0, 0.0, 0.5, True)
+    r = rho_v(0.0, 0.0, 0.0, 0.5, math.cos(math.pi / 3), 1.0, 20.0, 0.0, 0.5, True)
     assert r == pytest.approx((1.0 / 3.0) / 0.5, rel=1e-14)
-    assert rho_v(0.0, 0.0, 0.0, 0.5, math.pi / 3, 1.0, 20.0, 0.0, 0.5, False) == 0.0
+    assert rho_v(0.0, 0.0, 0.0, 0.5, math.cos(math.pi / 3), 1.0, 20.0, 0.0, 0.5, False) == 0.0
     # z_phi = -0.5, kb = 1: -0.5 / 0.75 = -2/3.
     r = rho_omega(0.0, 0.0, 0.0, -0.5, 1.0, 20.0, 0.0, 0.25, True)
     assert r == pytest.approx((-2.0 / 3.0) / 0.25, rel=1e-14)
@@ -181,7 +202,7 @@ def test_barrier_terms_of_the_controls():
 
 def test_rho_at_a_hand_computed_point():
     # -(20 + 0.5 + 0.01) * 0.1 - 0.2 + 0.3 = -1.951; / 0.5 = -3.902 (no barrier: z_d = 0).
-    assert rho_v(0.1, 0.2, 0.3, 0.0, 0.4, 1.0, 20.0, 0.01, 0.5, True) == pytest.approx(-3.902)
+    assert rho_v(0.1, 0.2, 0.3, 0.0, math.cos(0.4), 1.0, 20.0, 0.01, 0.5, True) == pytest.approx(-3.902)
     assert rho_omega(0.1, 0.2, 0.3, 0.0, 1.0, 20.0, 0.01, 0.5, True) == pytest.approx(-3.902)
 
 
@@ -273,6 +294,8 @@ def _meas(d, phi, gamma, v, omega, v_j, first, dt=1e-3, d_des=4.0, phi_des=0.0, 
     m = np.zeros(ctl.MEAS_SIZE)
     m[ctl.M_T], m[ctl.M_DT] = 0.0, dt
     m[ctl.M_D], m[ctl.M_PHI], m[ctl.M_GAMMA] = d, phi, gamma
+    m[ctl.M_COSPHI], m[ctl.M_SINPHI] = math.cos(phi), math.sin(phi)
+    m[ctl.M_COSGAMMA], m[ctl.M_SINGAMMA] = math.cos(gamma), math.sin(gamma)
     m[ctl.M_V], m[ctl.M_OMEGA], m[ctl.M_VJ], m[ctl.M_OMEGAJ] = v, omega, v_j, 0.0
     m[ctl.M_ZD], m[ctl.M_ZPHI] = d - d_des, phi - phi_des
     m[ctl.M_KBD], m[ctl.M_KBPHI] = kb

@@ -9,14 +9,19 @@ import pytest
 
 from nmr_env.dynamics import body_velocities, step
 from nmr_env.formation import (
+    F_DCOL,
+    F_DCON,
+    F_PHICON,
     FormationSpec,
     barrier_gradient,
     barrier_value,
+    blf_capped_sum,
     constraint_violated,
     error_rates,
     geometry,
     place_behind,
     relative_geometry,
+    relative_pose,
     virtual_controls,
 )
 from nmr_env.leader import FigureEightLeader
@@ -132,9 +137,10 @@ def test_virtual_controls_give_exponential_error_decay():
         phi, gamma = rng.uniform(-1.0, 1.0), rng.uniform(-math.pi, math.pi)
         v_j, z_d, z_phi = rng.uniform(-2, 2), rng.uniform(-1, 1), rng.uniform(-1, 1)
         k_d, k_phi = rng.uniform(0.5, 10), rng.uniform(0.5, 10)
-        alpha_v, _ = virtual_controls(d, phi, gamma, 0.0, v_j, z_d, z_phi, k_d, k_phi)
+        trig = (math.cos(phi), math.sin(phi), math.cos(gamma), math.sin(gamma))
+        alpha_v, _ = virtual_controls(d, *trig, 0.0, v_j, z_d, z_phi, k_d, k_phi)
         # alpha_omega uses the actual speed v, which now equals alpha_v
-        _, alpha_omega = virtual_controls(d, phi, gamma, alpha_v, v_j, z_d, z_phi, k_d, k_phi)
+        _, alpha_omega = virtual_controls(d, *trig, alpha_v, v_j, z_d, z_phi, k_d, k_phi)
         zd_dot, zphi_dot = error_rates(d, phi, gamma, alpha_v, alpha_omega, v_j)
         assert zd_dot == pytest.approx(-k_d * z_d, abs=1e-12)
         assert zphi_dot == pytest.approx(-k_phi * z_phi, abs=1e-12)
@@ -178,7 +184,7 @@ def test_constraint_set_is_open_and_kernel_agrees():
     cases = [(4.0, 0.0, False), (3.0, 0.0, True), (5.0, 0.0, True), (3.01, 0.99, False),
              (4.0, 1.0, True), (4.0, -1.0, True), (2.0, 0.0, True), (5.5, 0.0, True)]
     for d, phi, violated in cases:
-        assert constraint_violated(d, phi, row) is violated
+        assert constraint_violated(d, phi, row[F_DCOL], row[F_DCON], row[F_PHICON]) is violated
         assert bool(spec.violations(np.array([d]), np.array([phi]))[0]) is violated
 
 
@@ -298,3 +304,30 @@ def test_noisy_starts_stay_in_the_barrier_set():
         lead = cfg.leader_trajectory.sample(0.0)[0, :3]
         poses = np.vstack([lead, ep.states[:, :3]])
         spec.check_poses(poses)  # raises for a start outside the barrier set
+
+
+def test_relative_pose_gives_the_cosines_and_sines_of_its_own_angles():
+    # The engine hands the controllers cos/sin of phi and gamma built from the rotation that
+    # defines phi, not from trigonometric calls: they must be those angles' cos/sin.
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        xi, yi, xj, yj = rng.uniform(-10, 10, 4)
+        psii, psij = rng.uniform(-7, 7, 2)
+        d, phi, gamma, cp, sp, cg, sg = relative_pose(
+            xi, yi, psii, math.cos(psii), math.sin(psii), xj, yj, psij, math.cos(psij), math.sin(psij))
+        assert (d, phi, gamma) == pytest.approx(relative_geometry(xi, yi, psii, xj, yj, psij), abs=1e-15)
+        np.testing.assert_allclose([cp, sp, cg, sg], [math.cos(phi), math.sin(phi), math.cos(gamma),
+                                                      math.sin(gamma)], rtol=0, atol=2e-15)
+    # coincident robots: atan2(0, 0) = 0, so cos phi = 1
+    assert relative_pose(1.0, 2.0, 0.3, math.cos(0.3), math.sin(0.3), 1.0, 2.0, 0.3, math.cos(0.3),
+                         math.sin(0.3))[:5] == (0.0, 0.0, 0.0, 1.0, 0.0)
+
+
+def test_blf_capped_sum_is_the_sum_of_capped_barrier_values():
+    rng = np.random.default_rng(4)
+    cap = 10.0
+    cases = [(rng.uniform(-1.2, 1.2), 1.0, rng.uniform(-0.6, 0.6), 0.5) for _ in range(2000)]
+    cases += [(1.0 - 1e-12, 1.0, 0.0, 1.0), (0.0, 1.0, 0.5, 0.5), (1.0, 1.0, 1.0, 1.0), (0.0, 1.0, 0.0, 1.0)]
+    for z_d, kb_d, z_phi, kb_phi in cases:
+        want = min(barrier_value(z_d, kb_d), cap) + min(barrier_value(z_phi, kb_phi), cap)
+        assert blf_capped_sum(z_d, kb_d, z_phi, kb_phi, cap) == pytest.approx(want, rel=1e-14, abs=1e-15)
