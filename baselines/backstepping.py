@@ -37,10 +37,10 @@ from __future__ import annotations
 from numba import njit
 
 from nmr_env.formation import barrier_gradient
-from nmr_env.jit import HOT
+from nmr_env.jit import HOT, HOT_INLINE
 from nmr_env.vecmath import tanh4
 
-__all__ = ["et_command", "et_commands", "rho_omega", "rho_v", "robust_gain"]
+__all__ = ["et_arguments", "et_command", "et_commands", "et_from_tanh", "rho_omega", "rho_v", "robust_gain"]
 
 
 @njit(cache=True)
@@ -50,7 +50,7 @@ def robust_gain(mbar, lambar, lam):
     return x * x
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def rho_v(z_v, f_hat, h_dot, z_d, cos_phi, kb_d, c_v, q_v, m1bar, use_barrier):
     """Linear-velocity control ``rho_v`` of (30) [N m].
 
@@ -63,7 +63,7 @@ def rho_v(z_v, f_hat, h_dot, z_d, cos_phi, kb_d, c_v, q_v, m1bar, use_barrier):
     return u / m1bar
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def rho_omega(z_omega, f_hat, h_dot, z_phi, kb_phi, c_omega, q_omega, m2bar, use_barrier):
     """Angular-velocity control ``rho_omega`` of (31) [N m]; ``f_hat = G2 . phi2(omega)``."""
     u = -(c_omega + 0.5 + q_omega) * z_omega - f_hat + h_dot
@@ -72,16 +72,29 @@ def rho_omega(z_omega, f_hat, h_dot, z_phi, kb_phi, c_omega, q_omega, m2bar, use
     return u / m2bar
 
 
+@njit(**HOT_INLINE)
+def et_arguments(rho, z, lambar, eps):
+    """The two ``tanh`` arguments of (32)-(33): ``(z rho / eps, z lambar / eps)``."""
+    return z * rho / eps, z * lambar / eps
+
+
+@njit(**HOT_INLINE)
+def et_from_tanh(rho, tanh_rho, tanh_bar, lam, lambar):
+    """(32)-(33) given the ``tanh`` of :func:`et_arguments`:
+    ``w = -(1 + lambda)(rho tanh(z rho / eps) + lambar tanh(z lambar / eps))``."""
+    return -(1.0 + lam) * (rho * tanh_rho + lambar * tanh_bar)
+
+
 @njit(**HOT)
 def et_commands(rho_v, z_v, rho_omega, z_omega, lam, lambar, eps):
     """Event-triggered law (32)-(33) for both channels: ``(w_v, w_omega)`` [N m].
 
-    ``w = -(1 + lambda)(rho tanh(z rho / eps) + lambar tanh(z lambar / eps))``; the four
-    ``tanh`` are evaluated in one call (:mod:`nmr_env.vecmath`).
+    The four ``tanh`` are evaluated in one call (:mod:`nmr_env.vecmath`).
     """
-    t = tanh4((z_v * rho_v / eps, z_v * lambar / eps, z_omega * rho_omega / eps, z_omega * lambar / eps))
-    k = -(1.0 + lam)
-    return k * (rho_v * t[0] + lambar * t[1]), k * (rho_omega * t[2] + lambar * t[3])
+    a1, a2 = et_arguments(rho_v, z_v, lambar, eps)
+    a3, a4 = et_arguments(rho_omega, z_omega, lambar, eps)
+    t = tanh4((a1, a2, a3, a4))
+    return et_from_tanh(rho_v, t[0], t[1], lam, lambar), et_from_tanh(rho_omega, t[2], t[3], lam, lambar)
 
 
 @njit(**HOT)

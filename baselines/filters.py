@@ -25,12 +25,12 @@ import math
 
 from numba import njit
 
-from nmr_env.jit import HOT
+from nmr_env.jit import HOT_INLINE
 
 __all__ = ["filter_decay", "filter_rate", "filter_step"]
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def filter_rate(h, alpha, delta):
     """``h_dot = (alpha - h) / delta`` of (10)-(11) at the current sample."""
     return (alpha - h) / delta
@@ -42,7 +42,7 @@ def filter_decay(delta, dt):
     return math.exp(-dt / delta)
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def filter_step(h, alpha, delta, dt, decay=-1.0):
     """Advance (10)-(11) by one sample with ``alpha`` held: returns ``(h_next, h_dot)``.
 

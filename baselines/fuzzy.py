@@ -32,7 +32,7 @@ import math
 import numpy as np
 from numba import njit
 
-from nmr_env.jit import HOT
+from nmr_env.jit import HOT, HOT_INLINE
 from nmr_env.vecmath import exp4
 
 __all__ = [
@@ -41,6 +41,7 @@ __all__ = [
     "SIGMA_PAPER_PRINTED",
     "FACTORED_MAX",
     "adaptive_step",
+    "adapted",
     "basis",
     "basis_from",
     "exponents",
@@ -58,7 +59,7 @@ SIGMA_CORRECTED = -1.0
 SIGMA_PAPER_PRINTED = 1.0
 
 
-@njit(cache=True)
+@njit(**HOT_INLINE)
 def _logistic(x):
     """``1 / (1 + exp(-x))`` without overflow: ``math.exp`` raises in pure Python (JIT disabled)."""
     if x >= 0.0:
@@ -67,14 +68,15 @@ def _logistic(x):
     return e / (1.0 + e)
 
 
-# Inside |kappa| <= FACTORED_MAX the grades are computed from three exponentials instead of
-# five (no overflow there: exp(2.5 * 20) ~ 5e21); outside, from the definitions.
-FACTORED_MAX = 20.0
+# The grades are computed from three exponentials instead of five, with kappa clipped to
+# |kappa| <= FACTORED_MAX so that none overflows (exp(2.5 * 280) ~ 1e304). Beyond the clip every
+# grade but the saturated one is below 1e-300, as the definitions give.
+FACTORED_MAX = 280.0
 _E2 = math.exp(-2.0)
 _E75 = math.exp(7.5)
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def exponents(kappa):
     """The arguments ``(-kappa^2 / 2, 2 kappa, 5 kappa / 2)`` whose exponentials
     :func:`memberships_from` combines (``kappa`` clipped to ``[-FACTORED_MAX, FACTORED_MAX]``, so
@@ -83,25 +85,18 @@ def exponents(kappa):
     return -0.5 * k * k, 2.0 * k, 2.5 * k
 
 
-@njit(**HOT)
-def memberships_from(kappa, g, q, p):
-    """The five membership grades ``(mu1, ..., mu5)`` of Section 4 at ``kappa`` (not normalised),
-    given ``(g, q, p) = exp(exponents(kappa))``.
+@njit(**HOT_INLINE)
+def memberships_from(g, q, p):
+    """The five membership grades ``(mu1, ..., mu5)`` of Section 4 (not normalised), given
+    ``(g, q, p) = exp(exponents(kappa))``.
 
     The definitions factor exactly: ``mu2 = g e^-2 / q``, ``mu3 = g``, ``mu4 = g e^-2 q``,
     ``mu1 = 1 / (1 + e^7.5 p)``, ``mu5 = 1 / (1 + e^7.5 / p)``: three exponentials instead of
-    five, equal to the definitions to a few ulp (tested against them).
+    five, equal to the definitions to a few ulp (tested against them). Branch-free, so the
+    batched controller's loop over followers vectorises.
     """
-    if abs(kappa) <= FACTORED_MAX:
-        ge = g * _E2
-        return 1.0 / (1.0 + _E75 * p), ge / q, g, ge * q, 1.0 / (1.0 + _E75 / p)
-    return (
-        _logistic(-2.5 * (3.0 + kappa)),
-        math.exp(-0.5 * (kappa + 2.0) ** 2),
-        math.exp(-0.5 * kappa * kappa),
-        math.exp(-0.5 * (kappa - 2.0) ** 2),
-        _logistic(2.5 * (kappa - 3.0)),
-    )
+    ge = g * _E2
+    return 1.0 / (1.0 + _E75 * p), ge / q, g, ge * q, 1.0 / (1.0 + _E75 / p)
 
 
 @njit(**HOT)
@@ -109,13 +104,13 @@ def memberships(kappa):
     """The five membership grades ``(mu1, ..., mu5)`` of Section 4 at ``kappa`` (not normalised)."""
     a, b, c = exponents(kappa)
     g, q, p, _ = exp4((a, b, c, 0.0))
-    return memberships_from(kappa, g, q, p)
+    return memberships_from(g, q, p)
 
 
-@njit(**HOT)
-def basis_from(kappa, g, q, p):
+@njit(**HOT_INLINE)
+def basis_from(g, q, p):
     """Normalised fuzzy basis from :func:`memberships_from` (see :func:`fuzzy_basis`)."""
-    m1, m2, m3, m4, m5 = memberships_from(kappa, g, q, p)
+    m1, m2, m3, m4, m5 = memberships_from(g, q, p)
     inv = 1.0 / (m1 + m2 + m3 + m4 + m5)
     return (m1 * inv, m2 * inv, m3 * inv, m4 * inv, m5 * inv)
 
@@ -129,7 +124,7 @@ def fuzzy_basis(kappa):
     """
     a, b, c = exponents(kappa)
     g, q, p, _ = exp4((a, b, c, 0.0))
-    return basis_from(kappa, g, q, p)
+    return basis_from(g, q, p)
 
 
 @njit(cache=True)
@@ -140,26 +135,32 @@ def fuzzy_basis_into(kappa, out):
         out[k] = phi[k]
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def fuzzy_estimate(weights, phi):
-    """FLS output ``G . phi`` (eqs. 21-22 with the estimated weights): the drift estimate."""
-    acc = 0.0
-    for k in range(N_RULES):
-        acc += weights[k] * phi[k]
-    return acc
+    """FLS output ``G . phi`` (eqs. 21-22 with the estimated weights): the drift estimate.
+
+    Written out for the five rules: indexing a tuple with a loop variable would keep the
+    batched controller's loop over followers from vectorising.
+    """
+    return (weights[0] * phi[0] + weights[1] * phi[1] + weights[2] * phi[2] + weights[3] * phi[3]
+            + weights[4] * phi[4])
+
+
+@njit(**HOT_INLINE)
+def adapted(g, phi_k, z, gain, sigma, sign, dt):
+    """One forward-Euler step of (36)-(37) for one weight: ``g + dt Gamma (z phi_k + sign sigma g)``."""
+    return g + dt * gain * (z * phi_k + sign * sigma * g)
 
 
 @njit(**HOT)
 def adaptive_step(weights, phi, z, gain, sigma, sign, dt):
-    """One forward-Euler step of (36)-(37) on ``weights`` in place.
+    """One forward-Euler step of (36)-(37) on ``weights`` in place (:func:`adapted` per weight).
 
-    ``G <- G + dt Gamma (z phi + sign sigma G)`` with ``sign`` = :data:`SIGMA_CORRECTED` (-1,
-    SPEC [fix]) or :data:`SIGMA_PAPER_PRINTED` (+1, the printed law). ``z`` is the channel's
-    velocity error ``z_v`` or ``z_omega``.
+    ``sign`` = :data:`SIGMA_CORRECTED` (-1, SPEC [fix]) or :data:`SIGMA_PAPER_PRINTED` (+1, the
+    printed law). ``z`` is the channel's velocity error ``z_v`` or ``z_omega``.
     """
     for k in range(N_RULES):
-        g = weights[k]
-        weights[k] = g + dt * gain * (z * phi[k] + sign * sigma * g)
+        weights[k] = adapted(weights[k], phi[k], z, gain, sigma, sign, dt)
 
 
 @njit(cache=True)

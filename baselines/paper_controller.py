@@ -35,6 +35,7 @@ import numpy as np
 from numba import njit
 
 from nmr_env.controller import (
+    LANES,
     M_COSGAMMA,
     M_COSPHI,
     M_D,
@@ -57,16 +58,16 @@ from nmr_env.controller import (
     compile_kernel,
 )
 from nmr_env.formation import virtual_controls
-from nmr_env.vecmath import exp4
+from nmr_env.vecmath import EXP, TANH, map_unary
 
-from .backstepping import et_commands, rho_omega, rho_v, robust_gain
+from .backstepping import et_arguments, et_from_tanh, rho_omega, rho_v, robust_gain
 from .config import PaperControllerConfig
-from .filters import filter_step
+from .filters import filter_rate, filter_step
 from .fuzzy import (
     N_RULES,
     SIGMA_CORRECTED,
     SIGMA_PAPER_PRINTED,
-    adaptive_step,
+    adapted,
     basis_from,
     exponents,
     fuzzy_estimate,
@@ -89,53 +90,100 @@ PARAM_NAMES = (
 ) = range(len(PARAM_NAMES))
 
 
-def _paper_kernel(meas, params, state, out):
-    alpha_v, alpha_omega = virtual_controls(
-        meas[M_D], meas[M_COSPHI], meas[M_SINPHI], meas[M_COSGAMMA], meas[M_SINGAMMA], meas[M_V],
-        meas[M_VJ], meas[M_ZD], meas[M_ZPHI], params[P_KD], params[P_KPHI],
-    )
-    # Initialise from the measurement rather than trusting the caller's reset: h(0) = alpha(0)
-    # (10)-(11) and G(0) = 0 (SPEC section 4).
-    if meas[M_FIRST] != 0.0:
-        state[S_H1] = alpha_v
-        state[S_H2] = alpha_omega
-        for k in range(S_G1, S_G2 + N_RULES):
-            state[k] = 0.0
-    dt = meas[M_DT]
-    # The seven exponentials of the sample in two vector calls: the fuzzy bases of both
-    # channels (three each) and the filter decay exp(-dt / delta).
-    v = meas[M_V]
-    omega = meas[M_OMEGA]
-    a1, b1, c1 = exponents(v)
-    a2, b2, c2 = exponents(omega)
-    e1 = exp4((a1, b1, c1, -dt / params[P_DELTA]))
-    e2 = exp4((a2, b2, c2, 0.0))
-    h1_next, h1_dot = filter_step(state[S_H1], alpha_v, params[P_DELTA], dt, e1[3])
-    h2_next, h2_dot = filter_step(state[S_H2], alpha_omega, params[P_DELTA], dt, e1[3])
-    z_v = v - state[S_H1]
-    z_omega = omega - state[S_H2]
+# Scratch rows of one call (each LANES long): the exponentials' arguments and values, the
+# tanh arguments and values, and what the last pass needs of the second.
+(
+    X_G1, X_Q1, X_P1, X_G2, X_Q2, X_P2, X_DECAY, X_T1, X_T2, X_T3, X_T4, X_AV, X_AW, X_HD1, X_HD2,
+    X_ZV, X_ZW, X_H1, X_H2, X_RV, X_RW,
+) = range(21)
+X_PHI1, X_PHI2 = 21, 21 + N_RULES  # the two bases, N_RULES rows each
+N_SCRATCH = 21 + 2 * N_RULES
 
-    phi1 = basis_from(v, e1[0], e1[1], e1[2])
-    phi2 = basis_from(omega, e2[0], e2[1], e2[2])
-    g1 = state[S_G1:S_G1 + N_RULES]
-    g2 = state[S_G2:S_G2 + N_RULES]
+
+def _paper_kernel(meas, params, state, out, n):
+    # Three loops over the followers with the transcendentals of a whole row in between (see
+    # nmr_env.vecmath): each loop is branch-free arithmetic that LLVM vectorises. Arrays are
+    # indexed flat, row * LANES + lane, so the compiler knows rows never overlap.
+    L = LANES
+    m = meas.reshape(meas.size)
+    st = state.reshape(state.size)
+    o = out.reshape(out.size)
+    x = np.empty(N_SCRATCH * L)
+    delta = params[P_DELTA]
+    for j in range(n):
+        # Initialise from the measurement rather than trusting the caller's reset: h(0) =
+        # alpha(0) (10)-(11) and G(0) = 0 (SPEC section 4).
+        first = m[M_FIRST * L + j] != 0.0
+        alpha_v, alpha_omega = virtual_controls(
+            m[M_D * L + j], m[M_COSPHI * L + j], m[M_SINPHI * L + j], m[M_COSGAMMA * L + j],
+            m[M_SINGAMMA * L + j], m[M_V * L + j], m[M_VJ * L + j], m[M_ZD * L + j], m[M_ZPHI * L + j],
+            params[P_KD], params[P_KPHI],
+        )
+        h1 = alpha_v if first else st[S_H1 * L + j]
+        h2 = alpha_omega if first else st[S_H2 * L + j]
+        v = m[M_V * L + j]
+        omega = m[M_OMEGA * L + j]
+        x[X_G1 * L + j], x[X_Q1 * L + j], x[X_P1 * L + j] = exponents(v)
+        x[X_G2 * L + j], x[X_Q2 * L + j], x[X_P2 * L + j] = exponents(omega)
+        x[X_DECAY * L + j] = -m[M_DT * L + j] / delta
+        x[X_H1 * L + j] = h1
+        x[X_H2 * L + j] = h2
+        x[X_AV * L + j] = alpha_v
+        x[X_AW * L + j] = alpha_omega
+        x[X_HD1 * L + j] = filter_rate(h1, alpha_v, delta)
+        x[X_HD2 * L + j] = filter_rate(h2, alpha_omega, delta)
+    for k in range(2 * N_RULES):  # row by row: the loop over lanes is the inner one
+        for j in range(n):
+            st[(S_G1 + k) * L + j] = 0.0 if m[M_FIRST * L + j] != 0.0 else st[(S_G1 + k) * L + j]
+    for row in (X_G1, X_Q1, X_P1, X_G2, X_Q2, X_P2, X_DECAY):
+        map_unary(EXP, x, row * L, row * L, n)
     barrier = params[P_BARRIER] != 0.0
-    r_v = rho_v(
-        z_v, fuzzy_estimate(g1, phi1), h1_dot, meas[M_ZD], meas[M_COSPHI], meas[M_KBD],
-        params[P_CV], params[P_QV], params[P_M1BAR], barrier,
-    )
-    r_omega = rho_omega(
-        z_omega, fuzzy_estimate(g2, phi2), h2_dot, meas[M_ZPHI], meas[M_KBPHI],
-        params[P_COMEGA], params[P_QOMEGA], params[P_M2BAR], barrier,
-    )
-    out[OUT_WV], out[OUT_WOMEGA] = et_commands(
-        r_v, z_v, r_omega, z_omega, params[P_LAM], params[P_LAMBAR], params[P_EPS]
-    )
-
-    state[S_H1] = h1_next
-    state[S_H2] = h2_next
-    adaptive_step(g1, phi1, z_v, params[P_GAIN], params[P_SIGMA], params[P_SIGMA_SIGN], dt)
-    adaptive_step(g2, phi2, z_omega, params[P_GAIN], params[P_SIGMA], params[P_SIGMA_SIGN], dt)
+    lambar, eps = params[P_LAMBAR], params[P_EPS]
+    for j in range(n):
+        phi1 = basis_from(x[X_G1 * L + j], x[X_Q1 * L + j], x[X_P1 * L + j])
+        phi2 = basis_from(x[X_G2 * L + j], x[X_Q2 * L + j], x[X_P2 * L + j])
+        g1 = (st[(S_G1 + 0) * L + j], st[(S_G1 + 1) * L + j], st[(S_G1 + 2) * L + j], st[(S_G1 + 3) * L + j],
+              st[(S_G1 + 4) * L + j])
+        g2 = (st[(S_G2 + 0) * L + j], st[(S_G2 + 1) * L + j], st[(S_G2 + 2) * L + j], st[(S_G2 + 3) * L + j],
+              st[(S_G2 + 4) * L + j])
+        h1, h2 = x[X_H1 * L + j], x[X_H2 * L + j]
+        alpha_v, alpha_omega = x[X_AV * L + j], x[X_AW * L + j]
+        z_v = m[M_V * L + j] - h1
+        z_omega = m[M_OMEGA * L + j] - h2
+        r_v = rho_v(z_v, fuzzy_estimate(g1, phi1), x[X_HD1 * L + j], m[M_ZD * L + j], m[M_COSPHI * L + j],
+                    m[M_KBD * L + j], params[P_CV], params[P_QV], params[P_M1BAR], barrier)
+        r_omega = rho_omega(z_omega, fuzzy_estimate(g2, phi2), x[X_HD2 * L + j], m[M_ZPHI * L + j],
+                            m[M_KBPHI * L + j], params[P_COMEGA], params[P_QOMEGA], params[P_M2BAR], barrier)
+        x[X_T1 * L + j], x[X_T2 * L + j] = et_arguments(r_v, z_v, lambar, eps)
+        x[X_T3 * L + j], x[X_T4 * L + j] = et_arguments(r_omega, z_omega, lambar, eps)
+        decay = x[X_DECAY * L + j]
+        # h advances exactly over the sample (10)-(11): h_next = alpha + (h - alpha) exp(-dt / delta)
+        x[X_H1 * L + j], _ = filter_step(h1, alpha_v, delta, m[M_DT * L + j], decay)
+        x[X_H2 * L + j], _ = filter_step(h2, alpha_omega, delta, m[M_DT * L + j], decay)
+        x[X_ZV * L + j] = z_v
+        x[X_ZW * L + j] = z_omega
+        x[X_RV * L + j] = r_v
+        x[X_RW * L + j] = r_omega
+        # (written out: a tuple indexed by a loop variable would not vectorise)
+        x[X_PHI1 * L + j], x[(X_PHI1 + 1) * L + j], x[(X_PHI1 + 2) * L + j] = phi1[0], phi1[1], phi1[2]
+        x[(X_PHI1 + 3) * L + j], x[(X_PHI1 + 4) * L + j] = phi1[3], phi1[4]
+        x[X_PHI2 * L + j], x[(X_PHI2 + 1) * L + j], x[(X_PHI2 + 2) * L + j] = phi2[0], phi2[1], phi2[2]
+        x[(X_PHI2 + 3) * L + j], x[(X_PHI2 + 4) * L + j] = phi2[3], phi2[4]
+    for row in (X_T1, X_T2, X_T3, X_T4):
+        map_unary(TANH, x, row * L, row * L, n)
+    lam, gain, sigma, sign = params[P_LAM], params[P_GAIN], params[P_SIGMA], params[P_SIGMA_SIGN]
+    for j in range(n):
+        o[OUT_WV * L + j] = et_from_tanh(x[X_RV * L + j], x[X_T1 * L + j], x[X_T2 * L + j], lam, lambar)
+        o[OUT_WOMEGA * L + j] = et_from_tanh(x[X_RW * L + j], x[X_T3 * L + j], x[X_T4 * L + j], lam, lambar)
+        st[S_H1 * L + j] = x[X_H1 * L + j]
+        st[S_H2 * L + j] = x[X_H2 * L + j]
+    for k in range(N_RULES):
+        for j in range(n):
+            dt = m[M_DT * L + j]
+            st[(S_G1 + k) * L + j] = adapted(st[(S_G1 + k) * L + j], x[(X_PHI1 + k) * L + j], x[X_ZV * L + j], gain,
+                                             sigma, sign, dt)
+            st[(S_G2 + k) * L + j] = adapted(st[(S_G2 + k) * L + j], x[(X_PHI2 + k) * L + j], x[X_ZW * L + j], gain,
+                                             sigma, sign, dt)
 
 
 _paper_kernel_compiled = compile_kernel(_paper_kernel)
@@ -188,12 +236,28 @@ class PaperController:
 
 @njit(cache=True)
 def _evaluate(kernel, meas, params, state, out):
-    for i in range(meas.shape[0]):
-        kernel(meas[i], params, state[i], out[i])
+    # rows in blocks of LANES lanes, transposed into the kernel's structure-of-arrays layout
+    n_rows, ns = meas.shape[0], state.shape[1]
+    m = np.zeros((MEAS_SIZE, LANES))
+    st = np.zeros((ns, LANES))
+    o = np.zeros((OUT_SIZE, LANES))
+    for start in range(0, n_rows, LANES):
+        n = min(LANES, n_rows - start)
+        for j in range(n):
+            for k in range(MEAS_SIZE):
+                m[k, j] = meas[start + j, k]
+            for k in range(ns):
+                st[k, j] = state[start + j, k]
+        kernel(m, params, st, o, n)
+        for j in range(n):
+            for k in range(ns):
+                state[start + j, k] = st[k, j]
+            for k in range(OUT_SIZE):
+                out[start + j, k] = o[k, j]
 
 
 def evaluate(controller: Controller, meas: np.ndarray, state: np.ndarray) -> np.ndarray:
-    """Call a controller's kernel once per row, outside the engine (tests, offline analysis).
+    """Call a controller's kernel on measurement rows, outside the engine (tests, offline analysis).
 
     Args:
         controller: any :class:`~nmr_env.controller.Controller`.

@@ -1,17 +1,23 @@
 """The ``Controller`` protocol: how an expert controller plugs into the compiled engine.
 
-A controller runs at every physics sample, so it runs *inside* the compiled loop. It is
-given to the engine as a compiled kernel with one fixed signature::
+A controller runs at every physics sample, so it runs *inside* the compiled loop. It is given
+to the engine as a compiled kernel with one fixed signature::
 
-    kernel(meas: float64[::1], params: float64[::1], state: float64[::1], out: float64[::1]) -> None
+    kernel(meas: float64[:, ::1], params: float64[::1], state: float64[:, ::1],
+           out: float64[:, ::1], n: int64) -> None
 
-called once per follower and sample. ``meas`` holds what the follower measures (layout
-``M_*`` below), ``params`` the controller's constants (shared by all followers), ``state``
-the follower's own controller state (filters, adaptive weights; zero at reset), and the
-kernel writes its command ``(w_v, w_omega)`` [N m] into ``out``. Build the kernel with
-:func:`compile_kernel`, which makes a ``numba.cfunc``: the engine receives it as a typed
-function pointer, so the engine stays cached on disk for any controller (a dispatcher or
-closure argument would force a recompile in every process).
+called once per sample for a block of up to :data:`LANES` followers (of one or more teams), in
+structure-of-arrays layout: ``meas[k, j]`` is measurement ``k`` (layout ``M_*`` below) of lane
+``j``, ``state[k, j]`` entry ``k`` of that follower's own controller state (filters, adaptive
+weights; zero at reset), and the kernel writes the command ``(w_v, w_omega)`` [N m] into
+``out[0, j]``, ``out[1, j]`` for the lanes ``j < n``. Every array has :data:`LANES` columns;
+``params`` holds the controller's constants (shared by all followers). Lanes are independent:
+a kernel written as one loop over ``j`` with no calls to the C math library (see
+:mod:`nmr_env.vecmath` for whole-row transcendentals) is vectorised by LLVM across followers.
+
+Build the kernel with :func:`compile_kernel`, which makes a ``numba.cfunc``: the engine receives
+it as a typed function pointer, so the engine stays cached on disk for any controller (a
+dispatcher or closure argument would force a recompile in every process).
 
 With ``NUMBA_DISABLE_JIT=1`` :func:`compile_kernel` returns the Python function and the
 whole loop runs as plain Python (slow, debuggable).
@@ -36,6 +42,7 @@ from .jit import HOT
 
 __all__ = [
     "CONTROLLER_SIGNATURE",
+    "LANES",
     "MEAS_SIZE",
     "ComputedTorqueController",
     "Controller",
@@ -68,13 +75,24 @@ MEAS_SIZE = 18
 OUT_WV, OUT_WOMEGA = 0, 1
 OUT_SIZE = 2
 
-_arr = types.float64[::1]
-CONTROLLER_SIGNATURE = types.void(_arr, _arr, _arr, _arr)
+LANES = 256
+"""Columns of the controller's arrays: the engine's block of followers (a compile-time constant,
+so the rows of a block sit at known distances and the robot loops vectorise)."""
+
+_vec = types.float64[::1]
+_rows = types.float64[:, ::1]
+CONTROLLER_SIGNATURE = types.void(_rows, _vec, _rows, _rows, types.int64)
 CONTROLLER_TYPE = types.FunctionType(CONTROLLER_SIGNATURE)
 
 
 def compile_kernel(fn):
     """Compile a controller kernel to a ``cfunc`` of :data:`CONTROLLER_SIGNATURE` (cached)."""
+    import inspect
+
+    n_args = len(inspect.signature(fn).parameters)
+    if n_args != 5:
+        raise TypeError(f"a controller kernel is kernel(meas, params, state, out, n) over a block of lanes; "
+                        f"{fn.__name__} takes {n_args} arguments (see nmr_env.controller)")
     if config.DISABLE_JIT:
         return fn
     # the hot loop's compiler options (nmr_env.jit)
@@ -138,17 +156,18 @@ class Controller(Protocol):
 ) = range(12)
 
 
-def _computed_torque(meas, params, state, out):
-    alpha_v, alpha_omega = virtual_controls(
-        meas[M_D], meas[M_COSPHI], meas[M_SINPHI], meas[M_COSGAMMA], meas[M_SINGAMMA], meas[M_V],
-        meas[M_VJ], meas[M_ZD], meas[M_ZPHI], params[CT_KD], params[CT_KPHI],
-    )
-    f_v, f_omega = drift(
-        meas[M_V], meas[M_OMEGA], params[CT_B], params[CT_M11], params[CT_M12], params[CT_C],
-        params[CT_D11], params[CT_D22],
-    )
-    out[OUT_WV] = (params[CT_KV] * (alpha_v - meas[M_V]) - f_v) / params[CT_M1BAR]
-    out[OUT_WOMEGA] = (params[CT_KOMEGA] * (alpha_omega - meas[M_OMEGA]) - f_omega) / params[CT_M2BAR]
+def _computed_torque(meas, params, state, out, n):
+    for j in range(n):
+        alpha_v, alpha_omega = virtual_controls(
+            meas[M_D, j], meas[M_COSPHI, j], meas[M_SINPHI, j], meas[M_COSGAMMA, j], meas[M_SINGAMMA, j],
+            meas[M_V, j], meas[M_VJ, j], meas[M_ZD, j], meas[M_ZPHI, j], params[CT_KD], params[CT_KPHI],
+        )
+        f_v, f_omega = drift(
+            meas[M_V, j], meas[M_OMEGA, j], params[CT_B], params[CT_M11], params[CT_M12], params[CT_C],
+            params[CT_D11], params[CT_D22],
+        )
+        out[OUT_WV, j] = (params[CT_KV] * (alpha_v - meas[M_V, j]) - f_v) / params[CT_M1BAR]
+        out[OUT_WOMEGA, j] = (params[CT_KOMEGA] * (alpha_omega - meas[M_OMEGA, j]) - f_omega) / params[CT_M2BAR]
 
 
 _computed_torque_kernel = compile_kernel(_computed_torque)
@@ -191,9 +210,10 @@ class ComputedTorqueController:
 
 
 
-def _zero(meas, params, state, out):
-    out[OUT_WV] = 0.0
-    out[OUT_WOMEGA] = 0.0
+def _zero(meas, params, state, out, n):
+    for j in range(n):
+        out[OUT_WV, j] = 0.0
+        out[OUT_WOMEGA, j] = 0.0
 
 
 # The engine's kernel when there is no expert: the action is then the full torque.

@@ -32,7 +32,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 from numba import njit
 
-from .jit import HOT
+from .jit import HOT, HOT_INLINE
 
 __all__ = [
     "PLANT_NPARAM",
@@ -156,7 +156,7 @@ class RobotParams:
 # ---------------------------------------------------------------------------
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def wheel_torques(tau_v, tau_omega, tau_max):
     """Body channels to wheel torques, ``tau1 = (tau_v + tau_omega)/2``; optional saturation."""
     tau1 = 0.5 * (tau_v + tau_omega)
@@ -172,22 +172,22 @@ def wheel_torques(tau_v, tau_omega, tau_max):
     return tau1, tau2
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def body_rates(w1, w2, tau1, tau2, half_r, k_psi, m11_det, m12_det, c, d11, d22):
-    """``(v / 2, psi_dot, w1_dot, w2_dot)`` of eq. 1 with the plant constants pre-divided.
+    """``(v, psi_dot, w1_dot, w2_dot)`` of eq. 1 with the plant constants pre-divided.
 
     ``half_r = r / 2``, ``k_psi = r / (2 b)``, ``m11_det = m11 / det M``, ``m12_det = m12 / det M``
     (:func:`plant_constants`): ``M`` is inverted in closed form (2x2, symmetric) and no division
     is left in an RK4 stage. ``C`` is skew, so it does no work (energy test).
     """
-    half_v = half_r * (w1 + w2)
+    v = half_r * (w1 + w2)
     psi_dot = k_psi * (w1 - w2)
     rhs1 = -c * psi_dot * w2 - d11 * w1 + tau1
     rhs2 = c * psi_dot * w1 - d22 * w2 + tau2
-    return half_v, psi_dot, m11_det * rhs1 - m12_det * rhs2, m11_det * rhs2 - m12_det * rhs1
+    return v, psi_dot, m11_det * rhs1 - m12_det * rhs2, m11_det * rhs2 - m12_det * rhs1
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def plant_constants(r, b, m11, m12):
     """``(r / 2, r / (2 b), m11 / det M, m12 / det M)`` for :func:`body_rates`."""
     det = m11 * m11 - m12 * m12
@@ -201,8 +201,8 @@ def derivative_cs(cos_psi, sin_psi, w1, w2, tau1, tau2, r, b, m11, m12, c, d11, 
     Returns ``(x_dot, y_dot, psi_dot, w1_dot, w2_dot)`` (see :func:`body_rates`).
     """
     half_r, k_psi, m11_det, m12_det = plant_constants(r, b, m11, m12)
-    half_v, psi_dot, w1_dot, w2_dot = body_rates(w1, w2, tau1, tau2, half_r, k_psi, m11_det, m12_det, c, d11, d22)
-    return half_v * cos_psi, half_v * sin_psi, psi_dot, w1_dot, w2_dot
+    v, psi_dot, w1_dot, w2_dot = body_rates(w1, w2, tau1, tau2, half_r, k_psi, m11_det, m12_det, c, d11, d22)
+    return v * cos_psi, v * sin_psi, psi_dot, w1_dot, w2_dot
 
 
 @njit(cache=True)
@@ -212,48 +212,82 @@ def derivative(psi, w1, w2, tau1, tau2, p):
                          p[P_R], p[P_B], p[P_M11], p[P_M12], p[P_C], p[P_D11], p[P_D22])
 
 
-@njit(**HOT)
-def rotate(cos_a, sin_a, delta):
-    """``(cos(a + delta), sin(a + delta))`` from ``cos a, sin a``.
+# An RK4 stage turns the heading by delta = h psi_dot, a few milliradians: up to SERIES_MAX the
+# series of cos delta, sin delta is exact to about one ulp and replaces six of the eight
+# trigonometric calls of a step.
+SERIES_MAX = 0.01
 
-    An RK4 stage turns the heading by ``delta = h psi_dot``, a few milliradians: the series of
-    ``cos delta``, ``sin delta`` (exact to about one ulp for ``|delta| <= 0.01``) replaces six
-    of the eight trigonometric calls of a step; larger turns use ``math``.
-    """
-    if abs(delta) <= 0.01:
-        d2 = delta * delta
-        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
-        sd = delta * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
-    else:
-        cd = math.cos(delta)
-        sd = math.sin(delta)
+
+@njit(**HOT_INLINE)
+def rotate_series(cos_a, sin_a, delta):
+    """``(cos(a + delta), sin(a + delta))`` from ``cos a, sin a`` by the series of ``delta``
+    (exact to about one ulp for ``|delta| <= SERIES_MAX``)."""
+    d2 = delta * delta
+    cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
+    sd = delta * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)))
     return cos_a * cd - sin_a * sd, sin_a * cd + cos_a * sd
 
 
-@njit(**HOT)
-def rk4(x, y, psi, w1, w2, c0, s0, tau1, tau2, r, b, m11, m12, c, d11, d22, dt):
-    """One classical RK4 step of eq. 1 with held wheel torques; returns the new ``(x, y, psi, w1, w2)``.
+@njit(**HOT_INLINE)
+def rotate(cos_a, sin_a, delta):
+    """``(cos(a + delta), sin(a + delta))`` from ``cos a, sin a``: :func:`rotate_series` up to
+    ``SERIES_MAX``, ``math`` beyond."""
+    if abs(delta) <= SERIES_MAX:
+        return rotate_series(cos_a, sin_a, delta)
+    cd = math.cos(delta)
+    sd = math.sin(delta)
+    return cos_a * cd - sin_a * sd, sin_a * cd + cos_a * sd
 
-    ``c0, s0`` are ``cos psi, sin psi`` of the start state: the engine has them from the
-    measurement of the same sample, so a step makes no trigonometric call of its own.
+
+@njit(**HOT_INLINE)
+def rk4_stages(x, y, psi, w1, w2, c0, s0, tau1, tau2, hr, kp, m1d, m2d, c, d11, d22, dt, series_only):
+    """Classical RK4 of eq. 1 with held wheel torques and pre-divided plant constants.
+
+    Returns the new ``(x, y, psi, w1, w2)`` and the largest stage turn ``|delta|``.
+    ``series_only`` (a literal at every call site) turns every stage with
+    :func:`rotate_series`: branch-free, so a loop over robots vectorises; the result equals
+    :func:`rk4`'s whenever the largest turn is at most ``SERIES_MAX``.
     """
-    hr, kp, m1d, m2d = plant_constants(r, b, m11, m12)
     v1, c1, d1, e1 = body_rates(w1, w2, tau1, tau2, hr, kp, m1d, m2d, c, d11, d22)
     h = 0.5 * dt
-    cs2, sn2 = rotate(c0, s0, h * c1)
+    if series_only:
+        cs2, sn2 = rotate_series(c0, s0, h * c1)
+    else:
+        cs2, sn2 = rotate(c0, s0, h * c1)
     v2, c2, d2, e2 = body_rates(w1 + h * d1, w2 + h * e1, tau1, tau2, hr, kp, m1d, m2d, c, d11, d22)
-    cs3, sn3 = rotate(c0, s0, h * c2)
+    if series_only:
+        cs3, sn3 = rotate_series(c0, s0, h * c2)
+    else:
+        cs3, sn3 = rotate(c0, s0, h * c2)
     v3, c3, d3, e3 = body_rates(w1 + h * d2, w2 + h * e2, tau1, tau2, hr, kp, m1d, m2d, c, d11, d22)
-    cs4, sn4 = rotate(c0, s0, dt * c3)
+    if series_only:
+        cs4, sn4 = rotate_series(c0, s0, dt * c3)
+    else:
+        cs4, sn4 = rotate(c0, s0, dt * c3)
     v4, c4, d4, e4 = body_rates(w1 + dt * d3, w2 + dt * e3, tau1, tau2, hr, kp, m1d, m2d, c, d11, d22)
     k = dt / 6.0
+    turn = max(abs(h * c1), abs(h * c2), abs(dt * c3))
     return (
         x + k * (v1 * c0 + 2.0 * v2 * cs2 + 2.0 * v3 * cs3 + v4 * cs4),
         y + k * (v1 * s0 + 2.0 * v2 * sn2 + 2.0 * v3 * sn3 + v4 * sn4),
         psi + k * (c1 + 2.0 * c2 + 2.0 * c3 + c4),
         w1 + k * (d1 + 2.0 * d2 + 2.0 * d3 + d4),
         w2 + k * (e1 + 2.0 * e2 + 2.0 * e3 + e4),
+        turn,
     )
+
+
+@njit(**HOT)
+def rk4(x, y, psi, w1, w2, c0, s0, tau1, tau2, r, b, m11, m12, c, d11, d22, dt):
+    """One classical RK4 step of eq. 1 with held wheel torques; returns the new ``(x, y, psi, w1, w2)``.
+
+    ``c0, s0`` are ``cos psi, sin psi`` of the start state (the engine has them from the
+    measurement of the same sample).
+    """
+    hr, kp, m1d, m2d = plant_constants(r, b, m11, m12)
+    nx, ny, npsi, nw1, nw2, _ = rk4_stages(x, y, psi, w1, w2, c0, s0, tau1, tau2, hr, kp, m1d, m2d, c, d11, d22,
+                                           dt, False)
+    return nx, ny, npsi, nw1, nw2
 
 
 @njit(cache=True)
@@ -266,13 +300,13 @@ def rk4_step(s, tau1, tau2, p, dt):
     )
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def wheel_to_body(w1, w2, r, b):
     """``(v, omega)`` from wheel speeds: ``v = r (w1 + w2)/2``, ``omega = r (w1 - w2)/(2 b)``."""
     return 0.5 * r * (w1 + w2), 0.5 * r * (w1 - w2) / b
 
 
-@njit(cache=True)
+@njit(**HOT_INLINE)
 def drift(v, omega, b, m11, m12, c, d11, d22):
     """Drift terms ``(f_v, f_omega)`` of eq. 2 (with SPEC's [fix] of the f_omega denominator)."""
     f_v = (2.0 * b * c * omega * omega - v * (d11 + d22) - b * omega * (d11 - d22)) / (

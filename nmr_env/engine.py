@@ -31,6 +31,7 @@ import numpy as np
 from numba import njit, prange
 
 from .controller import (
+    LANES,
     M_COSGAMMA,
     M_COSPHI,
     M_D,
@@ -56,7 +57,20 @@ from .controller import (
     ZERO_KERNEL,
     check_controller,
 )
-from .dynamics import P_B, P_C, P_D11, P_D22, P_M11, P_M12, P_R, rk4, wheel_to_body, wheel_torques
+from .dynamics import (
+    P_B,
+    P_C,
+    P_D11,
+    P_D22,
+    P_M11,
+    P_M12,
+    P_R,
+    SERIES_MAX,
+    plant_constants,
+    rk4_stages,
+    wheel_to_body,
+    wheel_torques,
+)
 from .formation import (
     F_DCOL,
     F_DCON,
@@ -67,13 +81,14 @@ from .formation import (
     F_PHIDES,
     bearing_terms,
     blf_capped_sum,
+    blf_ratio,
     constraint_violated,
     parent_in_frame,
     virtual_controls,
 )
-from .jit import HOT
-from .trigger import is_event, threshold
-from .vecmath import atan2_4, cos4, sin4
+from .jit import HOT, HOT_INLINE
+from .trigger import T_LAMBDA, T_LAMBDA2, T_MODE, event_of, threshold
+from .vecmath import COS, LOG, SIN, map_atan2, map_unary
 
 # Team status codes. BARRIER_EXIT: a follower left the barrier set |z| < kb while still inside
 # (7)-(8) -- only possible with asymmetric constraints, where kb = min(...) is the tighter
@@ -96,9 +111,8 @@ N_CHUNK = 4
 (
     R_D, R_PHI, R_GAMMA, R_ZD, R_ZPHI, R_V, R_OMEGA, R_VJ, R_OMEGAJ, R_ALPHA_V, R_ALPHA_W, R_WV,
     R_WW, R_CV, R_CW, R_COSPSI, R_SINPSI, R_COSPHI, R_SINPHI, R_COSGAMMA, R_SINGAMMA,
-    R_XT, R_YT, R_PSIJ, R_COSJ, R_SINJ,
-) = range(26)
-N_RECORD = 26  # R_XT .. R_SINJ: scratch of the measurement (parent in the follower's frame, parent heading)
+) = range(21)
+N_RECORD = 21
 
 # Per-sample log per follower (only written when a log array is passed).
 (
@@ -120,242 +134,484 @@ BLF_CAP = 10.0
 F32_MAX = 3.0e38  # unbounded observation entries must survive the cast to float32
 
 
-# The hot loop indexes arrays with scalars only and calls no function that takes an array
-# (except the controller): numba pairs every array a function binds with an atomic
-# reference-count increment and decrement, which were a tenth of the run time.
+# ---------------------------------------------------------------------------
+# The block kernel. Followers of consecutive teams are laid side by side as the lanes of a
+# block (at most LANES of them) and every quantity is a row of LANES lanes in one flat scratch
+# array, addressed row * LANES + lane. LANES is a compile-time constant, so LLVM can prove that
+# rows never overlap and vectorises each loop over lanes; the helpers called in those loops are
+# inlined (nmr_env.jit.HOT_INLINE) and branch-free, and the transcendentals of a whole row go
+# through nmr_env.vecmath between loops. Lanes are independent, so a team's trajectory does not
+# depend on its block or lane (tested against the single env).
+# ---------------------------------------------------------------------------
+
+L = LANES
+# Scratch rows (each LANES long).
+Q_X, Q_Y, Q_PSI, Q_W1, Q_W2 = range(5)  # plant state
+Q_R, Q_B, Q_HR, Q_KPSI, Q_M1D, Q_M2D, Q_C, Q_D11, Q_D22 = range(5, 14)  # plant constants
+Q_DIST = 14  # + D_*: wheel disturbance rows
+Q_FORM = Q_DIST + DIST_NPARAM  # + F_*: formation rows
+Q_RES = Q_FORM + 7  # + 0, 1: residual
+Q_HELD = Q_RES + 2  # + 0, 1: held torques
+Q_MT = Q_HELD + 2  # + MT_*: episode metrics
+Q_CH = Q_MT + N_METRICS  # + CH_*: per-call accumulators
+Q_REC = Q_CH + N_CHUNK  # + R_*: latest measurement
+(
+    Q_MASK, Q_TIME, Q_FIRST, Q_LX, Q_LY, Q_LPSI, Q_LCOS, Q_LSIN, Q_LV, Q_LW, Q_XT, Q_YT, Q_PSIJ, Q_COSJ,
+    Q_SINJ, Q_CODE, Q_BLFQ, Q_BLFOK, Q_BLF, Q_FIX, Q_DARG1, Q_DARG2, Q_DSIN1, Q_DSIN2, Q_EVV, Q_EVW,
+) = range(Q_REC + N_RECORD, Q_REC + N_RECORD + 26)
+N_Q = Q_REC + N_RECORD + 26
+BLF_LIMIT = math.exp(2.0 * BLF_CAP)  # a BLF ratio at which 0.5 log(ratio) reaches the cap
 
 
 @njit(**HOT)
-def _stop(b, i, code, status, metrics):
-    status[b] = code
-    metrics[b, i, MT_STOP] = 1.0
-    if code == VIOLATED:
-        metrics[b, i, MT_VIOL] += 1.0
-
-
-@njit(**HOT)
-def _record_event(metrics, chunk, b, i, idx_n, idx_last, idx_min, t):
-    if metrics[b, i, idx_n] > 0.0:
-        gap = t - metrics[b, i, idx_last]
-        if gap < metrics[b, i, idx_min]:
-            metrics[b, i, idx_min] = gap
-    metrics[b, i, idx_n] += 1.0
-    metrics[b, i, idx_last] = t
-    chunk[b, i, CH_EVENTS] += 1.0
-
-
-@njit(**HOT)
-def advance_team(
-    b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales,
-    trig, held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record,
-    log, meas, cstate, out,
-):
-    """Advance team ``b`` by ``n_steps`` physics steps (see the module header for the order).
-
-    ``meas``, ``cstate`` and ``out`` are scratch vectors of the controller call.
-    """
+def _copy_in(b0, nb, sc, par, ctl, states, plant, dist, parents, frows, residual, held, metrics, record,
+             ctrl_state):
     n = states.shape[1]
-    last = n - 1
-    ns = ctrl_state.shape[2]
-    for i in range(n):
-        for c in range(chunk.shape[2]):
-            chunk[b, i, c] = 0.0
-    if status[b] != RUNNING:
-        return
-    logging = log.shape[0] > 0
-    k = 0
-    while True:
-        final = k == n_steps  # the measurement at t_K, for the observation
-        row = step_count[b]
-        if not final and row + 1 >= leader.shape[0]:
-            return  # the track ends here: nothing to measure the next sample against
-        t = t0[b] + row * dt
-        first = row == 0
-
-        # 1. measure every follower at t_k (eqs. 4-9); trigonometry four followers at a time.
-        for g in range(0, n, 4):
-            psi4 = (states[b, g, 2], states[b, min(g + 1, last), 2], states[b, min(g + 2, last), 2],
-                    states[b, min(g + 3, last), 2])
-            c4 = cos4(psi4)
-            s4 = sin4(psi4)
-            for q in range(min(4, n - g)):
-                i = g + q
-                record[b, i, R_COSPSI] = c4[q]
-                record[b, i, R_SINPSI] = s4[q]
-                v, w = wheel_to_body(states[b, i, 3], states[b, i, 4], plant[b, i, P_R], plant[b, i, P_B])
-                record[b, i, R_V] = v
-                record[b, i, R_OMEGA] = w
-        lpsi = leader[row, 2]
-        lcos = math.cos(lpsi)
-        lsin = math.sin(lpsi)
+    for t in range(nb):
+        b = b0 + t
         for i in range(n):
+            r = t * n + i
+            for c in range(5):
+                sc[(Q_X + c) * L + r] = states[b, i, c]
+            p = plant[b, i]
+            sc[Q_R * L + r] = p[P_R]
+            sc[Q_B * L + r] = p[P_B]
+            hr, kp, m1d, m2d = plant_constants(p[P_R], p[P_B], p[P_M11], p[P_M12])
+            sc[Q_HR * L + r] = hr
+            sc[Q_KPSI * L + r] = kp
+            sc[Q_M1D * L + r] = m1d
+            sc[Q_M2D * L + r] = m2d
+            sc[Q_C * L + r] = p[P_C]
+            sc[Q_D11 * L + r] = p[P_D11]
+            sc[Q_D22 * L + r] = p[P_D22]
+            for c in range(DIST_NPARAM):
+                sc[(Q_DIST + c) * L + r] = dist[b, i, c]
+            for c in range(7):
+                sc[(Q_FORM + c) * L + r] = frows[i, c]
+            for c in range(2):
+                sc[(Q_RES + c) * L + r] = residual[b, i, c]
+                sc[(Q_HELD + c) * L + r] = held[b, i, c]
+            for c in range(N_METRICS):
+                sc[(Q_MT + c) * L + r] = metrics[b, i, c]
+            for c in range(N_CHUNK):
+                sc[(Q_CH + c) * L + r] = 0.0
+            for c in range(N_RECORD):
+                sc[(Q_REC + c) * L + r] = record[b, i, c]
+            for c in range(ctrl_state.shape[2]):
+                ctl[c, r] = ctrl_state[b, i, c]
+            sc[Q_DSIN1 * L + r] = 0.0
+            sc[Q_DSIN2 * L + r] = 0.0
+            sc[Q_MASK * L + r] = 0.0
             j = parents[i]
-            if j == 0:
-                xj, yj, psij, cj, sj = leader[row, 0], leader[row, 1], lpsi, lcos, lsin
-                vj, wj = leader[row, 3], leader[row, 4]
-            else:
-                xj, yj, psij = states[b, j - 1, 0], states[b, j - 1, 1], states[b, j - 1, 2]
-                cj, sj = record[b, j - 1, R_COSPSI], record[b, j - 1, R_SINPSI]
-                vj, wj = record[b, j - 1, R_V], record[b, j - 1, R_OMEGA]
-            xt, yt, d = parent_in_frame(states[b, i, 0], states[b, i, 1], record[b, i, R_COSPSI],
-                                        record[b, i, R_SINPSI], xj, yj)
-            record[b, i, R_XT] = xt
-            record[b, i, R_YT] = yt
-            record[b, i, R_D] = d
-            record[b, i, R_PSIJ] = psij
-            record[b, i, R_COSJ] = cj
-            record[b, i, R_SINJ] = sj
-            record[b, i, R_VJ] = vj
-            record[b, i, R_OMEGAJ] = wj
-        for g in range(0, n, 4):
-            i1, i2, i3 = min(g + 1, last), min(g + 2, last), min(g + 3, last)
-            phi4 = atan2_4((record[b, g, R_YT], record[b, i1, R_YT], record[b, i2, R_YT], record[b, i3, R_YT]),
-                           (record[b, g, R_XT], record[b, i1, R_XT], record[b, i2, R_XT], record[b, i3, R_XT]))
-            for q in range(min(4, n - g)):
-                record[b, g + q, R_PHI] = phi4[q]
+            par[r] = t * n + j - 1 if j > 0 else -1
+
+
+@njit(**HOT)
+def _copy_out(b0, nb, ran, sc, ctl, states, held, metrics, chunk, record, ctrl_state):
+    n = states.shape[1]
+    for t in range(nb):
+        if not ran[t]:
+            continue
+        b = b0 + t
         for i in range(n):
-            d = record[b, i, R_D]
-            phi = record[b, i, R_PHI]
-            v = record[b, i, R_V]
-            w = record[b, i, R_OMEGA]
-            gamma, cp, sp, cg, sg = bearing_terms(
-                phi, record[b, i, R_XT], record[b, i, R_YT], d, states[b, i, 2], record[b, i, R_COSPSI],
-                record[b, i, R_SINPSI], record[b, i, R_PSIJ], record[b, i, R_COSJ], record[b, i, R_SINJ],
-            )
-            z_d = d - frows[i, F_DDES]
-            z_phi = phi - frows[i, F_PHIDES]
-            record[b, i, R_GAMMA] = gamma
-            record[b, i, R_COSPHI] = cp
-            record[b, i, R_SINPHI] = sp
-            record[b, i, R_COSGAMMA] = cg
-            record[b, i, R_SINGAMMA] = sg
-            record[b, i, R_ZD] = z_d
-            record[b, i, R_ZPHI] = z_phi
-            code = RUNNING
-            if not (math.isfinite(d) and math.isfinite(phi) and math.isfinite(v) and math.isfinite(w)):
-                code = DIVERGED
-            elif constraint_violated(d, phi, frows[i, F_DCOL], frows[i, F_DCON], frows[i, F_PHICON]):
-                code = VIOLATED
-            elif abs(z_d) >= frows[i, F_KBD] or abs(z_phi) >= frows[i, F_KBPHI]:
-                code = BARRIER_EXIT
-            if code != RUNNING:
-                _stop(b, i, code, status, metrics)
-                return
-            if final:
-                a_v, a_w = virtual_controls(d, cp, sp, cg, sg, v, record[b, i, R_VJ], z_d, z_phi,
-                                            scales[S_KD], scales[S_KPHI])
-                record[b, i, R_ALPHA_V] = a_v
-                record[b, i, R_ALPHA_W] = a_w
+            r = t * n + i
+            for c in range(5):
+                states[b, i, c] = sc[(Q_X + c) * L + r]
+            for c in range(2):
+                held[b, i, c] = sc[(Q_HELD + c) * L + r]
+            for c in range(N_METRICS):
+                metrics[b, i, c] = sc[(Q_MT + c) * L + r]
+            for c in range(N_CHUNK):
+                chunk[b, i, c] = sc[(Q_CH + c) * L + r]
+            for c in range(N_RECORD):
+                record[b, i, c] = sc[(Q_REC + c) * L + r]
+            for c in range(ctrl_state.shape[2]):
+                ctrl_state[b, i, c] = ctl[c, r]
+
+
+@njit(**HOT)
+def _pass_frame(sc, par, nl):
+    """Own speeds; parent pose (leader or follower); parent in the follower's frame (4)-(5)."""
+    for r in range(nl):
+        v, w = wheel_to_body(sc[Q_W1 * L + r], sc[Q_W2 * L + r], sc[Q_R * L + r], sc[Q_B * L + r])
+        sc[(Q_REC + R_V) * L + r] = v
+        sc[(Q_REC + R_OMEGA) * L + r] = w
+    for r in range(nl):
+        j = par[r]
+        lead = j < 0
+        q = max(j, 0)
+        # both candidates are loaded, then one is selected: no branch in the loop
+        fx, fy, fpsi = sc[Q_X * L + q], sc[Q_Y * L + q], sc[Q_PSI * L + q]
+        fc, fs = sc[(Q_REC + R_COSPSI) * L + q], sc[(Q_REC + R_SINPSI) * L + q]
+        fv, fw = sc[(Q_REC + R_V) * L + q], sc[(Q_REC + R_OMEGA) * L + q]
+        lx, ly, lpsi = sc[Q_LX * L + r], sc[Q_LY * L + r], sc[Q_LPSI * L + r]
+        lc, ls, lv, lw = sc[Q_LCOS * L + r], sc[Q_LSIN * L + r], sc[Q_LV * L + r], sc[Q_LW * L + r]
+        xj = lx if lead else fx
+        yj = ly if lead else fy
+        xt, yt, d = parent_in_frame(sc[Q_X * L + r], sc[Q_Y * L + r], sc[(Q_REC + R_COSPSI) * L + r],
+                                    sc[(Q_REC + R_SINPSI) * L + r], xj, yj)
+        sc[Q_XT * L + r] = xt
+        sc[Q_YT * L + r] = yt
+        sc[(Q_REC + R_D) * L + r] = d
+        sc[Q_PSIJ * L + r] = lpsi if lead else fpsi
+        sc[Q_COSJ * L + r] = lc if lead else fc
+        sc[Q_SINJ * L + r] = ls if lead else fs
+        sc[(Q_REC + R_VJ) * L + r] = lv if lead else fv
+        sc[(Q_REC + R_OMEGAJ) * L + r] = lw if lead else fw
+
+
+@njit(**HOT)
+def _pass_bearing(sc, me, nl, dt):
+    """Bearing terms (6), errors (9), the stop code, the controller's measurement rows and the
+    reward's BLF ratio."""
+    for r in range(nl):
+        d = sc[(Q_REC + R_D) * L + r]
+        phi = sc[(Q_REC + R_PHI) * L + r]
+        v = sc[(Q_REC + R_V) * L + r]
+        w = sc[(Q_REC + R_OMEGA) * L + r]
+        gamma, cp, sp, cg, sg = bearing_terms(
+            phi, sc[Q_XT * L + r], sc[Q_YT * L + r], d, sc[Q_PSI * L + r], sc[(Q_REC + R_COSPSI) * L + r],
+            sc[(Q_REC + R_SINPSI) * L + r], sc[Q_PSIJ * L + r], sc[Q_COSJ * L + r], sc[Q_SINJ * L + r],
+        )
+        kb_d = sc[(Q_FORM + F_KBD) * L + r]
+        kb_phi = sc[(Q_FORM + F_KBPHI) * L + r]
+        z_d = d - sc[(Q_FORM + F_DDES) * L + r]
+        z_phi = phi - sc[(Q_FORM + F_PHIDES) * L + r]
+        sc[(Q_REC + R_GAMMA) * L + r] = gamma
+        sc[(Q_REC + R_COSPHI) * L + r] = cp
+        sc[(Q_REC + R_SINPHI) * L + r] = sp
+        sc[(Q_REC + R_COSGAMMA) * L + r] = cg
+        sc[(Q_REC + R_SINGAMMA) * L + r] = sg
+        sc[(Q_REC + R_ZD) * L + r] = z_d
+        sc[(Q_REC + R_ZPHI) * L + r] = z_phi
+        finite = math.isfinite(d) and math.isfinite(phi) and math.isfinite(v) and math.isfinite(w)
+        violated = constraint_violated(d, phi, sc[(Q_FORM + F_DCOL) * L + r], sc[(Q_FORM + F_DCON) * L + r],
+                                       sc[(Q_FORM + F_PHICON) * L + r])
+        outside = abs(z_d) >= kb_d or abs(z_phi) >= kb_phi
+        code = RUNNING
+        code = BARRIER_EXIT if outside else code
+        code = VIOLATED if violated else code
+        code = DIVERGED if not finite else code
+        sc[Q_CODE * L + r] = code
+        me[M_T * L + r] = sc[Q_TIME * L + r]
+        me[M_DT * L + r] = dt
+        me[M_D * L + r] = d
+        me[M_PHI * L + r] = phi
+        me[M_GAMMA * L + r] = gamma
+        me[M_V * L + r] = v
+        me[M_OMEGA * L + r] = w
+        me[M_VJ * L + r] = sc[(Q_REC + R_VJ) * L + r]
+        me[M_OMEGAJ * L + r] = sc[(Q_REC + R_OMEGAJ) * L + r]
+        me[M_ZD * L + r] = z_d
+        me[M_ZPHI * L + r] = z_phi
+        me[M_KBD * L + r] = kb_d
+        me[M_KBPHI * L + r] = kb_phi
+        me[M_FIRST * L + r] = sc[Q_FIRST * L + r]
+        me[M_COSPHI * L + r] = cp
+        me[M_SINPHI * L + r] = sp
+        me[M_COSGAMMA * L + r] = cg
+        me[M_SINGAMMA * L + r] = sg
+        q, uncapped = blf_ratio(z_d, kb_d, z_phi, kb_phi, BLF_LIMIT)
+        sc[Q_BLFQ * L + r] = q
+        sc[Q_BLFOK * L + r] = 1.0 if uncapped else 0.0
+
+
+@njit(**HOT)
+def _pass_alpha(sc, nl, k_d, k_phi):
+    """The virtual controls (16)-(17) the observation reports (last sample of a call)."""
+    for r in range(nl):
+        alive = sc[Q_MASK * L + r] > 0.0
+        a_v, a_w = virtual_controls(
+            sc[(Q_REC + R_D) * L + r], sc[(Q_REC + R_COSPHI) * L + r], sc[(Q_REC + R_SINPHI) * L + r],
+            sc[(Q_REC + R_COSGAMMA) * L + r], sc[(Q_REC + R_SINGAMMA) * L + r], sc[(Q_REC + R_V) * L + r],
+            sc[(Q_REC + R_VJ) * L + r], sc[(Q_REC + R_ZD) * L + r], sc[(Q_REC + R_ZPHI) * L + r], k_d, k_phi,
+        )
+        sc[(Q_REC + R_ALPHA_V) * L + r] = a_v if alive else sc[(Q_REC + R_ALPHA_V) * L + r]
+        sc[(Q_REC + R_ALPHA_W) * L + r] = a_w if alive else sc[(Q_REC + R_ALPHA_W) * L + r]
+
+
+@njit(**HOT)
+def _pass_trigger(sc, out, trig, nl):
+    """Command = expert + residual; the trigger rule (26)-(29) updates the held torque; the
+    metrics and reward accumulators of the sample (errors at t_k, torque over [t_k, t_k+1))."""
+    o = out.reshape(out.size)
+    mode, lam, lam2 = int(trig[T_MODE]), trig[T_LAMBDA], trig[T_LAMBDA2]
+    for r in range(nl):
+        alive = sc[Q_MASK * L + r] > 0.0
+        first = sc[Q_FIRST * L + r] > 0.0
+        t = sc[Q_TIME * L + r]
+        w_v = o[OUT_WV * L + r]
+        w_w = o[OUT_WOMEGA * L + r]
+        c_v = w_v + sc[Q_RES * L + r]
+        c_w = w_w + sc[(Q_RES + 1) * L + r]
+        u_v = sc[Q_HELD * L + r]
+        u_w = sc[(Q_HELD + 1) * L + r]
+        ev_v = alive and event_of(c_v, u_v, first, mode, lam, lam2)
+        ev_w = alive and event_of(c_w, u_w, first, mode, lam, lam2)
+        u_v = c_v if ev_v else u_v
+        u_w = c_w if ev_w else u_w
+        sc[Q_HELD * L + r] = u_v
+        sc[(Q_HELD + 1) * L + r] = u_w
+        rec = (Q_REC + R_WV) * L + r
+        sc[rec] = w_v if alive else sc[rec]
+        rec = (Q_REC + R_WW) * L + r
+        sc[rec] = w_w if alive else sc[rec]
+        rec = (Q_REC + R_CV) * L + r
+        sc[rec] = c_v if alive else sc[rec]
+        rec = (Q_REC + R_CW) * L + r
+        sc[rec] = c_w if alive else sc[rec]
+        k_n, k_last, k_min = (Q_MT + MT_NEV_V) * L + r, (Q_MT + MT_LAST_EV_V) * L + r, (Q_MT + MT_MIN_IET_V) * L + r
+        sc[k_n], sc[k_last], sc[k_min] = _count_event(ev_v, sc[k_n], sc[k_last], sc[k_min], t)
+        k_n, k_last, k_min = (Q_MT + MT_NEV_W) * L + r, (Q_MT + MT_LAST_EV_W) * L + r, (Q_MT + MT_MIN_IET_W) * L + r
+        sc[k_n], sc[k_last], sc[k_min] = _count_event(ev_w, sc[k_n], sc[k_last], sc[k_min], t)
+        sc[Q_EVV * L + r] = 1.0 if ev_v else 0.0
+        sc[Q_EVW * L + r] = 1.0 if ev_w else 0.0
+        n_ev = (1.0 if ev_v else 0.0) + (1.0 if ev_w else 0.0)
+        sc[(Q_CH + CH_EVENTS) * L + r] += n_ev
+        z_d = sc[(Q_REC + R_ZD) * L + r]
+        z_phi = sc[(Q_REC + R_ZPHI) * L + r]
+        zd_n = z_d / sc[(Q_FORM + F_KBD) * L + r]
+        zphi_n = z_phi / sc[(Q_FORM + F_KBPHI) * L + r]
+        # capped: the BLF is infinite on the barrier (asymmetric constraints reach it first)
+        blf = 0.5 * sc[Q_BLF * L + r] if sc[Q_BLFOK * L + r] > 0.0 else sc[Q_BLFQ * L + r]
+        one = 1.0 if alive else 0.0
+        # a stopped lane adds nothing (selected, so a NaN there cannot leak in)
+        k = (Q_CH + CH_ERR) * L + r
+        sc[k] = _plus(sc[k], zd_n * zd_n + zphi_n * zphi_n, alive)
+        k = (Q_CH + CH_BLF) * L + r
+        sc[k] = _plus(sc[k], blf, alive)
+        k = (Q_MT + MT_SUM_ZD2) * L + r
+        sc[k] = _plus(sc[k], z_d * z_d, alive)
+        k = (Q_MT + MT_SUM_ZPHI2) * L + r
+        sc[k] = _plus(sc[k], z_phi * z_phi, alive)
+        k = (Q_MT + MT_SUM_ABS_ZD) * L + r
+        sc[k] = _plus(sc[k], abs(z_d), alive)
+        k = (Q_MT + MT_SUM_ABS_ZPHI) * L + r
+        sc[k] = _plus(sc[k], abs(z_phi), alive)
+        k = (Q_MT + MT_SUM_TV2) * L + r
+        sc[k] = _plus(sc[k], u_v * u_v, alive)
+        k = (Q_MT + MT_SUM_TW2) * L + r
+        sc[k] = _plus(sc[k], u_w * u_w, alive)
+        k = (Q_MT + MT_MAX_ZD_RATIO) * L + r
+        sc[k] = _peak(sc[k], abs(zd_n), alive)
+        k = (Q_MT + MT_MAX_ZPHI_RATIO) * L + r
+        sc[k] = _peak(sc[k], abs(zphi_n), alive)
+        k = (Q_MT + MT_PEAK_TV) * L + r
+        sc[k] = _peak(sc[k], abs(u_v), alive)
+        k = (Q_MT + MT_PEAK_TW) * L + r
+        sc[k] = _peak(sc[k], abs(u_w), alive)
+        sc[(Q_CH + CH_NSAMP) * L + r] += one
+        sc[(Q_MT + MT_NSAMP) * L + r] += one
+
+
+@njit(**HOT_INLINE)
+def _plus(acc, x, on):
+    return acc + x if on else acc
+
+
+@njit(**HOT_INLINE)
+def _peak(acc, x, on):
+    return max(acc, x) if on else acc
+
+
+@njit(**HOT_INLINE)
+def _count_event(ev, cnt, last, shortest, t):
+    """An event's new ``(count, last time, shortest gap)`` (metrics)."""
+    gap = t - last
+    return (cnt + 1.0 if ev else cnt), (t if ev else last), (gap if (ev and cnt > 0.0 and gap < shortest) else shortest)
+
+
+@njit(**HOT)
+def _pass_rk4(sc, nl, dt, tau_max):
+    """Every live plant advances one RK4 step (eq. 1) with its held torque and disturbance.
+
+    Stages turn the heading by the series of :func:`~nmr_env.dynamics.rotate_series`; a lane
+    that turns by more than SERIES_MAX in a stage is left for :func:`_fix_rk4`.
+    """
+    for r in range(nl):
+        alive = sc[Q_MASK * L + r] > 0.0
+        tau1, tau2 = wheel_torques(sc[Q_HELD * L + r], sc[(Q_HELD + 1) * L + r], tau_max)
+        tau1 += sc[(Q_DIST + D_BIAS1) * L + r] + sc[(Q_DIST + D_AMP1) * L + r] * sc[Q_DSIN1 * L + r]
+        tau2 += sc[(Q_DIST + D_BIAS2) * L + r] + sc[(Q_DIST + D_AMP2) * L + r] * sc[Q_DSIN2 * L + r]
+        x, y, psi, w1, w2, turn = rk4_stages(
+            sc[Q_X * L + r], sc[Q_Y * L + r], sc[Q_PSI * L + r], sc[Q_W1 * L + r], sc[Q_W2 * L + r],
+            sc[(Q_REC + R_COSPSI) * L + r], sc[(Q_REC + R_SINPSI) * L + r], tau1, tau2, sc[Q_HR * L + r],
+            sc[Q_KPSI * L + r], sc[Q_M1D * L + r], sc[Q_M2D * L + r], sc[Q_C * L + r], sc[Q_D11 * L + r],
+            sc[Q_D22 * L + r], dt, True,
+        )
+        ok = alive and turn <= SERIES_MAX
+        sc[Q_FIX * L + r] = 1.0 if (alive and not ok) else 0.0
+        sc[Q_X * L + r] = x if ok else sc[Q_X * L + r]
+        sc[Q_Y * L + r] = y if ok else sc[Q_Y * L + r]
+        sc[Q_PSI * L + r] = psi if ok else sc[Q_PSI * L + r]
+        sc[Q_W1 * L + r] = w1 if ok else sc[Q_W1 * L + r]
+        sc[Q_W2 * L + r] = w2 if ok else sc[Q_W2 * L + r]
+
+
+@njit(**HOT)
+def _fix_rk4(sc, nl, dt, tau_max):
+    """The RK4 step of the lanes :func:`_pass_rk4` left (fast turns), with exact rotations."""
+    for r in range(nl):
+        if sc[Q_FIX * L + r] == 0.0:
+            continue
+        tau1, tau2 = wheel_torques(sc[Q_HELD * L + r], sc[(Q_HELD + 1) * L + r], tau_max)
+        tau1 += sc[(Q_DIST + D_BIAS1) * L + r] + sc[(Q_DIST + D_AMP1) * L + r] * sc[Q_DSIN1 * L + r]
+        tau2 += sc[(Q_DIST + D_BIAS2) * L + r] + sc[(Q_DIST + D_AMP2) * L + r] * sc[Q_DSIN2 * L + r]
+        x, y, psi, w1, w2, _ = rk4_stages(
+            sc[Q_X * L + r], sc[Q_Y * L + r], sc[Q_PSI * L + r], sc[Q_W1 * L + r], sc[Q_W2 * L + r],
+            sc[(Q_REC + R_COSPSI) * L + r], sc[(Q_REC + R_SINPSI) * L + r], tau1, tau2, sc[Q_HR * L + r],
+            sc[Q_KPSI * L + r], sc[Q_M1D * L + r], sc[Q_M2D * L + r], sc[Q_C * L + r], sc[Q_D11 * L + r],
+            sc[Q_D22 * L + r], dt, False,
+        )
+        sc[Q_X * L + r] = x
+        sc[Q_Y * L + r] = y
+        sc[Q_PSI * L + r] = psi
+        sc[Q_W1 * L + r] = w1
+        sc[Q_W2 * L + r] = w2
+
+
+@njit(**HOT)
+def _write_log(sc, log, b0, nb, n, k):
+    for t in range(nb):
+        for i in range(n):
+            r = t * n + i
+            if sc[Q_MASK * L + r] == 0.0:
+                continue
+            b = b0 + t
+            log[b, k, i, L_X] = sc[Q_X * L + r]
+            log[b, k, i, L_Y] = sc[Q_Y * L + r]
+            log[b, k, i, L_PSI] = sc[Q_PSI * L + r]
+            log[b, k, i, L_V] = sc[(Q_REC + R_V) * L + r]
+            log[b, k, i, L_OMEGA] = sc[(Q_REC + R_OMEGA) * L + r]
+            log[b, k, i, L_D] = sc[(Q_REC + R_D) * L + r]
+            log[b, k, i, L_PHI] = sc[(Q_REC + R_PHI) * L + r]
+            log[b, k, i, L_ZD] = sc[(Q_REC + R_ZD) * L + r]
+            log[b, k, i, L_ZPHI] = sc[(Q_REC + R_ZPHI) * L + r]
+            log[b, k, i, L_WV] = sc[(Q_REC + R_WV) * L + r]
+            log[b, k, i, L_WW] = sc[(Q_REC + R_WW) * L + r]
+            log[b, k, i, L_UV] = sc[Q_HELD * L + r]
+            log[b, k, i, L_UW] = sc[(Q_HELD + 1) * L + r]
+            log[b, k, i, L_EVV] = sc[Q_EVV * L + r]
+            log[b, k, i, L_EVW] = sc[Q_EVW * L + r]
+
+
+@njit(**HOT)
+def advance_block(
+    b0, nb, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
+    held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record, log, active,
+):
+    """Advance teams ``b0 .. b0 + nb - 1`` (one block, ``nb * n <= LANES`` lanes) by ``n_steps``
+    physics steps (see the module header for the order of a sample)."""
+    n = states.shape[1]
+    nl = nb * n
+    ns = ctrl_state.shape[2]
+    sc = np.empty(N_Q * L)
+    par = np.empty(L, dtype=np.int64)
+    me = np.zeros((MEAS_SIZE, L))
+    ctl = np.zeros((ns, L))
+    saved = np.zeros((ns, L))
+    out = np.zeros((OUT_SIZE, L))
+    _copy_in(b0, nb, sc, par, ctl, states, plant, dist, parents, frows, residual, held, metrics, record,
+             ctrl_state)
+    ran = np.zeros(nb, dtype=np.bool_)
+    done = np.ones(nb, dtype=np.bool_)
+    for t in range(nb):
+        ran[t] = active[b0 + t] and status[b0 + t] == RUNNING
+        done[t] = not ran[t]
+    shaking = False  # any sinusoidal wheel disturbance in the block
+    for r in range(nl):
+        if sc[(Q_DIST + D_AMP1) * L + r] != 0.0 or sc[(Q_DIST + D_AMP2) * L + r] != 0.0:
+            shaking = True
+    logging = log.shape[0] > 0
+    for k in range(n_steps + 1):
+        final = k == n_steps  # the measurement at t_K, for the observation
+        any_alive = False
+        any_dead = False
+        for t in range(nb):
+            b = b0 + t
+            row = step_count[b]
+            if not done[t] and not final and row + 1 >= leader.shape[0]:
+                done[t] = True  # the track ends here: nothing to measure the next sample against
+            alive = not done[t]
+            any_alive = any_alive or alive
+            any_dead = any_dead or not alive
+            if alive:
+                lpsi = leader[row, 2]
+                lc, ls = math.cos(lpsi), math.sin(lpsi)
+            for i in range(n):
+                r = t * n + i
+                sc[Q_MASK * L + r] = 1.0 if alive else 0.0
+                if alive:
+                    sc[Q_TIME * L + r] = t0[b] + row * dt
+                    sc[Q_FIRST * L + r] = 1.0 if row == 0 else 0.0
+                    sc[Q_LX * L + r] = leader[row, 0]
+                    sc[Q_LY * L + r] = leader[row, 1]
+                    sc[Q_LPSI * L + r] = lpsi
+                    sc[Q_LCOS * L + r] = lc
+                    sc[Q_LSIN * L + r] = ls
+                    sc[Q_LV * L + r] = leader[row, 3]
+                    sc[Q_LW * L + r] = leader[row, 4]
+        if not any_alive:
+            break
+        # 1. measure every follower at t_k (eqs. 4-9).
+        map_unary(COS, sc, Q_PSI * L, (Q_REC + R_COSPSI) * L, nl)
+        map_unary(SIN, sc, Q_PSI * L, (Q_REC + R_SINPSI) * L, nl)
+        _pass_frame(sc, par, nl)
+        map_atan2(sc, Q_YT * L, Q_XT * L, (Q_REC + R_PHI) * L, nl)
+        _pass_bearing(sc, me.reshape(me.size), nl, dt)
+        # a follower outside (7)-(8), outside the barrier set or not finite stops its team
+        for t in range(nb):
+            if done[t]:
+                continue
+            for i in range(n):
+                code = int(sc[Q_CODE * L + t * n + i])
+                if code != RUNNING:
+                    b = b0 + t
+                    status[b] = code
+                    sc[(Q_MT + MT_STOP) * L + t * n + i] = 1.0
+                    if code == VIOLATED:
+                        sc[(Q_MT + MT_VIOL) * L + t * n + i] += 1.0
+                    done[t] = True
+                    any_dead = True
+                    for q in range(n):
+                        sc[Q_MASK * L + t * n + q] = 0.0
+                    break
         if final:
-            return
-
-        # 2. control and trigger every follower.
-        for i in range(n):
-            kb_d = frows[i, F_KBD]
-            kb_phi = frows[i, F_KBPHI]
-            z_d = record[b, i, R_ZD]
-            z_phi = record[b, i, R_ZPHI]
-            meas[M_T] = t
-            meas[M_DT] = dt
-            meas[M_D] = record[b, i, R_D]
-            meas[M_PHI] = record[b, i, R_PHI]
-            meas[M_GAMMA] = record[b, i, R_GAMMA]
-            meas[M_V] = record[b, i, R_V]
-            meas[M_OMEGA] = record[b, i, R_OMEGA]
-            meas[M_VJ] = record[b, i, R_VJ]
-            meas[M_OMEGAJ] = record[b, i, R_OMEGAJ]
-            meas[M_ZD] = z_d
-            meas[M_ZPHI] = z_phi
-            meas[M_KBD] = kb_d
-            meas[M_KBPHI] = kb_phi
-            meas[M_FIRST] = 1.0 if first else 0.0
-            meas[M_COSPHI] = record[b, i, R_COSPHI]
-            meas[M_SINPHI] = record[b, i, R_SINPHI]
-            meas[M_COSGAMMA] = record[b, i, R_COSGAMMA]
-            meas[M_SINGAMMA] = record[b, i, R_SINGAMMA]
-            out[OUT_WV] = 0.0
-            out[OUT_WOMEGA] = 0.0
-            # through a scratch copy: a row view ctrl_state[b, i] would cost a reference-count pair
-            for c in range(ns):
-                cstate[c] = ctrl_state[b, i, c]
-            ctrl(meas, ctrl_params, cstate, out)
-            for c in range(ns):
-                ctrl_state[b, i, c] = cstate[c]
-            w_v = out[OUT_WV]
-            w_w = out[OUT_WOMEGA]
-            c_v = w_v + residual[b, i, 0]
-            c_w = w_w + residual[b, i, 1]
-            record[b, i, R_WV] = w_v
-            record[b, i, R_WW] = w_w
-            record[b, i, R_CV] = c_v
-            record[b, i, R_CW] = c_w
-            ev_v = is_event(c_v, held[b, i, 0], first, trig)
-            if ev_v:
-                held[b, i, 0] = c_v
-                _record_event(metrics, chunk, b, i, MT_NEV_V, MT_LAST_EV_V, MT_MIN_IET_V, t)
-            ev_w = is_event(c_w, held[b, i, 1], first, trig)
-            if ev_w:
-                held[b, i, 1] = c_w
-                _record_event(metrics, chunk, b, i, MT_NEV_W, MT_LAST_EV_W, MT_MIN_IET_W, t)
-            # metrics of the sample (errors at t_k, torque applied over [t_k, t_k+1)).
-            zd_n = z_d / kb_d
-            zphi_n = z_phi / kb_phi
-            chunk[b, i, CH_ERR] += zd_n * zd_n + zphi_n * zphi_n
-            # capped: the BLF is infinite on the barrier (asymmetric constraints reach it first)
-            chunk[b, i, CH_BLF] += blf_capped_sum(z_d, kb_d, z_phi, kb_phi, BLF_CAP)
-            chunk[b, i, CH_NSAMP] += 1.0
-            metrics[b, i, MT_SUM_ZD2] += z_d * z_d
-            metrics[b, i, MT_SUM_ZPHI2] += z_phi * z_phi
-            metrics[b, i, MT_SUM_ABS_ZD] += abs(z_d)
-            metrics[b, i, MT_SUM_ABS_ZPHI] += abs(z_phi)
-            metrics[b, i, MT_MAX_ZD_RATIO] = max(metrics[b, i, MT_MAX_ZD_RATIO], abs(zd_n))
-            metrics[b, i, MT_MAX_ZPHI_RATIO] = max(metrics[b, i, MT_MAX_ZPHI_RATIO], abs(zphi_n))
-            u_v = held[b, i, 0]
-            u_w = held[b, i, 1]
-            metrics[b, i, MT_PEAK_TV] = max(metrics[b, i, MT_PEAK_TV], abs(u_v))
-            metrics[b, i, MT_PEAK_TW] = max(metrics[b, i, MT_PEAK_TW], abs(u_w))
-            metrics[b, i, MT_SUM_TV2] += u_v * u_v
-            metrics[b, i, MT_SUM_TW2] += u_w * u_w
-            metrics[b, i, MT_NSAMP] += 1.0
-            if logging:
-                log[b, k, i, L_X] = states[b, i, 0]
-                log[b, k, i, L_Y] = states[b, i, 1]
-                log[b, k, i, L_PSI] = states[b, i, 2]
-                log[b, k, i, L_V] = record[b, i, R_V]
-                log[b, k, i, L_OMEGA] = record[b, i, R_OMEGA]
-                log[b, k, i, L_D] = record[b, i, R_D]
-                log[b, k, i, L_PHI] = record[b, i, R_PHI]
-                log[b, k, i, L_ZD] = z_d
-                log[b, k, i, L_ZPHI] = z_phi
-                log[b, k, i, L_WV] = w_v
-                log[b, k, i, L_WW] = w_w
-                log[b, k, i, L_UV] = u_v
-                log[b, k, i, L_UW] = u_w
-                log[b, k, i, L_EVV] = 1.0 if ev_v else 0.0
-                log[b, k, i, L_EVW] = 1.0 if ev_w else 0.0
-
-        # 3. every plant advances one RK4 step with its held torque, from the heading measured above.
-        for i in range(n):
-            tau1, tau2 = wheel_torques(held[b, i, 0], held[b, i, 1], tau_max)
-            tau1 += dist[b, i, D_BIAS1]
-            tau2 += dist[b, i, D_BIAS2]
-            if dist[b, i, D_AMP1] != 0.0 or dist[b, i, D_AMP2] != 0.0:
-                ph = 2.0 * math.pi * dist[b, i, D_FREQ] * t
-                tau1 += dist[b, i, D_AMP1] * math.sin(ph + dist[b, i, D_PHASE1])
-                tau2 += dist[b, i, D_AMP2] * math.sin(ph + dist[b, i, D_PHASE2])
-            x, y, psi, w1, w2 = rk4(
-                states[b, i, 0], states[b, i, 1], states[b, i, 2], states[b, i, 3], states[b, i, 4],
-                record[b, i, R_COSPSI], record[b, i, R_SINPSI], tau1, tau2, plant[b, i, P_R],
-                plant[b, i, P_B], plant[b, i, P_M11], plant[b, i, P_M12], plant[b, i, P_C],
-                plant[b, i, P_D11], plant[b, i, P_D22], dt,
-            )
-            states[b, i, 0] = x
-            states[b, i, 1] = y
-            states[b, i, 2] = psi
-            states[b, i, 3] = w1
-            states[b, i, 4] = w2
-        step_count[b] += 1
-        k += 1
+            _pass_alpha(sc, nl, scales[S_KD], scales[S_KPHI])
+            break
+        # 2. the expert's command for every follower (lanes of stopped teams keep their state).
+        if any_dead:
+            saved[:, :nl] = ctl[:, :nl]
+        ctrl(me, ctrl_params, ctl, out, nl)
+        if any_dead:
+            for r in range(nl):
+                if sc[Q_MASK * L + r] == 0.0:
+                    for c in range(ns):
+                        ctl[c, r] = saved[c, r]
+        map_unary(LOG, sc, Q_BLFQ * L, Q_BLF * L, nl)
+        for r in range(nl):
+            if sc[Q_BLFOK * L + r] == 0.0 and sc[Q_MASK * L + r] > 0.0:
+                sc[Q_BLFQ * L + r] = blf_capped_sum(
+                    sc[(Q_REC + R_ZD) * L + r], sc[(Q_FORM + F_KBD) * L + r], sc[(Q_REC + R_ZPHI) * L + r],
+                    sc[(Q_FORM + F_KBPHI) * L + r], BLF_CAP)
+        # 3. trigger and metrics, then every plant advances one RK4 step with its held torque.
+        _pass_trigger(sc, out, trig, nl)
+        if logging:
+            _write_log(sc, log, b0, nb, n, k)
+        if shaking:
+            for r in range(nl):
+                ph = 2.0 * math.pi * sc[(Q_DIST + D_FREQ) * L + r] * sc[Q_TIME * L + r]
+                sc[Q_DARG1 * L + r] = ph + sc[(Q_DIST + D_PHASE1) * L + r]
+                sc[Q_DARG2 * L + r] = ph + sc[(Q_DIST + D_PHASE2) * L + r]
+            map_unary(SIN, sc, Q_DARG1 * L, Q_DSIN1 * L, nl)
+            map_unary(SIN, sc, Q_DARG2 * L, Q_DSIN2 * L, nl)
+        _pass_rk4(sc, nl, dt, tau_max)
+        _fix_rk4(sc, nl, dt, tau_max)
+        for t in range(nb):
+            if not done[t]:
+                step_count[b0 + t] += 1
+    _copy_out(b0, nb, ran, sc, ctl, states, held, metrics, chunk, record, ctrl_state)
+    return ran
 
 
 @njit(cache=True)
@@ -422,55 +678,67 @@ def reward_team(b, chunk, residual, prev_residual, status, metrics, weights, rew
         reward[b, i] = rew
 
 
-@njit(cache=True)
+@njit(**HOT)
 def _advance_one(
-    b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
+    blk, blocks, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
     held, residual, prev_residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record,
-    log, weights, obs, reward,
+    log, weights, obs, reward, active,
 ):
-    meas = np.zeros(MEAS_SIZE)
-    out = np.zeros(OUT_SIZE)
-    cstate = np.zeros(ctrl_state.shape[2])
-    advance_team(
-        b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales,
-        trig, held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk,
-        record, log, meas, cstate, out,
+    b0, nb = blocks[blk, 0], blocks[blk, 1]
+    ran = advance_block(
+        b0, nb, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
+        held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record, log, active,
     )
-    observe_team(b, record, held, frows, scales, trig, obs)
-    reward_team(b, chunk, residual, prev_residual, status, metrics, weights, reward)
+    for t in range(nb):
+        if active[b0 + t]:
+            if not ran[t]:
+                for i in range(states.shape[1]):
+                    for c in range(N_CHUNK):
+                        chunk[b0 + t, i, c] = 0.0
+            observe_team(b0 + t, record, held, frows, scales, trig, obs)
+            reward_team(b0 + t, chunk, residual, prev_residual, status, metrics, weights, reward)
 
 
 @njit(cache=True)
 def advance(
-    ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
+    blocks, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
     held, residual, prev_residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record,
     log, weights, obs, reward, active,
 ):
-    """Advance the active teams one after another and write their observations and rewards."""
-    for b in range(states.shape[0]):
-        if active[b]:
-            _advance_one(
-                b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows,
-                scales, trig, held, residual, prev_residual, leader, t0, dt, n_steps, step_count,
-                status, metrics, chunk, record, log, weights, obs, reward,
-            )
+    """Advance the active teams block after block and write their observations and rewards."""
+    for blk in range(blocks.shape[0]):
+        _advance_one(
+            blk, blocks, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales,
+            trig, held, residual, prev_residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk,
+            record, log, weights, obs, reward, active,
+        )
 
 
 @njit(cache=True, parallel=True)
 def advance_parallel(
-    ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
+    blocks, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
     held, residual, prev_residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record,
     log, weights, obs, reward, active,
 ):
-    """:func:`advance` with teams spread over numba's threads (teams are independent, so the
-    result does not depend on the thread count)."""
-    for b in prange(states.shape[0]):
-        if active[b]:
-            _advance_one(
-                b, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows,
-                scales, trig, held, residual, prev_residual, leader, t0, dt, n_steps, step_count,
-                status, metrics, chunk, record, log, weights, obs, reward,
-            )
+    """:func:`advance` with the blocks spread over numba's threads (blocks are independent and
+    fixed by B and n alone, so the result does not depend on the thread count)."""
+    for blk in prange(blocks.shape[0]):
+        _advance_one(
+            blk, blocks, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales,
+            trig, held, residual, prev_residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk,
+            record, log, weights, obs, reward, active,
+        )
+
+
+def team_blocks(n_teams: int, n_followers: int) -> np.ndarray:
+    """``(n_blocks, 2)`` rows ``(first team, team count)``: whole teams, at most LANES lanes a
+    block, and at least eight blocks when there are enough teams (work for every thread). A
+    function of B and n only, so results never depend on the thread count."""
+    if n_followers > LANES:
+        raise ValueError(f"the engine simulates at most {LANES} followers per team, got {n_followers}")
+    per = max(1, min(LANES // n_followers, -(-n_teams // 8)))
+    starts = np.arange(0, n_teams, per)
+    return np.stack([starts, np.minimum(per, n_teams - starts)], axis=1).astype(np.int64)
 
 
 class Engine:
@@ -528,6 +796,7 @@ class Engine:
         self.obs = np.zeros((B, n, OBS_DIM), dtype=np.float32)
         self.reward = np.zeros((B, n))
         self._no_log = np.zeros((0, 0, n, N_LOG))
+        self._blocks = team_blocks(B, n)
         self._all = np.ones(B, dtype=np.bool_)
 
     def reset_team(self, b, follower_states, plant_rows, dist_rows, t0=0.0):
@@ -561,7 +830,7 @@ class Engine:
         """
         kernel = advance_parallel if parallel else advance
         kernel(
-            self._kernel, self._cparams, self.ctrl_state, self.states, self.plant, self.dist,
+            self._blocks, self._kernel, self._cparams, self.ctrl_state, self.states, self.plant, self.dist,
             self.tau_max, self.parents, self.frows, self.scales, self.trig, self.held,
             self.residual, self.prev_residual, track, self.t0, self.dt, int(n_steps), self.step_count, self.status,
             self.metrics, self.chunk, self.record, self._no_log if log is None else log,

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .jit import HOT
+from .jit import HOT, HOT_INLINE
 
 __all__ = [
     "FORMATION_NPARAM",
@@ -33,6 +33,7 @@ __all__ = [
     "barrier_value",
     "bearing_terms",
     "blf_capped_sum",
+    "blf_ratio",
     "constraint_violated",
     "error_rates",
     "geometry",
@@ -53,13 +54,13 @@ FORMATION_NPARAM = 7
 # ---------------------------------------------------------------------------
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def wrap_angle(a):
     """Angle wrapped to ``[-pi, pi)``."""
     return a - 2.0 * math.pi * math.floor((a + math.pi) * (0.5 / math.pi))
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def parent_in_frame(xi, yi, cos_i, sin_i, xj, yj):
     """Parent position in follower i's body frame: ``(x~, y~, d)`` of eqs. (4)-(5); the bearing is
     ``phi = atan2(y~, x~)``."""
@@ -68,7 +69,7 @@ def parent_in_frame(xi, yi, cos_i, sin_i, xj, yj):
     return cos_i * dx + sin_i * dy, -sin_i * dx + cos_i * dy, math.sqrt(dx * dx + dy * dy)
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def bearing_terms(phi, xt, yt, d, psii, cos_i, sin_i, psij, cos_j, sin_j):
     """``(gamma, cos phi, sin phi, cos gamma, sin gamma)`` from the bearing ``phi`` (eq. 6).
 
@@ -124,28 +125,36 @@ def barrier_value(z, kb):
     return 0.5 * math.log(kb * kb / gap)
 
 
+@njit(**HOT_INLINE)
+def blf_ratio(z_d, kb_d, z_phi, kb_phi, limit):
+    """``(q, uncapped)`` with ``q = kb_d^2 / (kb_d^2 - z_d^2) * kb_phi^2 / (kb_phi^2 - z_phi^2)``:
+    when ``uncapped``, :func:`blf_capped_sum` is ``log(q) / 2`` (one logarithm for both terms).
+    ``limit = exp(2 cap)``: a term is capped when its ratio reaches it."""
+    gap_d = kb_d * kb_d - z_d * z_d
+    gap_phi = kb_phi * kb_phi - z_phi * z_phi
+    r_d = kb_d * kb_d / gap_d
+    r_phi = kb_phi * kb_phi / gap_phi
+    uncapped = gap_d > 0.0 and gap_phi > 0.0 and r_d < limit and r_phi < limit
+    return (r_d * r_phi if uncapped else 1.0), uncapped
+
+
 @njit(**HOT)
 def blf_capped_sum(z_d, kb_d, z_phi, kb_phi, cap):
     """``min(V(z_d), cap) + min(V(z_phi), cap)`` with ``V`` = :func:`barrier_value` (the reward's
     barrier term), with one logarithm instead of two when neither term is capped."""
-    gap_d = kb_d * kb_d - z_d * z_d
-    gap_phi = kb_phi * kb_phi - z_phi * z_phi
-    limit = math.exp(2.0 * cap)
-    if gap_d > 0.0 and gap_phi > 0.0:
-        r_d = kb_d * kb_d / gap_d
-        r_phi = kb_phi * kb_phi / gap_phi
-        if r_d < limit and r_phi < limit:
-            return 0.5 * math.log(r_d * r_phi)
+    q, uncapped = blf_ratio(z_d, kb_d, z_phi, kb_phi, math.exp(2.0 * cap))
+    if uncapped:
+        return 0.5 * math.log(q)
     return min(barrier_value(z_d, kb_d), cap) + min(barrier_value(z_phi, kb_phi), cap)
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def barrier_gradient(z, kb):
     """``z / (kb^2 - z^2)``: the BLF's derivative, the barrier term of the controls (30)-(31)."""
     return z / (kb * kb - z * z)
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def virtual_controls(d, cos_phi, sin_phi, cos_gamma, sin_gamma, v, v_j, z_d, z_phi, k_d, k_phi):
     """Kinematic virtual controls ``(alpha_v, alpha_omega)`` of eqs. (16)-(17).
 
@@ -158,7 +167,7 @@ def virtual_controls(d, cos_phi, sin_phi, cos_gamma, sin_gamma, v, v_j, z_d, z_p
     return alpha_v, alpha_omega
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def constraint_violated(d, phi, d_col, d_con, phi_con):
     """Whether (7)-(8) fail: ``d_col < d < d_con``, ``|phi| < phi_con`` (``F_DCOL``, ``F_DCON``,
     ``F_PHICON`` of a follower row)."""

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .jit import HOT
+from .jit import HOT_INLINE
 
 __all__ = ["TRIGGER_MODES", "TriggerConfig", "apply_trigger", "inter_event_times"]
 
@@ -57,23 +57,30 @@ class TriggerConfig:
         return np.array([TRIGGER_MODES.index(self.mode), self.lam, self.lam2], dtype=np.float64)
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
+def threshold_of(u, mode, lam, lam2):
+    """Event threshold for held torque ``u``: ``lam |u| + lam2`` (relative), ``lam2`` (absolute),
+    0 (every sample)."""
+    rel = lam * abs(u) + lam2
+    return rel if mode == MODE_RELATIVE else (lam2 if mode == MODE_ABSOLUTE else 0.0)
+
+
+@njit(**HOT_INLINE)
+def event_of(w, u, first, mode, lam, lam2):
+    """Whether a new value is sent: always at the first sample, then by the rule (26)-(29)."""
+    return first or mode == MODE_EVERY_SAMPLE or abs(w - u) >= threshold_of(u, mode, lam, lam2)
+
+
+@njit(**HOT_INLINE)
 def threshold(u, tp):
-    """Event threshold for held torque ``u`` under trigger parameters ``tp``."""
-    mode = int(tp[T_MODE])
-    if mode == MODE_RELATIVE:
-        return tp[T_LAMBDA] * abs(u) + tp[T_LAMBDA2]
-    if mode == MODE_ABSOLUTE:
-        return tp[T_LAMBDA2]
-    return 0.0
+    """Event threshold for held torque ``u`` under trigger parameters ``tp`` (:func:`threshold_of`)."""
+    return threshold_of(u, int(tp[T_MODE]), tp[T_LAMBDA], tp[T_LAMBDA2])
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def is_event(w, u, first, tp):
-    """Whether a new value is sent: always at the first sample, then by the rule of ``tp``."""
-    if first or int(tp[T_MODE]) == MODE_EVERY_SAMPLE:
-        return True
-    return abs(w - u) >= threshold(u, tp)
+    """Whether a new value is sent under trigger parameters ``tp`` (:func:`event_of`)."""
+    return event_of(w, u, first, int(tp[T_MODE]), tp[T_LAMBDA], tp[T_LAMBDA2])
 
 
 @njit(cache=True)

@@ -22,32 +22,40 @@ import ctypes.util
 import math
 import platform
 
-from numba import config, types
+from numba import config, njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-__all__ = ["BACKEND", "atan2_4", "cos4", "exp4", "log4", "sin4", "tanh4"]
+from .jit import HOT
+
+__all__ = ["BACKEND", "ROW_WIDTH", "atan2_4", "cos4", "exp4", "log4", "map_atan2", "map_unary", "sin4", "tanh4"]
 
 
-def _load_libmvec() -> bool:
+def _libmvec_width() -> int:
+    """Lanes of the widest libmvec variant this host runs: 8 (AVX-512), 4 (AVX2) or 0 (none)."""
     if platform.system() != "Linux" or platform.machine() not in ("x86_64", "AMD64"):
-        return False
+        return 0
     try:
         import llvmlite.binding as llvm
 
         llvm.initialize_native_target()
-        if "+avx2" not in llvm.get_host_cpu_features().flatten().split(","):
-            return False
+        features = llvm.get_host_cpu_features().flatten().split(",")
+        if "+avx2" not in features:
+            return 0
         name = ctypes.util.find_library("mvec") or "libmvec.so.1"
         llvm.load_library_permanently(name)
     except (OSError, RuntimeError):
-        return False
-    return True
+        return 0
+    return 8 if "+avx512f" in features else 4
 
 
-_LIBMVEC = False if config.DISABLE_JIT else _load_libmvec()
-BACKEND = "libmvec-avx2" if _LIBMVEC else "scalar-libm"
-"""Which implementation the compiled code uses: ``"libmvec-avx2"`` or ``"scalar-libm"``."""
+_WIDTH = 0 if config.DISABLE_JIT else _libmvec_width()
+_LIBMVEC = _WIDTH > 0
+BACKEND = {8: "libmvec-avx512", 4: "libmvec-avx2"}.get(_WIDTH, "scalar-libm")
+"""Which implementation the compiled code uses: ``"libmvec-avx512"``, ``"libmvec-avx2"`` or
+``"scalar-libm"`` (the tuple functions use the 4-lane AVX2 variants whenever libmvec is there)."""
+ROW_WIDTH = _WIDTH or 4
+"""Lanes per call of :func:`map_unary` / :func:`map_atan2`."""
 
 _T4 = types.UniTuple(types.float64, 4)
 
@@ -112,3 +120,100 @@ else:
     def atan2_4(typingctx, y, x):
         """Lane-wise ``atan2(y, x)``."""
         return _T4(_T4, _T4), _codegen("atan2", 2)
+
+
+# ---------------------------------------------------------------------------
+# Whole rows at a time: ``a[dst + k] = f(a[src + k])`` for ``k < n``, ROW_WIDTH lanes per call
+# straight from and to the array's memory.
+# ---------------------------------------------------------------------------
+
+EXP, TANH, LOG, SIN, COS = range(5)
+_NAMES = ("exp", "tanh", "log", "sin", "cos")
+
+
+def _row_codegen(scalar: str, nargs: int):
+    """LLVM for ``a[dst:dst + W] = f(a[src1:src1 + W], ...)``: one vector call (libmvec) or W scalar calls."""
+    from llvmlite import ir
+
+    W = ROW_WIDTH
+
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        dt = ir.DoubleType()
+        ptrs = [builder.gep(ary.data, [off]) for off in args[1:]]
+        if _LIBMVEC:
+            vt = ir.VectorType(dt, W)
+            isa = "e" if W == 8 else "d"  # the vector-ABI letters of AVX-512 and AVX2
+            fn = cgutils.get_or_insert_function(
+                builder.module, ir.FunctionType(vt, [vt] * nargs), f"_ZGV{isa}N{W}{'v' * nargs}_{scalar}"
+            )
+            vecs = [builder.load(builder.bitcast(p, vt.as_pointer()), align=8) for p in ptrs[:nargs]]
+            builder.store(builder.call(fn, vecs), builder.bitcast(ptrs[nargs], vt.as_pointer()), align=8)
+        else:
+            fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(dt, [dt] * nargs), scalar)
+            for k in range(W):
+                idx = ir.Constant(ir.IntType(64), k)
+                xs = [builder.load(builder.gep(p, [idx])) for p in ptrs[:nargs]]
+                builder.store(builder.call(fn, xs), builder.gep(ptrs[nargs], [idx]))
+        return context.get_dummy_value()
+
+    return codegen
+
+
+def _row_unary(scalar: str, py):
+    if config.DISABLE_JIT:
+        def fn(a, src, dst):
+            for k in range(ROW_WIDTH):
+                a[dst + k] = py(a[src + k])
+        return fn
+
+    @intrinsic
+    def fn(typingctx, a, src, dst):
+        return types.void(a, types.int64, types.int64), _row_codegen(scalar, 1)
+
+    return fn
+
+
+_row_exp = _row_unary("exp", math.exp)
+_row_tanh = _row_unary("tanh", math.tanh)
+_row_log = _row_unary("log", _py_log)
+_row_sin = _row_unary("sin", math.sin)
+_row_cos = _row_unary("cos", math.cos)
+
+if config.DISABLE_JIT:
+    def _row_atan2(a, src_y, src_x, dst):
+        for k in range(ROW_WIDTH):
+            a[dst + k] = math.atan2(a[src_y + k], a[src_x + k])
+else:
+    @intrinsic
+    def _row_atan2(typingctx, a, src_y, src_x, dst):
+        return types.void(a, types.int64, types.int64, types.int64), _row_codegen("atan2", 2)
+
+
+@njit(**HOT)
+def map_unary(fn, a, src, dst, n):
+    """``a[dst:dst + n] = f(a[src:src + n])`` for a C-contiguous float64 row buffer ``a``, with
+    ``f`` one of ``EXP, TANH, LOG, SIN, COS``.
+
+    Works ROW_WIDTH lanes at a time and rounds ``n`` up to a multiple of it: the caller's rows
+    must have room for that (the engine's rows are :data:`nmr_env.controller.LANES` long).
+    """
+    for k in range(0, n, ROW_WIDTH):
+        if fn == EXP:
+            _row_exp(a, src + k, dst + k)
+        elif fn == TANH:
+            _row_tanh(a, src + k, dst + k)
+        elif fn == LOG:
+            _row_log(a, src + k, dst + k)
+        elif fn == SIN:
+            _row_sin(a, src + k, dst + k)
+        else:
+            _row_cos(a, src + k, dst + k)
+
+
+@njit(**HOT)
+def map_atan2(a, src_y, src_x, dst, n):
+    """``a[dst + k] = atan2(a[src_y + k], a[src_x + k])`` for ``k < n`` (rounded up to ROW_WIDTH)."""
+    for k in range(0, n, ROW_WIDTH):
+        _row_atan2(a, src_y + k, src_x + k, dst + k)

@@ -203,10 +203,11 @@ def test_effort_term_is_the_squared_normalised_action(make_env):
     assert rew["follower_4"] == pytest.approx(-4.0, rel=1e-12)
 
 
-def _constant_torque(meas, params, state, out):
-    out[0] = params[0]
-    out[1] = params[1] * meas[3]  # w_omega = gain * phi: the kernel sees the measurement
-    state[0] += 1.0
+def _constant_torque(meas, params, state, out, n):
+    for j in range(n):  # one lane per follower (structure of arrays)
+        out[0, j] = params[0]
+        out[1, j] = params[1] * meas[3, j]  # w_omega = gain * phi: the kernel sees the measurement
+        state[0, j] += 1.0
 
 
 @dataclass(frozen=True, eq=False)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from nmr_env import formation_v0
-from nmr_env.controller import ComputedTorqueController
+from nmr_env.controller import ComputedTorqueController, compile_kernel
 from nmr_env.env import FormationEnv
 
 
@@ -267,11 +267,19 @@ def test_a_plain_njit_kernel_is_rejected_with_the_fix(make_env):
     from numba import njit
 
     @njit
-    def kernel(meas, params, state, out):
-        out[0] = 0.0
+    def kernel(meas, params, state, out, n):
+        out[0, 0] = 0.0
 
     with pytest.raises(TypeError, match="compile_kernel"):
         make_env(base_controller=_user_controller(kernel=kernel))
+
+
+def test_a_kernel_of_the_wrong_arity_is_rejected_when_compiled():
+    def old_style(meas, params, state, out):  # the per-follower protocol of earlier versions
+        out[0] = 0.0
+
+    with pytest.raises(TypeError, match=r"kernel\(meas, params, state, out, n\).*old_style.*4"):
+        compile_kernel(old_style)
 
 
 @pytest.mark.parametrize(("over", "exc", "match"), [

@@ -78,4 +78,4 @@ def test_special_values_propagate():
 
 
 def test_backend_is_reported():
-    assert vecmath.BACKEND in ("libmvec-avx2", "scalar-libm")
+    assert vecmath.BACKEND in ("libmvec-avx512", "libmvec-avx2", "scalar-libm")
