@@ -62,7 +62,7 @@ from nmr_env.vecmath import EXP, TANH, map_unary
 
 from .backstepping import et_arguments, et_from_tanh, rho_omega, rho_v, robust_gain
 from .config import PaperControllerConfig
-from .filters import filter_rate, filter_step
+from .filters import filter_decay, filter_rate, filter_step
 from .fuzzy import (
     N_RULES,
     SIGMA_CORRECTED,
@@ -125,7 +125,6 @@ def _paper_kernel(meas, params, state, out, n):
         omega = m[M_OMEGA * L + j]
         x[X_G1 * L + j], x[X_Q1 * L + j], x[X_P1 * L + j] = exponents(v)
         x[X_G2 * L + j], x[X_Q2 * L + j], x[X_P2 * L + j] = exponents(omega)
-        x[X_DECAY * L + j] = -m[M_DT * L + j] / delta
         x[X_H1 * L + j] = h1
         x[X_H2 * L + j] = h2
         x[X_AV * L + j] = alpha_v
@@ -135,8 +134,15 @@ def _paper_kernel(meas, params, state, out, n):
     for k in range(2 * N_RULES):  # row by row: the loop over lanes is the inner one
         for j in range(n):
             st[(S_G1 + k) * L + j] = 0.0 if m[M_FIRST * L + j] != 0.0 else st[(S_G1 + k) * L + j]
-    for row in (X_G1, X_Q1, X_P1, X_G2, X_Q2, X_P2, X_DECAY):
+    for row in (X_G1, X_Q1, X_P1, X_G2, X_Q2, X_P2):
         map_unary(EXP, x, row * L, row * L, n)
+    # the filter decay exp(-dt / delta) once per call (the engine's lanes share dt); a lane
+    # with another sample period gets its own
+    dt0 = m[M_DT * L] if n > 0 else 0.0
+    decay0 = filter_decay(delta, dt0)
+    for j in range(n):
+        if m[M_DT * L + j] != dt0:
+            x[X_DECAY * L + j] = filter_decay(delta, m[M_DT * L + j])
     barrier = params[P_BARRIER] != 0.0
     lambar, eps = params[P_LAMBAR], params[P_EPS]
     for j in range(n):
@@ -156,7 +162,7 @@ def _paper_kernel(meas, params, state, out, n):
                             m[M_KBPHI * L + j], params[P_COMEGA], params[P_QOMEGA], params[P_M2BAR], barrier)
         x[X_T1 * L + j], x[X_T2 * L + j] = et_arguments(r_v, z_v, lambar, eps)
         x[X_T3 * L + j], x[X_T4 * L + j] = et_arguments(r_omega, z_omega, lambar, eps)
-        decay = x[X_DECAY * L + j]
+        decay = decay0 if m[M_DT * L + j] == dt0 else x[X_DECAY * L + j]
         # h advances exactly over the sample (10)-(11): h_next = alpha + (h - alpha) exp(-dt / delta)
         x[X_H1 * L + j], _ = filter_step(h1, alpha_v, delta, m[M_DT * L + j], decay)
         x[X_H2 * L + j], _ = filter_step(h2, alpha_omega, delta, m[M_DT * L + j], decay)

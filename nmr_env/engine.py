@@ -164,13 +164,12 @@ BLF_LIMIT = math.exp(2.0 * BLF_CAP)  # a BLF ratio at which 0.5 log(ratio) reach
 
 
 @njit(**HOT)
-def _copy_in(b0, nb, sc, par, ctl, states, plant, dist, parents, frows, residual, held, metrics, record,
-             ctrl_state):
+def _copy_in(b0, nb, sc, ctl, states, plant, dist, frows, residual, held, metrics, record, ctrl_state):
     n = states.shape[1]
     for t in range(nb):
         b = b0 + t
         for i in range(n):
-            r = t * n + i
+            r = i * nb + t
             for c in range(5):
                 sc[(Q_X + c) * L + r] = states[b, i, c]
             p = plant[b, i]
@@ -202,8 +201,6 @@ def _copy_in(b0, nb, sc, par, ctl, states, plant, dist, parents, frows, residual
             sc[Q_DSIN1 * L + r] = 0.0
             sc[Q_DSIN2 * L + r] = 0.0
             sc[Q_MASK * L + r] = 0.0
-            j = parents[i]
-            par[r] = t * n + j - 1 if j > 0 else -1
 
 
 @njit(**HOT)
@@ -214,7 +211,7 @@ def _copy_out(b0, nb, ran, sc, ctl, states, held, metrics, chunk, record, ctrl_s
             continue
         b = b0 + t
         for i in range(n):
-            r = t * n + i
+            r = i * nb + t
             for c in range(5):
                 states[b, i, c] = sc[(Q_X + c) * L + r]
             for c in range(2):
@@ -230,34 +227,48 @@ def _copy_out(b0, nb, ran, sc, ctl, states, held, metrics, chunk, record, ctrl_s
 
 
 @njit(**HOT)
-def _pass_frame(sc, par, nl):
-    """Own speeds; parent pose (leader or follower); parent in the follower's frame (4)-(5)."""
-    for r in range(nl):
+def _pass_frame(sc, parents, nb, n):
+    """Own speeds; parent pose (leader or follower); parent in the follower's frame (4)-(5).
+
+    Lanes are follower-major (lane ``i * nb + t`` is follower ``i`` of the block's team ``t``),
+    so a follower's parent sits a fixed number of lanes away and every load is a plain row
+    access; the leaders' rows are indexed by team.
+    """
+    for r in range(n * nb):
         v, w = wheel_to_body(sc[Q_W1 * L + r], sc[Q_W2 * L + r], sc[Q_R * L + r], sc[Q_B * L + r])
         sc[(Q_REC + R_V) * L + r] = v
         sc[(Q_REC + R_OMEGA) * L + r] = w
-    for r in range(nl):
-        j = par[r]
-        lead = j < 0
-        q = max(j, 0)
-        # both candidates are loaded, then one is selected: no branch in the loop
-        fx, fy, fpsi = sc[Q_X * L + q], sc[Q_Y * L + q], sc[Q_PSI * L + q]
-        fc, fs = sc[(Q_REC + R_COSPSI) * L + q], sc[(Q_REC + R_SINPSI) * L + q]
-        fv, fw = sc[(Q_REC + R_V) * L + q], sc[(Q_REC + R_OMEGA) * L + q]
-        lx, ly, lpsi = sc[Q_LX * L + r], sc[Q_LY * L + r], sc[Q_LPSI * L + r]
-        lc, ls, lv, lw = sc[Q_LCOS * L + r], sc[Q_LSIN * L + r], sc[Q_LV * L + r], sc[Q_LW * L + r]
-        xj = lx if lead else fx
-        yj = ly if lead else fy
-        xt, yt, d = parent_in_frame(sc[Q_X * L + r], sc[Q_Y * L + r], sc[(Q_REC + R_COSPSI) * L + r],
-                                    sc[(Q_REC + R_SINPSI) * L + r], xj, yj)
-        sc[Q_XT * L + r] = xt
-        sc[Q_YT * L + r] = yt
-        sc[(Q_REC + R_D) * L + r] = d
-        sc[Q_PSIJ * L + r] = lpsi if lead else fpsi
-        sc[Q_COSJ * L + r] = lc if lead else fc
-        sc[Q_SINJ * L + r] = ls if lead else fs
-        sc[(Q_REC + R_VJ) * L + r] = lv if lead else fv
-        sc[(Q_REC + R_OMEGAJ) * L + r] = lw if lead else fw
+    for i in range(n):
+        j = parents[i]
+        base = i * nb
+        if j == 0:
+            for t in range(nb):
+                r = base + t
+                xt, yt, d = parent_in_frame(sc[Q_X * L + r], sc[Q_Y * L + r], sc[(Q_REC + R_COSPSI) * L + r],
+                                            sc[(Q_REC + R_SINPSI) * L + r], sc[Q_LX * L + t], sc[Q_LY * L + t])
+                sc[Q_XT * L + r] = xt
+                sc[Q_YT * L + r] = yt
+                sc[(Q_REC + R_D) * L + r] = d
+                sc[Q_PSIJ * L + r] = sc[Q_LPSI * L + t]
+                sc[Q_COSJ * L + r] = sc[Q_LCOS * L + t]
+                sc[Q_SINJ * L + r] = sc[Q_LSIN * L + t]
+                sc[(Q_REC + R_VJ) * L + r] = sc[Q_LV * L + t]
+                sc[(Q_REC + R_OMEGAJ) * L + r] = sc[Q_LW * L + t]
+        else:
+            pbase = (j - 1) * nb
+            for t in range(nb):
+                r = base + t
+                q = pbase + t
+                xt, yt, d = parent_in_frame(sc[Q_X * L + r], sc[Q_Y * L + r], sc[(Q_REC + R_COSPSI) * L + r],
+                                            sc[(Q_REC + R_SINPSI) * L + r], sc[Q_X * L + q], sc[Q_Y * L + q])
+                sc[Q_XT * L + r] = xt
+                sc[Q_YT * L + r] = yt
+                sc[(Q_REC + R_D) * L + r] = d
+                sc[Q_PSIJ * L + r] = sc[Q_PSI * L + q]
+                sc[Q_COSJ * L + r] = sc[(Q_REC + R_COSPSI) * L + q]
+                sc[Q_SINJ * L + r] = sc[(Q_REC + R_SINPSI) * L + q]
+                sc[(Q_REC + R_VJ) * L + r] = sc[(Q_REC + R_V) * L + q]
+                sc[(Q_REC + R_OMEGAJ) * L + r] = sc[(Q_REC + R_OMEGA) * L + q]
 
 
 @njit(**HOT)
@@ -474,7 +485,7 @@ def _fix_rk4(sc, nl, dt, tau_max):
 def _write_log(sc, log, b0, nb, n, k):
     for t in range(nb):
         for i in range(n):
-            r = t * n + i
+            r = i * nb + t
             if sc[Q_MASK * L + r] == 0.0:
                 continue
             b = b0 + t
@@ -506,13 +517,11 @@ def advance_block(
     nl = nb * n
     ns = ctrl_state.shape[2]
     sc = np.empty(N_Q * L)
-    par = np.empty(L, dtype=np.int64)
     me = np.zeros((MEAS_SIZE, L))
     ctl = np.zeros((ns, L))
     saved = np.zeros((ns, L))
     out = np.zeros((OUT_SIZE, L))
-    _copy_in(b0, nb, sc, par, ctl, states, plant, dist, parents, frows, residual, held, metrics, record,
-             ctrl_state)
+    _copy_in(b0, nb, sc, ctl, states, plant, dist, frows, residual, held, metrics, record, ctrl_state)
     ran = np.zeros(nb, dtype=np.bool_)
     done = np.ones(nb, dtype=np.bool_)
     for t in range(nb):
@@ -529,34 +538,34 @@ def advance_block(
         any_dead = False
         for t in range(nb):
             b = b0 + t
-            row = step_count[b]
-            if not done[t] and not final and row + 1 >= leader.shape[0]:
+            if not done[t] and not final and step_count[b] + 1 >= leader.shape[0]:
                 done[t] = True  # the track ends here: nothing to measure the next sample against
+            any_alive = any_alive or not done[t]
+            any_dead = any_dead or done[t]
+            row = step_count[b]
+            sc[Q_LX * L + t] = leader[row, 0]
+            sc[Q_LY * L + t] = leader[row, 1]
+            sc[Q_LPSI * L + t] = leader[row, 2]
+            sc[Q_LV * L + t] = leader[row, 3]
+            sc[Q_LW * L + t] = leader[row, 4]
+        # the leaders' rows, indexed by team; their headings' cos and sin in two row calls
+        map_unary(COS, sc, Q_LPSI * L, Q_LCOS * L, nb)
+        map_unary(SIN, sc, Q_LPSI * L, Q_LSIN * L, nb)
+        for t in range(nb):
+            b = b0 + t
+            row = step_count[b]
             alive = not done[t]
-            any_alive = any_alive or alive
-            any_dead = any_dead or not alive
-            if alive:
-                lpsi = leader[row, 2]
-                lc, ls = math.cos(lpsi), math.sin(lpsi)
             for i in range(n):
-                r = t * n + i
+                r = i * nb + t
                 sc[Q_MASK * L + r] = 1.0 if alive else 0.0
-                if alive:
-                    sc[Q_TIME * L + r] = t0[b] + row * dt
-                    sc[Q_FIRST * L + r] = 1.0 if row == 0 else 0.0
-                    sc[Q_LX * L + r] = leader[row, 0]
-                    sc[Q_LY * L + r] = leader[row, 1]
-                    sc[Q_LPSI * L + r] = lpsi
-                    sc[Q_LCOS * L + r] = lc
-                    sc[Q_LSIN * L + r] = ls
-                    sc[Q_LV * L + r] = leader[row, 3]
-                    sc[Q_LW * L + r] = leader[row, 4]
+                sc[Q_TIME * L + r] = t0[b] + row * dt
+                sc[Q_FIRST * L + r] = 1.0 if row == 0 else 0.0
         if not any_alive:
             break
         # 1. measure every follower at t_k (eqs. 4-9).
         map_unary(COS, sc, Q_PSI * L, (Q_REC + R_COSPSI) * L, nl)
         map_unary(SIN, sc, Q_PSI * L, (Q_REC + R_SINPSI) * L, nl)
-        _pass_frame(sc, par, nl)
+        _pass_frame(sc, parents, nb, n)
         map_atan2(sc, Q_YT * L, Q_XT * L, (Q_REC + R_PHI) * L, nl)
         _pass_bearing(sc, me.reshape(me.size), nl, dt)
         # a follower outside (7)-(8), outside the barrier set or not finite stops its team
@@ -564,17 +573,17 @@ def advance_block(
             if done[t]:
                 continue
             for i in range(n):
-                code = int(sc[Q_CODE * L + t * n + i])
+                code = int(sc[Q_CODE * L + i * nb + t])
                 if code != RUNNING:
                     b = b0 + t
                     status[b] = code
-                    sc[(Q_MT + MT_STOP) * L + t * n + i] = 1.0
+                    sc[(Q_MT + MT_STOP) * L + i * nb + t] = 1.0
                     if code == VIOLATED:
-                        sc[(Q_MT + MT_VIOL) * L + t * n + i] += 1.0
+                        sc[(Q_MT + MT_VIOL) * L + i * nb + t] += 1.0
                     done[t] = True
                     any_dead = True
                     for q in range(n):
-                        sc[Q_MASK * L + t * n + q] = 0.0
+                        sc[Q_MASK * L + q * nb + t] = 0.0
                     break
         if final:
             _pass_alpha(sc, nl, scales[S_KD], scales[S_KPHI])
