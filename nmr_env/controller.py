@@ -85,6 +85,43 @@ CONTROLLER_SIGNATURE = types.void(_rows, _vec, _rows, _rows, types.int64)
 CONTROLLER_TYPE = types.FunctionType(CONTROLLER_SIGNATURE)
 
 
+def kernel_handle(kernel):
+    """What the engine passes for a compiled kernel: its address (an ``int``; the kernel object
+    must stay alive), or the Python function itself when JIT is disabled.
+
+    Handing numba the ``cfunc`` object instead costs about 12 us per engine call just to type
+    it, more than a single env's whole physics step.
+    """
+    return kernel if config.DISABLE_JIT else int(kernel.address)
+
+
+if config.DISABLE_JIT:
+    def controller_at(handle):
+        """The kernel a :func:`kernel_handle` stands for (inside the engine)."""
+        return handle
+else:
+    from llvmlite import ir as _ir
+    from numba.core import cgutils as _cgutils
+    from numba.extending import intrinsic as _intrinsic
+
+    @_intrinsic
+    def controller_at(typingctx, handle):
+        """The kernel a :func:`kernel_handle` stands for (inside the engine): a first-class
+        function value whose C address is ``handle``."""
+        if not isinstance(handle, types.Integer):
+            return None
+
+        def codegen(context, builder, signature, args):
+            fn = _cgutils.create_struct_proxy(CONTROLLER_TYPE)(context, builder)
+            null = _ir.Constant(_ir.IntType(8).as_pointer(), None)
+            fn.c_addr = builder.inttoptr(args[0], _ir.IntType(8).as_pointer())
+            fn.py_addr = null
+            fn.jit_addr = null
+            return fn._getvalue()
+
+        return CONTROLLER_TYPE(handle), codegen
+
+
 def compile_kernel(fn):
     """Compile a controller kernel to a ``cfunc`` of :data:`CONTROLLER_SIGNATURE` (cached)."""
     import inspect

@@ -56,6 +56,8 @@ from .controller import (
     OUT_WV,
     ZERO_KERNEL,
     check_controller,
+    controller_at,
+    kernel_handle,
 )
 from .dynamics import (
     P_B,
@@ -510,17 +512,18 @@ def _write_log(sc, log, b0, nb, n, k):
 def advance_block(
     b0, nb, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
     held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record, log, active,
+    sc, me, ctl, saved, out,
 ):
     """Advance teams ``b0 .. b0 + nb - 1`` (one block, ``nb * n <= LANES`` lanes) by ``n_steps``
-    physics steps (see the module header for the order of a sample)."""
+    physics steps (see the module header for the order of a sample).
+
+    ``sc`` (``N_Q * LANES``), ``me`` (``MEAS_SIZE x LANES``), ``ctl``, ``saved`` (``state_size x
+    LANES``) and ``out`` (``2 x LANES``) are the block's scratch: every lane of a call is written
+    before it is read, so what a previous call left there never matters.
+    """
     n = states.shape[1]
     nl = nb * n
     ns = ctrl_state.shape[2]
-    sc = np.empty(N_Q * L)
-    me = np.zeros((MEAS_SIZE, L))
-    ctl = np.zeros((ns, L))
-    saved = np.zeros((ns, L))
-    out = np.zeros((OUT_SIZE, L))
     _copy_in(b0, nb, sc, ctl, states, plant, dist, frows, residual, held, metrics, record, ctrl_state)
     ran = np.zeros(nb, dtype=np.bool_)
     done = np.ones(nb, dtype=np.bool_)
@@ -691,12 +694,14 @@ def reward_team(b, chunk, residual, prev_residual, status, metrics, weights, rew
 def _advance_one(
     blk, blocks, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
     held, residual, prev_residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record,
-    log, weights, obs, reward, active,
+    log, weights, obs, reward, active, scratch,
 ):
     b0, nb = blocks[blk, 0], blocks[blk, 1]
+    sc, me, ctl, saved, out = scratch[0][blk], scratch[1][blk], scratch[2][blk], scratch[3][blk], scratch[4][blk]
     ran = advance_block(
-        b0, nb, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
-        held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record, log, active,
+        b0, nb, controller_at(ctrl), ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales,
+        trig, held, residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record, log, active,
+        sc, me, ctl, saved, out,
     )
     for t in range(nb):
         if active[b0 + t]:
@@ -712,14 +717,14 @@ def _advance_one(
 def advance(
     blocks, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
     held, residual, prev_residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record,
-    log, weights, obs, reward, active,
+    log, weights, obs, reward, active, scratch,
 ):
     """Advance the active teams block after block and write their observations and rewards."""
     for blk in range(blocks.shape[0]):
         _advance_one(
             blk, blocks, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales,
             trig, held, residual, prev_residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk,
-            record, log, weights, obs, reward, active,
+            record, log, weights, obs, reward, active, scratch,
         )
 
 
@@ -727,7 +732,7 @@ def advance(
 def advance_parallel(
     blocks, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales, trig,
     held, residual, prev_residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk, record,
-    log, weights, obs, reward, active,
+    log, weights, obs, reward, active, scratch,
 ):
     """:func:`advance` with the blocks spread over numba's threads (blocks are independent and
     fixed by B and n alone, so the result does not depend on the thread count)."""
@@ -735,7 +740,7 @@ def advance_parallel(
         _advance_one(
             blk, blocks, ctrl, ctrl_params, ctrl_state, states, plant, dist, tau_max, parents, frows, scales,
             trig, held, residual, prev_residual, leader, t0, dt, n_steps, step_count, status, metrics, chunk,
-            record, log, weights, obs, reward, active,
+            record, log, weights, obs, reward, active, scratch,
         )
 
 
@@ -806,6 +811,9 @@ class Engine:
         self.reward = np.zeros((B, n))
         self._no_log = np.zeros((0, 0, n, N_LOG))
         self._blocks = team_blocks(B, n)
+        nblk = self._blocks.shape[0]
+        self._scratch = (np.zeros((nblk, N_Q * LANES)), np.zeros((nblk, MEAS_SIZE, LANES)),
+                         np.zeros((nblk, ns, LANES)), np.zeros((nblk, ns, LANES)), np.zeros((nblk, OUT_SIZE, LANES)))
         self._all = np.ones(B, dtype=np.bool_)
 
     def reset_team(self, b, follower_states, plant_rows, dist_rows, t0=0.0):
@@ -839,11 +847,11 @@ class Engine:
         """
         kernel = advance_parallel if parallel else advance
         kernel(
-            self._blocks, self._kernel, self._cparams, self.ctrl_state, self.states, self.plant, self.dist,
-            self.tau_max, self.parents, self.frows, self.scales, self.trig, self.held,
+            self._blocks, kernel_handle(self._kernel), self._cparams, self.ctrl_state, self.states, self.plant,
+            self.dist, self.tau_max, self.parents, self.frows, self.scales, self.trig, self.held,
             self.residual, self.prev_residual, track, self.t0, self.dt, int(n_steps), self.step_count, self.status,
             self.metrics, self.chunk, self.record, self._no_log if log is None else log,
-            self.weights, self.obs, self.reward, self._all if active is None else active,
+            self.weights, self.obs, self.reward, self._all if active is None else active, self._scratch,
         )
 
     @property
