@@ -465,3 +465,17 @@ def test_kernel_runs_with_jit_disabled():
     out = subprocess.run([sys.executable, "-c", script], env=env, cwd=ROOT, capture_output=True,
                          text=True, check=True, timeout=120)
     np.testing.assert_allclose(json.loads(out.stdout), w_jit, rtol=1e-13)
+
+
+def test_evaluate_runs_more_rows_than_a_block_holds():
+    # evaluate() feeds the batched kernel LANES rows at a time; rows are independent, so 300 rows
+    # at once give what each row gives alone
+    rng = np.random.default_rng(11)
+    rows = np.array([_meas(rng.uniform(3.2, 4.8), rng.uniform(-0.5, 0.5), rng.uniform(-1, 1), rng.uniform(-1, 1),
+                           rng.uniform(-1, 1), rng.uniform(0, 2), k % 3 == 0) for k in range(300)])
+    together = np.zeros((300, STATE_SIZE))
+    w = evaluate(PaperController(), rows, together)
+    for k in (0, 1, 255, 256, 299):
+        alone = np.zeros((1, STATE_SIZE))
+        np.testing.assert_array_equal(evaluate(PaperController(), rows[k:k + 1], alone)[0], w[k])
+        np.testing.assert_array_equal(alone[0], together[k])

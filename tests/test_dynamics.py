@@ -259,3 +259,59 @@ def test_step_rejects_bad_input(paper_params):
         step(np.zeros(3), [0.0, 0.0], paper_params)
     with pytest.raises(ValueError, match=r"dt must be > 0, got 0"):
         step(np.zeros((1, 5)), [0.0, 0.0], paper_params, dt=0.0)
+
+
+def test_series_rk4_equals_the_exact_step_up_to_the_series_limit(paper_params):
+    # The engine's vectorised RK4 turns every stage by the series; lanes that turn further are
+    # redone exactly (engine._fix_rk4). Below the limit both are the same step, bit for bit.
+    from nmr_env.dynamics import SERIES_MAX, plant_constants, rk4, rk4_stages
+
+    p = paper_params.as_array()
+    consts = plant_constants(p[0], p[1], p[2], p[3])
+    rng = np.random.default_rng(5)
+    dt = 1e-3
+    slow = fast = 0
+    for _ in range(400):
+        x, y, psi = rng.uniform(-5, 5, 3)
+        w1, w2 = rng.uniform(-150, 150, 2)
+        tau1, tau2 = rng.uniform(-50, 50, 2)
+        args = (x, y, psi, w1, w2, math.cos(psi), math.sin(psi), tau1, tau2)
+        *series, turn = rk4_stages(*args, *consts, p[4], p[5], p[6], dt, True)
+        *exact, _ = rk4_stages(*args, *consts, p[4], p[5], p[6], dt, False)
+        assert tuple(exact) == rk4(*args, *p, dt)
+        if turn <= SERIES_MAX:
+            slow += 1
+            assert tuple(series) == tuple(exact)
+        else:
+            fast += 1
+            np.testing.assert_allclose(series, exact, rtol=1e-9, atol=1e-12)
+    assert slow > 50 and fast > 50  # both branches exercised
+
+
+def test_engine_fixes_fast_turning_lanes_exactly(paper_params):
+    # one robot of a block spins fast enough to need the exact rotation, its neighbours do not:
+    # each lane's state after the engine's RK4 passes equals dynamics.step
+    from nmr_env import engine as E
+
+    L = E.L
+    sc = np.zeros(E.N_Q * L)
+    p = paper_params.as_array()
+    hr, kp, m1d, m2d = E.plant_constants(p[0], p[1], p[2], p[3])
+    states = np.array([[0.0, 0.0, 0.3, 1.0, 1.2], [1.0, 2.0, -0.5, 200.0, -200.0], [3.0, -1.0, 2.0, -4.0, 3.0]])
+    tau = np.array([[3.0, 1.0], [0.0, 50.0], [-2.0, 0.5]])
+    for r, s in enumerate(states):
+        for c in range(5):
+            sc[(E.Q_X + c) * L + r] = s[c]
+        sc[(E.Q_REC + E.R_COSPSI) * L + r] = math.cos(s[2])
+        sc[(E.Q_REC + E.R_SINPSI) * L + r] = math.sin(s[2])
+        sc[E.Q_MASK * L + r] = 1.0
+        sc[E.Q_HELD * L + r], sc[(E.Q_HELD + 1) * L + r] = tau[r]
+        for row, v in ((E.Q_R, p[0]), (E.Q_B, p[1]), (E.Q_HR, hr), (E.Q_KPSI, kp), (E.Q_M1D, m1d), (E.Q_M2D, m2d),
+                       (E.Q_C, p[4]), (E.Q_D11, p[5]), (E.Q_D22, p[6])):
+            sc[row * L + r] = v
+    E._pass_rk4(sc, 3, 1e-3, math.inf)
+    assert list(sc[E.Q_FIX * L:E.Q_FIX * L + 3]) == [0.0, 1.0, 0.0]
+    E._fix_rk4(sc, 3, 1e-3, math.inf)
+    want = step(states, tau, paper_params, dt=1e-3)
+    got = np.array([[sc[(E.Q_X + c) * L + r] for c in range(5)] for r in range(3)])
+    np.testing.assert_array_equal(got, want)

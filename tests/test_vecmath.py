@@ -79,3 +79,26 @@ def test_special_values_propagate():
 
 def test_backend_is_reported():
     assert vecmath.BACKEND in ("libmvec-avx512", "libmvec-avx2", "scalar-libm")
+
+
+@pytest.mark.parametrize("n", [1, 5, 8, 37])
+def test_rows_match_the_c_library_and_leave_other_rows_alone(n):
+    # map_unary / map_atan2 work ROW_WIDTH lanes at a time straight on a row buffer
+    L = 64
+    rng = np.random.default_rng(n)
+    a = np.zeros(4 * L)
+    a[:L] = rng.uniform(-3, 3, L)
+    a[L:2 * L] = rng.uniform(0.1, 5, L)
+    before = a.copy()
+    for fn, f, src in ((vecmath.EXP, math.exp, 0), (vecmath.TANH, math.tanh, 0), (vecmath.SIN, math.sin, 0),
+                       (vecmath.COS, math.cos, 0), (vecmath.LOG, math.log, L)):
+        vecmath.map_unary(fn, a, src, 2 * L, n)
+        want = np.array([f(x) for x in a[src:src + n]])
+        assert _ulps(a[2 * L:2 * L + n], want).max() <= ULP_BOUND
+    vecmath.map_atan2(a, 0, L, 3 * L, n)
+    want = np.array([math.atan2(y, x) for y, x in zip(a[:n], a[L:L + n], strict=True)])
+    assert _ulps(a[3 * L:3 * L + n], want).max() <= ULP_BOUND
+    # the source rows are untouched; only the destination rows (rounded up to the width) change
+    np.testing.assert_array_equal(a[:2 * L], before[:2 * L])
+    width = -(-n // vecmath.ROW_WIDTH) * vecmath.ROW_WIDTH
+    np.testing.assert_array_equal(a[2 * L + width:3 * L], 0.0)

@@ -134,3 +134,35 @@ def test_scale_benchmark_runs_at_a_tiny_size(tmp_path):
     assert {r["kind"] for r in rows} == {"single", "ours"}
     assert all("error" not in r and r["agent_steps_per_s"] > 0 for r in rows)
     assert (tmp_path / "scale.md").exists() and (tmp_path / "scale.png").exists()
+
+
+def test_paper_expert_across_blocks_matches_the_single_env():
+    # 40 teams fill several 256-lane blocks' worth of vectorised lanes; the single env runs the
+    # same team alone (the loops' scalar remainder): both must round alike, bit for bit.
+    B, seed, teams = 40, 7, (0, 17, 39)
+    kw = dict(param_spread=0.2, position_noise=0.1, disturbance_amplitude=2.0, disturbance_random=True,
+              episode_seconds=2.0, base_controller="paper")
+    vec = FormationVectorEnv(B, parallel=True, **kw)
+    assert E.team_blocks(B, 4).shape[0] > 1
+    obs, _ = vec.reset(seed=seed)
+    singles = {b: FormationEnv(**kw) for b in teams}
+    for b, env in singles.items():
+        np.testing.assert_array_equal(obs[b], _stack(env.reset(seed=seed + b)[0], env))
+    rng = np.random.default_rng(2)
+    for _ in range(40):
+        act = rng.uniform(-1, 1, (B, 4, 2)).astype(np.float32)
+        obs, rew, *_ = vec.step(act)
+        for b, env in singles.items():
+            o, r, *_ = env.step({a: act[b, i] for i, a in enumerate(env.possible_agents)})
+            np.testing.assert_array_equal(obs[b], _stack(o, env))
+            np.testing.assert_array_equal(vec.engine.states[b], env.engine.states[0])
+
+
+def test_team_blocks_hold_whole_teams_and_refuse_oversized_teams():
+    for B, n in [(1, 4), (3, 4), (1024, 4), (33, 16), (5, 64), (7, 256), (1000, 3)]:
+        blocks = E.team_blocks(B, n)
+        assert blocks[0, 0] == 0 and blocks[-1, 0] + blocks[-1, 1] == B
+        assert np.all(blocks[1:, 0] == blocks[:-1, 0] + blocks[:-1, 1])  # in order, no gaps
+        assert np.all(blocks[:, 1] * n <= E.LANES) and np.all(blocks[:, 1] >= 1)
+    with pytest.raises(ValueError, match="at most 256 followers per team, got 300"):
+        E.team_blocks(2, 300)
