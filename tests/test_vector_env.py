@@ -166,3 +166,38 @@ def test_team_blocks_hold_whole_teams_and_refuse_oversized_teams():
         assert np.all(blocks[:, 1] * n <= E.LANES) and np.all(blocks[:, 1] >= 1)
     with pytest.raises(ValueError, match="at most 256 followers per team, got 300"):
         E.team_blocks(2, 300)
+
+
+def _engine_pair(B):
+    kw = dict(param_spread=0.2, position_noise=0.1, episode_seconds=2.0, base_controller="paper")
+    vec = FormationVectorEnv(B, parallel=False, **kw)
+    vec.reset(seed=5)
+    return vec.engine, vec._track
+
+
+def test_a_team_whose_track_ends_mid_call_keeps_its_last_record_whatever_its_block():
+    # team 0's track ends 8 steps into the call while its block-mates go on: its record and
+    # observation must be what it gets alone (no measurement after the track's end)
+    results = []
+    for B in (1, 16):
+        eng, track = _engine_pair(B)
+        short = np.ascontiguousarray(track[:30])
+        eng.step_count[:] = 0
+        eng.step_count[0] = 21
+        eng.advance(short, 20)
+        assert eng.step_count[0] == 29 and (B == 1 or eng.step_count[1] == 20)
+        results.append((eng.record[0].copy(), eng.obs[0].copy(), eng.states[0].copy()))
+    for a, b in zip(*results, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_followers_after_the_one_that_stops_the_team_keep_their_previous_record():
+    eng, track = _engine_pair(2)
+    eng.advance(track, 5)
+    before = eng.record[0].copy()
+    eng.states[0, 1, 0] += 50.0  # follower 2 jumps far outside (7): the team stops at the next sample
+    eng.advance(track, 5)
+    assert eng.status[0] == E.VIOLATED and eng.metrics[0, 1, E.MT_STOP] == 1.0
+    np.testing.assert_array_equal(eng.record[0, 2:], before[2:])  # followers 3, 4: not measured again
+    assert eng.record[0, 1, E.R_D] > 40.0  # the offender's own measurement is recorded
+    assert eng.status[1] == E.RUNNING
