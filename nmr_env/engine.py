@@ -160,9 +160,8 @@ Q_REC = Q_CH + N_CHUNK  # + R_*: latest measurement
 (
     Q_MASK, Q_TIME, Q_FIRST, Q_LX, Q_LY, Q_LPSI, Q_LCOS, Q_LSIN, Q_LV, Q_LW, Q_XT, Q_YT, Q_PSIJ, Q_COSJ,
     Q_SINJ, Q_CODE, Q_BLFQ, Q_BLFOK, Q_BLF, Q_FIX, Q_DARG1, Q_DARG2, Q_DSIN1, Q_DSIN2, Q_EVV, Q_EVW,
-    Q_COMMIT, Q_COMMIT_ALPHA,
-) = range(Q_REC + N_RECORD, Q_REC + N_RECORD + 28)
-Q_MREC = Q_REC + N_RECORD + 28  # + R_*: this sample's measurement before the stop check
+) = range(Q_REC + N_RECORD, Q_REC + N_RECORD + 26)
+Q_MREC = Q_REC + N_RECORD + 26  # + R_*: records set aside while the measurement passes run
 N_Q = Q_MREC + N_RECORD
 BLF_LIMIT = math.exp(2.0 * BLF_CAP)  # a BLF ratio at which 0.5 log(ratio) reaches the cap
 
@@ -240,39 +239,39 @@ def _pass_frame(sc, parents, nb, n):
     """
     for r in range(n * nb):
         v, w = wheel_to_body(sc[Q_W1 * L + r], sc[Q_W2 * L + r], sc[Q_R * L + r], sc[Q_B * L + r])
-        sc[(Q_MREC + R_V) * L + r] = v
-        sc[(Q_MREC + R_OMEGA) * L + r] = w
+        sc[(Q_REC + R_V) * L + r] = v
+        sc[(Q_REC + R_OMEGA) * L + r] = w
     for i in range(n):
         j = parents[i]
         base = i * nb
         if j == 0:
             for t in range(nb):
                 r = base + t
-                xt, yt, d = parent_in_frame(sc[Q_X * L + r], sc[Q_Y * L + r], sc[(Q_MREC + R_COSPSI) * L + r],
-                                            sc[(Q_MREC + R_SINPSI) * L + r], sc[Q_LX * L + t], sc[Q_LY * L + t])
+                xt, yt, d = parent_in_frame(sc[Q_X * L + r], sc[Q_Y * L + r], sc[(Q_REC + R_COSPSI) * L + r],
+                                            sc[(Q_REC + R_SINPSI) * L + r], sc[Q_LX * L + t], sc[Q_LY * L + t])
                 sc[Q_XT * L + r] = xt
                 sc[Q_YT * L + r] = yt
-                sc[(Q_MREC + R_D) * L + r] = d
+                sc[(Q_REC + R_D) * L + r] = d
                 sc[Q_PSIJ * L + r] = sc[Q_LPSI * L + t]
                 sc[Q_COSJ * L + r] = sc[Q_LCOS * L + t]
                 sc[Q_SINJ * L + r] = sc[Q_LSIN * L + t]
-                sc[(Q_MREC + R_VJ) * L + r] = sc[Q_LV * L + t]
-                sc[(Q_MREC + R_OMEGAJ) * L + r] = sc[Q_LW * L + t]
+                sc[(Q_REC + R_VJ) * L + r] = sc[Q_LV * L + t]
+                sc[(Q_REC + R_OMEGAJ) * L + r] = sc[Q_LW * L + t]
         else:
             pbase = (j - 1) * nb
             for t in range(nb):
                 r = base + t
                 q = pbase + t
-                xt, yt, d = parent_in_frame(sc[Q_X * L + r], sc[Q_Y * L + r], sc[(Q_MREC + R_COSPSI) * L + r],
-                                            sc[(Q_MREC + R_SINPSI) * L + r], sc[Q_X * L + q], sc[Q_Y * L + q])
+                xt, yt, d = parent_in_frame(sc[Q_X * L + r], sc[Q_Y * L + r], sc[(Q_REC + R_COSPSI) * L + r],
+                                            sc[(Q_REC + R_SINPSI) * L + r], sc[Q_X * L + q], sc[Q_Y * L + q])
                 sc[Q_XT * L + r] = xt
                 sc[Q_YT * L + r] = yt
-                sc[(Q_MREC + R_D) * L + r] = d
+                sc[(Q_REC + R_D) * L + r] = d
                 sc[Q_PSIJ * L + r] = sc[Q_PSI * L + q]
-                sc[Q_COSJ * L + r] = sc[(Q_MREC + R_COSPSI) * L + q]
-                sc[Q_SINJ * L + r] = sc[(Q_MREC + R_SINPSI) * L + q]
-                sc[(Q_MREC + R_VJ) * L + r] = sc[(Q_MREC + R_V) * L + q]
-                sc[(Q_MREC + R_OMEGAJ) * L + r] = sc[(Q_MREC + R_OMEGA) * L + q]
+                sc[Q_COSJ * L + r] = sc[(Q_REC + R_COSPSI) * L + q]
+                sc[Q_SINJ * L + r] = sc[(Q_REC + R_SINPSI) * L + q]
+                sc[(Q_REC + R_VJ) * L + r] = sc[(Q_REC + R_V) * L + q]
+                sc[(Q_REC + R_OMEGAJ) * L + r] = sc[(Q_REC + R_OMEGA) * L + q]
 
 
 @njit(**HOT)
@@ -280,25 +279,25 @@ def _pass_bearing(sc, me, nl, dt):
     """Bearing terms (6), errors (9), the stop code, the controller's measurement rows and the
     reward's BLF ratio."""
     for r in range(nl):
-        d = sc[(Q_MREC + R_D) * L + r]
-        phi = sc[(Q_MREC + R_PHI) * L + r]
-        v = sc[(Q_MREC + R_V) * L + r]
-        w = sc[(Q_MREC + R_OMEGA) * L + r]
+        d = sc[(Q_REC + R_D) * L + r]
+        phi = sc[(Q_REC + R_PHI) * L + r]
+        v = sc[(Q_REC + R_V) * L + r]
+        w = sc[(Q_REC + R_OMEGA) * L + r]
         gamma, cp, sp, cg, sg = bearing_terms(
-            phi, sc[Q_XT * L + r], sc[Q_YT * L + r], d, sc[Q_PSI * L + r], sc[(Q_MREC + R_COSPSI) * L + r],
-            sc[(Q_MREC + R_SINPSI) * L + r], sc[Q_PSIJ * L + r], sc[Q_COSJ * L + r], sc[Q_SINJ * L + r],
+            phi, sc[Q_XT * L + r], sc[Q_YT * L + r], d, sc[Q_PSI * L + r], sc[(Q_REC + R_COSPSI) * L + r],
+            sc[(Q_REC + R_SINPSI) * L + r], sc[Q_PSIJ * L + r], sc[Q_COSJ * L + r], sc[Q_SINJ * L + r],
         )
         kb_d = sc[(Q_FORM + F_KBD) * L + r]
         kb_phi = sc[(Q_FORM + F_KBPHI) * L + r]
         z_d = d - sc[(Q_FORM + F_DDES) * L + r]
         z_phi = phi - sc[(Q_FORM + F_PHIDES) * L + r]
-        sc[(Q_MREC + R_GAMMA) * L + r] = gamma
-        sc[(Q_MREC + R_COSPHI) * L + r] = cp
-        sc[(Q_MREC + R_SINPHI) * L + r] = sp
-        sc[(Q_MREC + R_COSGAMMA) * L + r] = cg
-        sc[(Q_MREC + R_SINGAMMA) * L + r] = sg
-        sc[(Q_MREC + R_ZD) * L + r] = z_d
-        sc[(Q_MREC + R_ZPHI) * L + r] = z_phi
+        sc[(Q_REC + R_GAMMA) * L + r] = gamma
+        sc[(Q_REC + R_COSPHI) * L + r] = cp
+        sc[(Q_REC + R_SINPHI) * L + r] = sp
+        sc[(Q_REC + R_COSGAMMA) * L + r] = cg
+        sc[(Q_REC + R_SINGAMMA) * L + r] = sg
+        sc[(Q_REC + R_ZD) * L + r] = z_d
+        sc[(Q_REC + R_ZPHI) * L + r] = z_phi
         finite = math.isfinite(d) and math.isfinite(phi) and math.isfinite(v) and math.isfinite(w)
         violated = constraint_violated(d, phi, sc[(Q_FORM + F_DCOL) * L + r], sc[(Q_FORM + F_DCON) * L + r],
                                        sc[(Q_FORM + F_PHICON) * L + r])
@@ -315,8 +314,8 @@ def _pass_bearing(sc, me, nl, dt):
         me[M_GAMMA * L + r] = gamma
         me[M_V * L + r] = v
         me[M_OMEGA * L + r] = w
-        me[M_VJ * L + r] = sc[(Q_MREC + R_VJ) * L + r]
-        me[M_OMEGAJ * L + r] = sc[(Q_MREC + R_OMEGAJ) * L + r]
+        me[M_VJ * L + r] = sc[(Q_REC + R_VJ) * L + r]
+        me[M_OMEGAJ * L + r] = sc[(Q_REC + R_OMEGAJ) * L + r]
         me[M_ZD * L + r] = z_d
         me[M_ZPHI * L + r] = z_phi
         me[M_KBD * L + r] = kb_d
@@ -336,35 +335,31 @@ def _pass_alpha(sc, nl, k_d, k_phi):
     """The virtual controls (16)-(17) the observation reports (last sample of a call)."""
     for r in range(nl):
         a_v, a_w = virtual_controls(
-            sc[(Q_MREC + R_D) * L + r], sc[(Q_MREC + R_COSPHI) * L + r], sc[(Q_MREC + R_SINPHI) * L + r],
-            sc[(Q_MREC + R_COSGAMMA) * L + r], sc[(Q_MREC + R_SINGAMMA) * L + r], sc[(Q_MREC + R_V) * L + r],
-            sc[(Q_MREC + R_VJ) * L + r], sc[(Q_MREC + R_ZD) * L + r], sc[(Q_MREC + R_ZPHI) * L + r], k_d, k_phi,
+            sc[(Q_REC + R_D) * L + r], sc[(Q_REC + R_COSPHI) * L + r], sc[(Q_REC + R_SINPHI) * L + r],
+            sc[(Q_REC + R_COSGAMMA) * L + r], sc[(Q_REC + R_SINGAMMA) * L + r], sc[(Q_REC + R_V) * L + r],
+            sc[(Q_REC + R_VJ) * L + r], sc[(Q_REC + R_ZD) * L + r], sc[(Q_REC + R_ZPHI) * L + r], k_d, k_phi,
         )
-        sc[(Q_MREC + R_ALPHA_V) * L + r] = a_v
-        sc[(Q_MREC + R_ALPHA_W) * L + r] = a_w
+        sc[(Q_REC + R_ALPHA_V) * L + r] = a_v
+        sc[(Q_REC + R_ALPHA_W) * L + r] = a_w
 
 
-# The rows a measurement writes, kept in Q_MREC until the stop check has run: they reach the
-# record (Q_REC) only for followers the old per-team loop would have measured -- not for teams
-# that had already stopped or ended their track, nor for the followers after the one that stops
-# its team this sample.
+# The record rows a measurement writes. A team that stopped, or whose track ended, earlier in
+# the call keeps its record: its lanes' rows are set aside before the measurement passes (which
+# run on every lane) and put back after them.
 MEASURED_ROWS = (R_COSPSI, R_SINPSI, R_V, R_OMEGA, R_D, R_VJ, R_OMEGAJ, R_PHI, R_GAMMA, R_COSPHI, R_SINPHI,
-                 R_COSGAMMA, R_SINGAMMA, R_ZD, R_ZPHI)
+                 R_COSGAMMA, R_SINGAMMA, R_ZD, R_ZPHI, R_ALPHA_V, R_ALPHA_W)
 
 
 @njit(**HOT)
-def _commit(sc, nl, final):
-    """Copy this sample's measurement (and at the last sample the virtual controls) into the
-    record for the lanes the stop check cleared (``Q_COMMIT``, ``Q_COMMIT_ALPHA``)."""
-    for row in MEASURED_ROWS:
-        for r in range(nl):
-            k = (Q_REC + row) * L + r
-            sc[k] = sc[(Q_MREC + row) * L + r] if sc[Q_COMMIT * L + r] > 0.0 else sc[k]
-    if final:
-        for row in (R_ALPHA_V, R_ALPHA_W):
-            for r in range(nl):
-                k = (Q_REC + row) * L + r
-                sc[k] = sc[(Q_MREC + row) * L + r] if sc[Q_COMMIT_ALPHA * L + r] > 0.0 else sc[k]
+def _park_records(sc, nl, restore):
+    """Save (``restore=False``) or restore the record rows of the lanes masked off (``Q_MASK``)."""
+    for r in range(nl):
+        if sc[Q_MASK * L + r] == 0.0:
+            for row in MEASURED_ROWS:
+                if restore:
+                    sc[(Q_REC + row) * L + r] = sc[(Q_MREC + row) * L + r]
+                else:
+                    sc[(Q_MREC + row) * L + r] = sc[(Q_REC + row) * L + r]
 
 
 @njit(**HOT)
@@ -590,19 +585,19 @@ def advance_block(
         if not any_alive:
             break
         # 1. measure every follower at t_k (eqs. 4-9).
-        map_unary(COS, sc, Q_PSI * L, (Q_MREC + R_COSPSI) * L, nl)
-        map_unary(SIN, sc, Q_PSI * L, (Q_MREC + R_SINPSI) * L, nl)
+        if any_dead:
+            _park_records(sc, nl, False)
+        map_unary(COS, sc, Q_PSI * L, (Q_REC + R_COSPSI) * L, nl)
+        map_unary(SIN, sc, Q_PSI * L, (Q_REC + R_SINPSI) * L, nl)
         _pass_frame(sc, parents, nb, n)
-        map_atan2(sc, Q_YT * L, Q_XT * L, (Q_MREC + R_PHI) * L, nl)
+        map_atan2(sc, Q_YT * L, Q_XT * L, (Q_REC + R_PHI) * L, nl)
         _pass_bearing(sc, me.reshape(me.size), nl, dt)
         if final:
             _pass_alpha(sc, nl, scales[S_KD], scales[S_KPHI])
-        # a follower outside (7)-(8), outside the barrier set or not finite stops its team; the
-        # old per-team loop measured followers up to that one and computed the virtual controls
-        # of those before it
-        for r in range(nl):
-            sc[Q_COMMIT * L + r] = sc[Q_MASK * L + r]
-            sc[Q_COMMIT_ALPHA * L + r] = sc[Q_MASK * L + r]
+        if any_dead:
+            _park_records(sc, nl, True)
+        # a follower outside (7)-(8), outside the barrier set or not finite stops its team (the
+        # record of all its followers then holds this sample's measurement)
         for t in range(nb):
             if done[t]:
                 continue
@@ -618,12 +613,7 @@ def advance_block(
                     any_dead = True
                     for q in range(n):
                         sc[Q_MASK * L + q * nb + t] = 0.0
-                        if q > i:
-                            sc[Q_COMMIT * L + q * nb + t] = 0.0
-                        if q >= i:
-                            sc[Q_COMMIT_ALPHA * L + q * nb + t] = 0.0
                     break
-        _commit(sc, nl, final)
         if final:
             break
         # 2. the expert's command for every follower (lanes of stopped teams keep their state).

@@ -191,13 +191,18 @@ def test_a_team_whose_track_ends_mid_call_keeps_its_last_record_whatever_its_blo
         np.testing.assert_array_equal(a, b)
 
 
-def test_followers_after_the_one_that_stops_the_team_keep_their_previous_record():
+def test_a_stopped_team_records_the_stopping_sample_and_then_keeps_it():
     eng, track = _engine_pair(2)
     eng.advance(track, 5)
-    before = eng.record[0].copy()
     eng.states[0, 1, 0] += 50.0  # follower 2 jumps far outside (7): the team stops at the next sample
     eng.advance(track, 5)
     assert eng.status[0] == E.VIOLATED and eng.metrics[0, 1, E.MT_STOP] == 1.0
-    np.testing.assert_array_equal(eng.record[0, 2:], before[2:])  # followers 3, 4: not measured again
-    assert eng.record[0, 1, E.R_D] > 40.0  # the offender's own measurement is recorded
     assert eng.status[1] == E.RUNNING
+    # every follower's record is the measurement of the (frozen) state at the stop
+    pos = np.vstack([track[eng.step_count[0], :3], eng.states[0, :, :3]])
+    d = np.hypot(*(pos[1:, :2] - pos[list(eng.spec.parents), :2]).T)
+    np.testing.assert_allclose(eng.record[0, :, E.R_D], d, rtol=1e-14)
+    record, states = eng.record[0].copy(), eng.states[0].copy()
+    eng.advance(track, 5)  # a stopped team is left alone, whatever its block-mates do
+    np.testing.assert_array_equal(eng.record[0], record)
+    np.testing.assert_array_equal(eng.states[0], states)
