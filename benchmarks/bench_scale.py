@@ -115,6 +115,14 @@ def _spawn(spec: dict) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def _vmas_ratios(rows: list[dict]) -> dict[int, float]:
+    """Our agent-steps/s (4 followers) over VMAS's at each batch size both ran."""
+    ours = {r["B"]: r["agent_steps_per_s"] for r in rows
+            if r["kind"] == "ours" and r.get("n") == 4 and "error" not in r}
+    vmas = {r["B"]: r["agent_steps_per_s"] for r in rows if r["kind"] == "vmas" and "error" not in r}
+    return {B: ours[B] / vmas[B] for B in sorted(ours) if B in vmas}
+
+
 def _plots(rows: list[dict], out: Path) -> None:
     import matplotlib
 
@@ -160,10 +168,14 @@ def main(argv=None) -> list[dict]:
     grid = QUICK if args.quick else FULL
     seconds = args.seconds or (0.3 if args.quick else 3.0)
     specs = [{"kind": "single", "seconds": seconds}]
+    # each VMAS batch size right after ours with 4 followers, so that the pair sees the same machine
+    for B in grid["B"]:
+        specs.append({"kind": "ours", "B": B, "n": 4, "seconds": seconds, "threads": args.threads})
+        if not args.no_peers:
+            specs.append({"kind": "vmas", "B": B, "seconds": seconds, "threads": args.threads})
     specs += [{"kind": "ours", "B": B, "n": n, "seconds": seconds, "threads": args.threads}
-              for n in grid["n"] for B in grid["B"]]
+              for n in grid["n"] if n != 4 for B in grid["B"]]
     if not args.no_peers:
-        specs += [{"kind": "vmas", "B": B, "seconds": seconds, "threads": args.threads} for B in grid["B"]]
         specs += [{"kind": "mpe", "seconds": seconds}]
     rows = []
     for k, spec in enumerate(specs, 1):
@@ -174,13 +186,19 @@ def main(argv=None) -> list[dict]:
         print(res.get("error") or f"{res['agent_steps_per_s']:,.0f} agent-steps/s, {res['peak_rss_mb']:.0f} MB")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    from nmr_env import vecmath
+
     machine = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
-               "threads": args.threads, "python": platform.python_version()}
+               "threads": args.threads, "python": platform.python_version(), "vecmath": vecmath.BACKEND}
     (out / "scale.json").write_text(json.dumps({"machine": machine, "rows": rows}, indent=2))
     lines = [f"Machine: {machine['cores']} cores ({machine['cpu']}), {args.threads} threads, "
-             f"Python {machine['python']}; {seconds:g} s per configuration.", "",
-             "| system | B | agents/team | agent-steps/s | robot physics steps/s | peak RSS (MB) |",
-             "|---|---|---|---|---|---|"]
+             f"Python {machine['python']}, vector math {machine['vecmath']}; {seconds:g} s per configuration.", ""]
+    ratios = _vmas_ratios(rows)
+    if ratios:
+        lines += ["Against VMAS `navigation` (4 agents), measured back to back: "
+                  + ", ".join(f"B = {B}: {x:.2f}x" for B, x in ratios.items()) + ".", ""]
+    lines += ["| system | B | agents/team | agent-steps/s | robot physics steps/s | peak RSS (MB) |",
+              "|---|---|---|---|---|---|"]
     for r in rows:
         if "error" in r:
             lines.append(f"| {r['kind']} | {r.get('B', 1)} | {r.get('n', '')} | error: {r['error']} | | |")

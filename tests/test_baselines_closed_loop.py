@@ -10,7 +10,7 @@ so that a harmless numerical change passes and a wrong equation does not:
 - team rms z_d, z_phi, event-triggered vs continuous: measured +0.03 % / -0.00 %, asserted within
   1 % (issue 3); per follower rms z_d within 1 % (measured <= 0.08 %) and rms z_phi within 2 %
   (measured <= 1.7 %, robot 4, whose rms z_phi is only 2.4 mrad);
-- printed ``+sigma`` law (36)-(37): measured violation of (7)-(8) at ~11.5 s with torques ~1e5 N m,
+- printed ``+sigma`` law (36)-(37): measured violation of (7)-(8) at ~12 s with torques ~1e5 N m,
   asserted status != ok before 20 s and peak torque > 1e4 N m;
 - robustness runs: worst measured max |z_d| / |z_phi| after 1 s 0.134 m / 0.026 rad, asserted
   < 0.18 m / 0.035 rad, and no violation.

@@ -456,3 +456,27 @@ def test_smoothness_term_penalises_residual_changes(make_env):
     env.reset(seed=0)  # a new episode starts from a_prev = 0 again
     _, rew, *_ = env.step({ag: actions[2] for ag in env.agents})
     assert rew["follower_2"] == pytest.approx(-2.0 * np.sum(actions[2] ** 2), abs=1e-12)
+
+
+def test_the_readme_controller_example_runs(make_env):
+    # the README's controller snippet, executed as written, drives an env
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    code = next(b for b in re.findall(r"```python\n(.*?)```", readme, re.S) if "def my_kernel" in b)
+    ns: dict = {}
+    exec(compile(code, "README.md", "exec"), ns)
+
+    @dataclass(frozen=True, eq=False)
+    class Damper:
+        name: str = "damper"
+        kernel: object = field(default_factory=lambda: ns["kernel"])
+        params: np.ndarray = field(default_factory=lambda: np.array([2.0, 3.0]))
+        state_size: int = 1
+
+    env = make_env(base_controller=Damper(), decimation=1)
+    obs, _ = env.reset(seed=0)
+    _, _, _, _, info = env.step({a: np.zeros(2) for a in env.agents})
+    for a in env.possible_agents:
+        assert info[a]["tau_omega"] == pytest.approx(-3.0 * obs[a][1], abs=1e-6)  # phi = z_phi here
