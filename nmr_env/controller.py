@@ -75,9 +75,11 @@ MEAS_SIZE = 18
 OUT_WV, OUT_WOMEGA = 0, 1
 OUT_SIZE = 2
 
-LANES = 256
-"""Columns of the controller's arrays: the engine's block of followers (a compile-time constant,
-so the rows of a block sit at known distances and the robot loops vectorise)."""
+LANES = 64
+"""Columns of the controller's arrays: the engine's block of followers, and so the most followers
+one team can have. A compile-time constant, so the rows of a block sit at known distances and
+the robot loops vectorise; 64 keeps a block's scratch close to the core (measured: 92 ns per
+robot physics step against 132 ns with 256 lanes)."""
 
 _vec = types.float64[::1]
 _rows = types.float64[:, ::1]

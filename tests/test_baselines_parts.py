@@ -475,7 +475,7 @@ def test_evaluate_runs_more_rows_than_a_block_holds():
                            rng.uniform(-1, 1), rng.uniform(0, 2), k % 3 == 0) for k in range(300)])
     together = np.zeros((300, STATE_SIZE))
     w = evaluate(PaperController(), rows, together)
-    for k in (0, 1, 255, 256, 299):
+    for k in (0, 1, 63, 64, 255, 299):
         alone = np.zeros((1, STATE_SIZE))
         np.testing.assert_array_equal(evaluate(PaperController(), rows[k:k + 1], alone)[0], w[k])
         np.testing.assert_array_equal(alone[0], together[k])

@@ -137,7 +137,7 @@ def test_scale_benchmark_runs_at_a_tiny_size(tmp_path):
 
 
 def test_paper_expert_across_blocks_matches_the_single_env():
-    # 40 teams fill several 256-lane blocks' worth of vectorised lanes; the single env runs the
+    # 40 teams fill several 64-lane blocks of vectorised lanes; the single env runs the
     # same team alone (the loops' scalar remainder): both must round alike, bit for bit.
     B, seed, teams = 40, 7, (0, 17, 39)
     kw = dict(param_spread=0.2, position_noise=0.1, disturbance_amplitude=2.0, disturbance_random=True,
@@ -159,13 +159,13 @@ def test_paper_expert_across_blocks_matches_the_single_env():
 
 
 def test_team_blocks_hold_whole_teams_and_refuse_oversized_teams():
-    for B, n in [(1, 4), (3, 4), (1024, 4), (33, 16), (5, 64), (7, 256), (1000, 3)]:
+    for B, n in [(1, 4), (3, 4), (1024, 4), (33, 16), (5, 64), (7, 33), (1000, 3)]:
         blocks = E.team_blocks(B, n)
         assert blocks[0, 0] == 0 and blocks[-1, 0] + blocks[-1, 1] == B
         assert np.all(blocks[1:, 0] == blocks[:-1, 0] + blocks[:-1, 1])  # in order, no gaps
         assert np.all(blocks[:, 1] * n <= E.LANES) and np.all(blocks[:, 1] >= 1)
-    with pytest.raises(ValueError, match="at most 256 followers per team, got 300"):
-        E.team_blocks(2, 300)
+    with pytest.raises(ValueError, match="at most 64 followers per team, got 65"):
+        E.team_blocks(2, 65)
 
 
 def _engine_pair(B):
