@@ -140,9 +140,15 @@ def _paper_kernel(meas, params, state, out, n):
     # with another sample period gets its own
     dt0 = m[M_DT * L] if n > 0 else 0.0
     decay0 = filter_decay(delta, dt0)
+    other = 0
     for j in range(n):
-        if m[M_DT * L + j] != dt0:
-            x[X_DECAY * L + j] = filter_decay(delta, m[M_DT * L + j])
+        other += 0 if m[M_DT * L + j] == dt0 else 1
+    for j in range(n):
+        x[X_DECAY * L + j] = decay0
+    if other > 0:  # guarded: LLVM would otherwise vectorise this loop and exponentiate every lane
+        for j in range(n):
+            if m[M_DT * L + j] != dt0:
+                x[X_DECAY * L + j] = filter_decay(delta, m[M_DT * L + j])
     barrier = params[P_BARRIER] != 0.0
     lambar, eps = params[P_LAMBAR], params[P_EPS]
     for j in range(n):
@@ -162,7 +168,7 @@ def _paper_kernel(meas, params, state, out, n):
                             m[M_KBPHI * L + j], params[P_COMEGA], params[P_QOMEGA], params[P_M2BAR], barrier)
         x[X_T1 * L + j], x[X_T2 * L + j] = et_arguments(r_v, z_v, lambar, eps)
         x[X_T3 * L + j], x[X_T4 * L + j] = et_arguments(r_omega, z_omega, lambar, eps)
-        decay = decay0 if m[M_DT * L + j] == dt0 else x[X_DECAY * L + j]
+        decay = x[X_DECAY * L + j]
         # h advances exactly over the sample (10)-(11): h_next = alpha + (h - alpha) exp(-dt / delta)
         x[X_H1 * L + j], _ = filter_step(h1, alpha_v, delta, m[M_DT * L + j], decay)
         x[X_H2 * L + j], _ = filter_step(h2, alpha_omega, delta, m[M_DT * L + j], decay)

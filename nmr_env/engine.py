@@ -277,7 +277,8 @@ def _pass_frame(sc, parents, nb, n):
 @njit(**HOT)
 def _pass_bearing(sc, me, nl, dt):
     """Bearing terms (6), errors (9), the stop code, the controller's measurement rows and the
-    reward's BLF ratio."""
+    reward's BLF ratio. Returns whether some lane's BLF term is capped."""
+    n_capped = 0
     for r in range(nl):
         d = sc[(Q_REC + R_D) * L + r]
         phi = sc[(Q_REC + R_PHI) * L + r]
@@ -328,6 +329,8 @@ def _pass_bearing(sc, me, nl, dt):
         q, uncapped = blf_ratio(z_d, kb_d, z_phi, kb_phi, BLF_LIMIT)
         sc[Q_BLFQ * L + r] = q
         sc[Q_BLFOK * L + r] = 1.0 if uncapped else 0.0
+        n_capped += 0 if uncapped else 1
+    return n_capped > 0
 
 
 @njit(**HOT)
@@ -458,8 +461,11 @@ def _pass_rk4(sc, nl, dt, tau_max):
     """Every live plant advances one RK4 step (eq. 1) with its held torque and disturbance.
 
     Stages turn the heading by the series of :func:`~nmr_env.dynamics.rotate_series`; a lane
-    that turns by more than SERIES_MAX in a stage is left for :func:`_fix_rk4`.
+    that turns by more than SERIES_MAX in a stage is left for :func:`_fix_rk4`; returns whether
+    there is one (the fix-up loop must not run otherwise: LLVM would vectorise it and evaluate
+    its trigonometry for every lane).
     """
+    n_fix = 0  # an integer count: a floating-point max would keep the loop from vectorising
     for r in range(nl):
         alive = sc[Q_MASK * L + r] > 0.0
         tau1, tau2 = wheel_torques(sc[Q_HELD * L + r], sc[(Q_HELD + 1) * L + r], tau_max)
@@ -472,12 +478,15 @@ def _pass_rk4(sc, nl, dt, tau_max):
             sc[Q_D22 * L + r], dt, True,
         )
         ok = alive and turn <= SERIES_MAX
-        sc[Q_FIX * L + r] = 1.0 if (alive and not ok) else 0.0
+        bad = alive and not ok
+        sc[Q_FIX * L + r] = 1.0 if bad else 0.0
+        n_fix += 1 if bad else 0
         sc[Q_X * L + r] = x if ok else sc[Q_X * L + r]
         sc[Q_Y * L + r] = y if ok else sc[Q_Y * L + r]
         sc[Q_PSI * L + r] = psi if ok else sc[Q_PSI * L + r]
         sc[Q_W1 * L + r] = w1 if ok else sc[Q_W1 * L + r]
         sc[Q_W2 * L + r] = w2 if ok else sc[Q_W2 * L + r]
+    return n_fix > 0
 
 
 @njit(**HOT)
@@ -591,7 +600,7 @@ def advance_block(
         map_unary(SIN, sc, Q_PSI * L, (Q_REC + R_SINPSI) * L, nl)
         _pass_frame(sc, parents, nb, n)
         map_atan2(sc, Q_YT * L, Q_XT * L, (Q_REC + R_PHI) * L, nl)
-        _pass_bearing(sc, me.reshape(me.size), nl, dt)
+        capped = _pass_bearing(sc, me.reshape(me.size), nl, dt)
         if final:
             _pass_alpha(sc, nl, scales[S_KD], scales[S_KPHI])
         if any_dead:
@@ -627,11 +636,12 @@ def advance_block(
                     for c in range(ns):
                         ctl[c, r] = saved[c, r]
         map_unary(LOG, sc, Q_BLFQ * L, Q_BLF * L, nl)
-        for r in range(nl):
-            if sc[Q_BLFOK * L + r] == 0.0 and sc[Q_MASK * L + r] > 0.0:
-                sc[Q_BLFQ * L + r] = blf_capped_sum(
-                    sc[(Q_REC + R_ZD) * L + r], sc[(Q_FORM + F_KBD) * L + r], sc[(Q_REC + R_ZPHI) * L + r],
-                    sc[(Q_FORM + F_KBPHI) * L + r], BLF_CAP)
+        if capped:  # rare: a lane at or past a cap gets the two-term value (guarded, see _pass_rk4)
+            for r in range(nl):
+                if sc[Q_BLFOK * L + r] == 0.0 and sc[Q_MASK * L + r] > 0.0:
+                    sc[Q_BLFQ * L + r] = blf_capped_sum(
+                        sc[(Q_REC + R_ZD) * L + r], sc[(Q_FORM + F_KBD) * L + r], sc[(Q_REC + R_ZPHI) * L + r],
+                        sc[(Q_FORM + F_KBPHI) * L + r], BLF_CAP)
         # 3. trigger and metrics, then every plant advances one RK4 step with its held torque.
         _pass_trigger(sc, out, trig, nl)
         if logging:
@@ -643,8 +653,8 @@ def advance_block(
                 sc[Q_DARG2 * L + r] = ph + sc[(Q_DIST + D_PHASE2) * L + r]
             map_unary(SIN, sc, Q_DARG1 * L, Q_DSIN1 * L, nl)
             map_unary(SIN, sc, Q_DARG2 * L, Q_DSIN2 * L, nl)
-        _pass_rk4(sc, nl, dt, tau_max)
-        _fix_rk4(sc, nl, dt, tau_max)
+        if _pass_rk4(sc, nl, dt, tau_max):
+            _fix_rk4(sc, nl, dt, tau_max)
         for t in range(nb):
             if not done[t]:
                 step_count[b0 + t] += 1
