@@ -19,8 +19,11 @@ Per sample  (SPEC section 1, sampled-data system at the physics rate ``dt``):
 
 After the K steps the followers measure once more at ``t_K`` for the observation.
 
-The per-team body :func:`advance_team` is shared by the serial loop here and by any batched
-(parallel) driver, so every equation exists once.
+Teams are simulated a block at a time (:func:`advance_block`; blocks of whole teams, at most
+``LANES`` followers, fixed by B and n by :func:`team_blocks`). The serial driver and the
+``prange`` driver run the same block kernel, and every equation lives once, in the scalar
+kernels of :mod:`nmr_env.dynamics`, :mod:`nmr_env.formation`, :mod:`nmr_env.trigger` and the
+controller, which the block kernel's loops call inlined.
 """
 
 from __future__ import annotations
