@@ -2,12 +2,13 @@
 
 Block header (python-control style)
 -----------------------------------
-Inputs      the follower's measurement vector ``meas`` (layout ``M_*`` of
-            :mod:`nmr_env.controller`): ``d`` [m], ``phi`` [rad], ``gamma`` [rad], own ``v`` [m/s]
+Inputs      each follower's measurements, one column (lane) per follower of a block: ``meas[k, j]``
+            (layout ``M_*`` of :mod:`nmr_env.controller`): ``d`` [m], ``phi`` [rad] and the
+            cosines and sines of ``phi`` and ``gamma`` [rad], own ``v`` [m/s]
             and ``omega`` [rad/s], parent's signed ``v_j`` [m/s], ``z_d`` [m], ``z_phi`` [rad],
             barrier bounds ``kb_d`` [m], ``kb_phi`` [rad], sample period ``dt`` [s] and the
             first-sample flag.
-State       per follower, ``STATE_SIZE = 12`` floats (zeros at reset)::
+State       per follower (a column of ``state``), ``STATE_SIZE = 12`` floats (zeros at reset)::
 
                 [0]     h1     filter output for alpha_v (10)            [m/s]
                 [1]     h2     filter output for alpha_omega (11)        [rad/s]
@@ -24,7 +25,9 @@ Sample order (SPEC section 1): measure; virtual controls (16)-(17); on the first
 ``h = alpha`` and ``G = 0``; ``h_dot = (alpha - h) / delta`` with the current ``h``; ``rho``
 (30)-(31) with the current ``h`` and ``G``; ``w`` (32)-(33); then advance ``h`` exactly over the
 sample (:func:`~baselines.filters.filter_step`) and ``G`` by forward Euler
-(:func:`~baselines.fuzzy.adaptive_step`).
+(:func:`~baselines.fuzzy.adapted`). The kernel does this in three loops over the block's
+followers, with the exponentials and ``tanh`` of whole rows in between (:mod:`nmr_env.vecmath`),
+so that each loop vectorises.
 """
 
 from __future__ import annotations

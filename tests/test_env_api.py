@@ -231,7 +231,7 @@ def test_user_controller_through_the_protocol(make_env):
         assert info[a]["tau_v"] == 1.5  # sent at the first sample
         phi = obs[a][1]  # z_phi / kb_phi = phi here (phi_des = 0, kb_phi = 1)
         assert info[a]["tau_omega"] == pytest.approx(2.0 * phi, abs=1e-6)
-        assert env.engine.ctrl_state[0, i, 0] == 1.0  # one call per follower and sample
+        assert env.engine.ctrl_state[0, i, 0] == 1.0  # one update per follower and sample
     env.reset(seed=0)
     assert np.all(env.engine.ctrl_state == 0.0)  # controller state is zeroed at reset
 
