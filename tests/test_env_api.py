@@ -458,15 +458,18 @@ def test_smoothness_term_penalises_residual_changes(make_env):
     assert rew["follower_2"] == pytest.approx(-2.0 * np.sum(actions[2] ** 2), abs=1e-12)
 
 
-def test_the_readme_controller_example_runs(make_env):
-    # the README's controller snippet, executed as written, drives an env
+def test_the_readme_controller_example_runs(make_env, tmp_path, monkeypatch):
+    # the README's controller snippet, run as written (as a module of its own, so that numba's
+    # on-disk cache of it lives in tmp_path), drives an env
+    import importlib
     import re
     from pathlib import Path
 
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     code = next(b for b in re.findall(r"```python\n(.*?)```", readme, re.S) if "def my_kernel" in b)
-    ns: dict = {}
-    exec(compile(code, "README.md", "exec"), ns)
+    (tmp_path / "readme_controller.py").write_text(code)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    ns = vars(importlib.import_module("readme_controller"))
 
     @dataclass(frozen=True, eq=False)
     class Damper:
