@@ -59,15 +59,6 @@ SIGMA_CORRECTED = -1.0
 SIGMA_PAPER_PRINTED = 1.0
 
 
-@njit(**HOT_INLINE)
-def _logistic(x):
-    """``1 / (1 + exp(-x))`` without overflow: ``math.exp`` raises in pure Python (JIT disabled)."""
-    if x >= 0.0:
-        return 1.0 / (1.0 + math.exp(-x))
-    e = math.exp(x)
-    return e / (1.0 + e)
-
-
 # The grades are computed from three exponentials instead of five, with kappa clipped to
 # |kappa| <= FACTORED_MAX so that none overflows (exp(2.5 * 280) ~ 1e304). Beyond the clip every
 # grade but the saturated one is below 1e-300, as the definitions give.

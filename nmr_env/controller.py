@@ -10,7 +10,7 @@ called once per sample for a block of up to :data:`LANES` followers (of one or m
 structure-of-arrays layout: ``meas[k, j]`` is measurement ``k`` (layout ``M_*`` below) of lane
 ``j``, ``state[k, j]`` entry ``k`` of that follower's own controller state (filters, adaptive
 weights; zero at reset), and the kernel writes the command ``(w_v, w_omega)`` [N m] into
-``out[0, j]``, ``out[1, j]`` for the lanes ``j < n``. Every array has :data:`LANES` columns;
+``out[0, j]``, ``out[1, j]`` for the lanes ``j < n``; ``meas`` and ``params`` are read only. Every array has :data:`LANES` columns;
 ``params`` holds the controller's constants (shared by all followers). Lanes are independent:
 a kernel written as one loop over ``j`` with no calls to the C math library (see
 :mod:`nmr_env.vecmath` for whole-row transcendentals) is vectorised by LLVM across followers.
@@ -78,8 +78,8 @@ OUT_SIZE = 2
 LANES = 64
 """Columns of the controller's arrays: the engine's block of followers, and so the most followers
 one team can have. A compile-time constant, so the rows of a block sit at known distances and
-the robot loops vectorise; 64 keeps a block's scratch close to the core (measured: 92 ns per
-robot physics step against 132 ns with 256 lanes)."""
+the robot loops vectorise; 64 keeps a block's scratch (about 80 KB) in the core's cache, which
+made it the fastest of the widths tried on one thread (32, 64, 128, 256)."""
 
 _vec = types.float64[::1]
 _rows = types.float64[:, ::1]

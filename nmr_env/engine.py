@@ -86,6 +86,7 @@ from .formation import (
     F_PHIDES,
     bearing_terms,
     blf_capped_sum,
+    blf_limit,
     blf_ratio,
     constraint_violated,
     parent_in_frame,
@@ -166,7 +167,7 @@ Q_REC = Q_CH + N_CHUNK  # + R_*: latest measurement
 ) = range(Q_REC + N_RECORD, Q_REC + N_RECORD + 26)
 Q_MREC = Q_REC + N_RECORD + 26  # + R_*: records set aside while the measurement passes run
 N_Q = Q_MREC + N_RECORD
-BLF_LIMIT = math.exp(2.0 * BLF_CAP)  # a BLF ratio at which 0.5 log(ratio) reaches the cap
+BLF_LIMIT = blf_limit(BLF_CAP)
 
 
 @njit(**HOT)
@@ -278,9 +279,10 @@ def _pass_frame(sc, parents, nb, n):
 
 
 @njit(**HOT)
-def _pass_bearing(sc, me, nl, dt):
-    """Bearing terms (6), errors (9), the stop code, the controller's measurement rows and the
-    reward's BLF ratio. Returns whether some lane's BLF term is capped."""
+def _pass_bearing(sc, me, nl):
+    """Bearing terms (6), errors (9), the stop code, the controller's measurement rows (those that
+    change from sample to sample) and the reward's BLF ratio. Returns whether some lane's BLF term
+    is capped."""
     n_capped = 0
     for r in range(nl):
         d = sc[(Q_REC + R_D) * L + r]
@@ -312,7 +314,6 @@ def _pass_bearing(sc, me, nl, dt):
         code = DIVERGED if not finite else code
         sc[Q_CODE * L + r] = code
         me[M_T * L + r] = sc[Q_TIME * L + r]
-        me[M_DT * L + r] = dt
         me[M_D * L + r] = d
         me[M_PHI * L + r] = phi
         me[M_GAMMA * L + r] = gamma
@@ -322,8 +323,6 @@ def _pass_bearing(sc, me, nl, dt):
         me[M_OMEGAJ * L + r] = sc[(Q_REC + R_OMEGAJ) * L + r]
         me[M_ZD * L + r] = z_d
         me[M_ZPHI * L + r] = z_phi
-        me[M_KBD * L + r] = kb_d
-        me[M_KBPHI * L + r] = kb_phi
         me[M_FIRST * L + r] = sc[Q_FIRST * L + r]
         me[M_COSPHI * L + r] = cp
         me[M_SINPHI * L + r] = sp
@@ -413,7 +412,8 @@ def _pass_trigger(sc, out, trig, nl):
         # capped: the BLF is infinite on the barrier (asymmetric constraints reach it first)
         blf = 0.5 * sc[Q_BLF * L + r] if sc[Q_BLFOK * L + r] > 0.0 else sc[Q_BLFQ * L + r]
         one = 1.0 if alive else 0.0
-        # a stopped lane adds nothing (selected, so a NaN there cannot leak in)
+        # a stopped lane adds nothing (selected, so a NaN there cannot leak in); written out, as
+        # a loop over a tuple of rows would keep this loop from vectorising
         k = (Q_CH + CH_ERR) * L + r
         sc[k] = _plus(sc[k], zd_n * zd_n + zphi_n * zphi_n, alive)
         k = (Q_CH + CH_BLF) * L + r
@@ -566,6 +566,10 @@ def advance_block(
         if sc[(Q_DIST + D_AMP1) * L + r] != 0.0 or sc[(Q_DIST + D_AMP2) * L + r] != 0.0:
             shaking = True
     logging = log.shape[0] > 0
+    for r in range(nl):  # the controller's measurement rows that stay fixed over the call
+        me[M_DT, r] = dt
+        me[M_KBD, r] = sc[(Q_FORM + F_KBD) * L + r]
+        me[M_KBPHI, r] = sc[(Q_FORM + F_KBPHI) * L + r]
     for k in range(n_steps + 1):
         final = k == n_steps  # the measurement at t_K, for the observation
         any_alive = False
@@ -603,7 +607,7 @@ def advance_block(
         map_unary(SIN, sc, Q_PSI * L, (Q_REC + R_SINPSI) * L, nl)
         _pass_frame(sc, parents, nb, n)
         map_atan2(sc, Q_YT * L, Q_XT * L, (Q_REC + R_PHI) * L, nl)
-        capped = _pass_bearing(sc, me.reshape(me.size), nl, dt)
+        capped = _pass_bearing(sc, me.reshape(me.size), nl)
         if final:
             _pass_alpha(sc, nl, scales[S_KD], scales[S_KPHI])
         if any_dead:

@@ -139,10 +139,16 @@ def blf_ratio(z_d, kb_d, z_phi, kb_phi, limit):
 
 
 @njit(**HOT)
+def blf_limit(cap):
+    """The BLF ratio ``kb^2 / (kb^2 - z^2)`` at which ``V = log(ratio) / 2`` reaches ``cap``."""
+    return math.exp(2.0 * cap)
+
+
+@njit(**HOT)
 def blf_capped_sum(z_d, kb_d, z_phi, kb_phi, cap):
     """``min(V(z_d), cap) + min(V(z_phi), cap)`` with ``V`` = :func:`barrier_value` (the reward's
     barrier term), with one logarithm instead of two when neither term is capped."""
-    q, uncapped = blf_ratio(z_d, kb_d, z_phi, kb_phi, math.exp(2.0 * cap))
+    q, uncapped = blf_ratio(z_d, kb_d, z_phi, kb_phi, blf_limit(cap))
     if uncapped:
         return 0.5 * math.log(q)
     return min(barrier_value(z_d, kb_d), cap) + min(barrier_value(z_phi, kb_phi), cap)

@@ -1,16 +1,16 @@
-"""Four-lane transcendental functions for the compiled hot loop.
+"""Vectorised transcendental functions for the compiled hot loop.
 
-The engine and the paper controller make about thirty calls to ``exp``, ``tanh``, ``atan2``,
-``sin``, ``cos`` and ``log`` per robot physics step; one by one through the C library they were
-half of the run time. Most of them come in independent groups (the three exponentials of each
-fuzzy channel, the four ``tanh`` of the event-triggered law, the headings of a team's
-followers), so they are evaluated four at a time.
+The engine and the paper controller evaluate ``exp``, ``tanh``, ``atan2``, ``sin``, ``cos`` and
+``log`` for every follower at every physics step; one by one through the C library they were
+half of the run time. The engine keeps each quantity as a row of lanes (one per follower), so
+:func:`map_unary` and :func:`map_atan2` evaluate whole rows, ``ROW_WIDTH`` lanes per call
+straight from and to the row buffer. ``exp4`` and ``tanh4`` evaluate a 4-tuple, for scalar
+callers with a few independent arguments at hand.
 
-Each function takes and returns 4-tuples of float64, e.g. ``exp4((a, b, c, d))``, usable inside
-``@njit`` code only. Where glibc's vector math library ``libmvec`` and AVX2 are available (any
-current x86-64 Linux), a call is one ``_ZGVdN4v_*`` vector call (accurate to 4 ulp, as
-documented by glibc); elsewhere it is four calls of the scalar C function. The choice is made
-once, from the host CPU, and numba's on-disk cache is keyed by the host CPU too.
+Where glibc's vector math library ``libmvec`` and AVX2 are available (any current x86-64
+Linux), a call is one ``_ZGV*`` vector call (accurate to 4 ulp, as documented by glibc; 8 lanes
+with AVX-512); elsewhere it is a loop of the scalar C function. The choice is made once, from
+the host CPU, and numba's on-disk cache is keyed by the host CPU too.
 
 With ``NUMBA_DISABLE_JIT=1`` these are plain Python over :mod:`math` (debugging; results then
 agree with the compiled ones to a few ulp, not bit for bit).
@@ -28,7 +28,7 @@ from numba.extending import intrinsic
 
 from .jit import HOT
 
-__all__ = ["BACKEND", "ROW_WIDTH", "atan2_4", "cos4", "exp4", "log4", "map_atan2", "map_unary", "sin4", "tanh4"]
+__all__ = ["BACKEND", "COS", "EXP", "LOG", "ROW_WIDTH", "SIN", "TANH", "exp4", "map_atan2", "map_unary", "tanh4"]
 
 
 def _libmvec_width() -> int:
@@ -60,29 +60,36 @@ ROW_WIDTH = _WIDTH or 4
 _T4 = types.UniTuple(types.float64, 4)
 
 
-def _codegen(scalar: str, nargs: int):
-    """LLVM for one 4-lane call of ``scalar`` (a C math function of ``nargs`` doubles)."""
+def _c_function(builder, scalar: str, width: int, nargs: int):
+    """Declare the C function that evaluates ``scalar`` (a math function of ``nargs`` doubles)
+    on ``width`` lanes: the libmvec vector variant, or the scalar function when there is none.
+    Returns ``(function, vector type or None)``."""
+    from llvmlite import ir
+
+    dt = ir.DoubleType()
+    if not _LIBMVEC:
+        return cgutils.get_or_insert_function(builder.module, ir.FunctionType(dt, [dt] * nargs), scalar), None
+    vt = ir.VectorType(dt, width)
+    isa = "e" if width == 8 else "d"  # the vector-ABI letters of AVX-512 and AVX2
+    name = f"_ZGV{isa}N{width}{'v' * nargs}_{scalar}"
+    return cgutils.get_or_insert_function(builder.module, ir.FunctionType(vt, [vt] * nargs), name), vt
+
+
+def _codegen(scalar: str):
+    """LLVM for ``f`` of a 4-tuple: one 4-lane vector call or four scalar calls."""
     from llvmlite import ir
 
     def codegen(context, builder, signature, args):
-        lanes = [[builder.extract_value(a, k) for k in range(4)] for a in args]
-        if _LIBMVEC:
-            vt = ir.VectorType(ir.DoubleType(), 4)
-            fn = cgutils.get_or_insert_function(
-                builder.module, ir.FunctionType(vt, [vt] * nargs), f"_ZGVdN4{'v' * nargs}_{scalar}"
-            )
-            vecs = []
-            for lane in lanes:
-                v = ir.Constant(vt, None)
-                for k, x in enumerate(lane):
-                    v = builder.insert_element(v, x, ir.Constant(ir.IntType(32), k))
-                vecs.append(v)
-            res = builder.call(fn, vecs)
-            out = [builder.extract_element(res, ir.Constant(ir.IntType(32), k)) for k in range(4)]
+        lanes = [builder.extract_value(args[0], k) for k in range(4)]
+        fn, vt = _c_function(builder, scalar, 4, 1)
+        if vt is None:
+            out = [builder.call(fn, [x]) for x in lanes]
         else:
-            dt = ir.DoubleType()
-            fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(dt, [dt] * nargs), scalar)
-            out = [builder.call(fn, [lane[k] for lane in lanes]) for k in range(4)]
+            v = ir.Constant(vt, None)
+            for k, x in enumerate(lanes):
+                v = builder.insert_element(v, x, ir.Constant(ir.IntType(32), k))
+            res = builder.call(fn, [v])
+            out = [builder.extract_element(res, ir.Constant(ir.IntType(32), k)) for k in range(4)]
         return context.make_tuple(builder, signature.return_type, out)
 
     return codegen
@@ -94,7 +101,7 @@ def _unary(scalar: str, py):
 
     @intrinsic
     def fn(typingctx, t):
-        return _T4(_T4), _codegen(scalar, 1)
+        return _T4(_T4), _codegen(scalar)
 
     return fn
 
@@ -105,21 +112,10 @@ def _py_log(x: float) -> float:
     return -math.inf if x == 0.0 else math.nan
 
 
+# Four lanes as a tuple, for scalar callers with a few independent arguments at hand
+# (fuzzy.memberships, backstepping.et_commands); the engine's loops use the row functions below.
 exp4 = _unary("exp", math.exp)
 tanh4 = _unary("tanh", math.tanh)
-log4 = _unary("log", _py_log)
-sin4 = _unary("sin", math.sin)
-cos4 = _unary("cos", math.cos)
-
-if config.DISABLE_JIT:
-    def atan2_4(y, x):
-        """Lane-wise ``atan2(y, x)``."""
-        return tuple(math.atan2(a, b) for a, b in zip(y, x, strict=True))
-else:
-    @intrinsic
-    def atan2_4(typingctx, y, x):
-        """Lane-wise ``atan2(y, x)``."""
-        return _T4(_T4, _T4), _codegen("atan2", 2)
 
 
 # ---------------------------------------------------------------------------
@@ -128,34 +124,26 @@ else:
 # ---------------------------------------------------------------------------
 
 EXP, TANH, LOG, SIN, COS = range(5)
-_NAMES = ("exp", "tanh", "log", "sin", "cos")
 
 
 def _row_codegen(scalar: str, nargs: int):
-    """LLVM for ``a[dst:dst + W] = f(a[src1:src1 + W], ...)``: one vector call (libmvec) or W scalar calls."""
+    """LLVM for ``a[dst:dst + W] = f(a[src1:src1 + W], ...)``: one vector call or W scalar calls."""
     from llvmlite import ir
 
     W = ROW_WIDTH
 
     def codegen(context, builder, signature, args):
-        aryty = signature.args[0]
-        ary = context.make_array(aryty)(context, builder, args[0])
-        dt = ir.DoubleType()
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
         ptrs = [builder.gep(ary.data, [off]) for off in args[1:]]
-        if _LIBMVEC:
-            vt = ir.VectorType(dt, W)
-            isa = "e" if W == 8 else "d"  # the vector-ABI letters of AVX-512 and AVX2
-            fn = cgutils.get_or_insert_function(
-                builder.module, ir.FunctionType(vt, [vt] * nargs), f"_ZGV{isa}N{W}{'v' * nargs}_{scalar}"
-            )
-            vecs = [builder.load(builder.bitcast(p, vt.as_pointer()), align=8) for p in ptrs[:nargs]]
-            builder.store(builder.call(fn, vecs), builder.bitcast(ptrs[nargs], vt.as_pointer()), align=8)
-        else:
-            fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(dt, [dt] * nargs), scalar)
+        fn, vt = _c_function(builder, scalar, W, nargs)
+        if vt is None:
             for k in range(W):
                 idx = ir.Constant(ir.IntType(64), k)
                 xs = [builder.load(builder.gep(p, [idx])) for p in ptrs[:nargs]]
                 builder.store(builder.call(fn, xs), builder.gep(ptrs[nargs], [idx]))
+        else:
+            vecs = [builder.load(builder.bitcast(p, vt.as_pointer()), align=8) for p in ptrs[:nargs]]
+            builder.store(builder.call(fn, vecs), builder.bitcast(ptrs[nargs], vt.as_pointer()), align=8)
         return context.get_dummy_value()
 
     return codegen

@@ -1,36 +1,43 @@
-"""The four-lane math of the hot loop against the C library, lane by lane."""
+"""The vector math of the hot loop (rows, and the four-lane tuples) against the C library."""
 
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
 from numba import njit
 
 from nmr_env import vecmath
-from nmr_env.vecmath import atan2_4, cos4, exp4, log4, sin4, tanh4
+from nmr_env.vecmath import exp4, tanh4
 
 ULP_BOUND = 4  # glibc's documented bound for libmvec
 
 
-@njit
+ATAN2 = 5
+
+
 def _apply(kind, x, y):
+    """``f(x)`` (or ``atan2(x, y)``) through the row functions the kernels use."""
+    n = x.size
+    L = -(-n // vecmath.ROW_WIDTH) * vecmath.ROW_WIDTH
+    a = np.zeros(3 * L)
+    a[:n] = x
+    a[L:L + n] = y
+    if kind == ATAN2:
+        vecmath.map_atan2(a, 0, L, 2 * L, n)
+    else:
+        vecmath.map_unary(kind, a, 0, 2 * L, n)
+    return a[2 * L:2 * L + n]
+
+
+@njit
+def _apply_tuple(kind, x):
     out = np.empty_like(x)
     for i in range(0, x.shape[0], 4):
         t = (x[i], x[i + 1], x[i + 2], x[i + 3])
-        if kind == 0:
-            r = exp4(t)
-        elif kind == 1:
-            r = tanh4(t)
-        elif kind == 2:
-            r = log4(t)
-        elif kind == 3:
-            r = sin4(t)
-        elif kind == 4:
-            r = cos4(t)
-        else:
-            r = atan2_4(t, (y[i], y[i + 1], y[i + 2], y[i + 3]))
+        r = exp4(t) if kind == 0 else tanh4(t)
         for k in range(4):
             out[i + k] = r[k]
     return out
@@ -77,8 +84,26 @@ def test_special_values_propagate():
     assert np.isnan(_apply(3, x, x)[:3]).all()
 
 
-def test_backend_is_reported():
-    assert vecmath.BACKEND in ("libmvec-avx512", "libmvec-avx2", "scalar-libm")
+@pytest.mark.parametrize(("kind", "fn", "x"), CASES[:2], ids=["exp", "tanh"])
+def test_tuple_lanes_match_the_c_library(kind, fn, x):
+    # exp4 / tanh4: the four-lane tuples that the scalar kernels (fuzzy.memberships, et_command) use
+    x = np.ascontiguousarray(x[: len(x) // 4 * 4])
+    want = np.array([fn(v) if not (kind == 0 and v > 709.7) else math.inf for v in x])
+    assert _ulps(_apply_tuple(kind, x), want).max() <= ULP_BOUND
+
+
+@pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT") == "1", reason="plain Python math without JIT")
+def test_vector_library_is_used_where_the_host_has_it():
+    # a libmvec that failed to load would fall back to scalar libm silently and slowly
+    import platform
+
+    import llvmlite.binding as llvm
+
+    features = llvm.get_host_cpu_features().flatten().split(",")
+    backend, row_width = vecmath.BACKEND, vecmath.ROW_WIDTH
+    if platform.system() == "Linux" and platform.machine() == "x86_64" and "+avx2" in features:
+        assert backend == ("libmvec-avx512" if "+avx512f" in features else "libmvec-avx2")
+    assert row_width == (8 if backend == "libmvec-avx512" else 4)
 
 
 @pytest.mark.parametrize("n", [1, 5, 8, 37])
