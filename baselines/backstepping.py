@@ -37,13 +37,13 @@ from __future__ import annotations
 from numba import njit
 
 from nmr_env.formation import barrier_gradient
-from nmr_env.jit import HOT, HOT_INLINE
+from nmr_env.jit import CACHED, HOT, HOT_INLINE
 from nmr_env.vecmath import tanh4
 
 __all__ = ["et_arguments", "et_command", "et_commands", "et_from_tanh", "rho_omega", "rho_v", "robust_gain"]
 
 
-@njit(cache=True)
+@njit(**CACHED)
 def robust_gain(mbar, lambar, lam):
     """``q = (mbar lambar / (1 - lambda))^2``: bound of the trigger-error term of (30)-(31)."""
     x = mbar * lambar / (1.0 - lam)

@@ -25,7 +25,7 @@ import math
 
 from numba import njit
 
-from nmr_env.jit import HOT_INLINE
+from nmr_env.jit import CACHED, HOT_INLINE
 
 __all__ = ["filter_decay", "filter_rate", "filter_step"]
 
@@ -36,7 +36,7 @@ def filter_rate(h, alpha, delta):
     return (alpha - h) / delta
 
 
-@njit(cache=True)
+@njit(**CACHED)
 def filter_decay(delta, dt):
     """``exp(-dt / delta)``: the factor by which ``h - alpha`` shrinks over one held sample."""
     return math.exp(-dt / delta)

@@ -32,7 +32,7 @@ import math
 import numpy as np
 from numba import njit
 
-from nmr_env.jit import HOT, HOT_INLINE
+from nmr_env.jit import CACHED, HOT, HOT_INLINE
 from nmr_env.vecmath import exp4
 
 __all__ = [
@@ -118,7 +118,7 @@ def fuzzy_basis(kappa):
     return basis_from(g, q, p)
 
 
-@njit(cache=True)
+@njit(**CACHED)
 def fuzzy_basis_into(kappa, out):
     """Write the normalised basis ``phi(kappa)`` into the 5-vector ``out``."""
     phi = fuzzy_basis(kappa)
@@ -154,7 +154,7 @@ def adaptive_step(weights, phi, z, gain, sigma, sign, dt):
         weights[k] = adapted(weights[k], phi[k], z, gain, sigma, sign, dt)
 
 
-@njit(cache=True)
+@njit(**CACHED)
 def _basis_batch(kappa, out):
     for i in range(kappa.shape[0]):
         fuzzy_basis_into(kappa[i], out[i])

@@ -3,7 +3,7 @@
 Block header (python-control style)
 -----------------------------------
 Inputs      each follower's measurements, one column (lane) per follower of a block: ``meas[k, j]``
-            (layout ``M_*`` of :mod:`nmr_env.controller`): ``d`` [m], ``phi`` [rad] and the
+            (the fields :data:`~nmr_env.controller.MEAS`): ``d`` [m], ``phi`` [rad] and the
             cosines and sines of ``phi`` and ``gamma`` [rad], own ``v`` [m/s]
             and ``omega`` [rad/s], parent's signed ``v_j`` [m/s], ``z_d`` [m], ``z_phi`` [rad],
             barrier bounds ``kb_d`` [m], ``kb_phi`` [rad], sample period ``dt`` [s] and the
@@ -39,20 +39,7 @@ from numba import njit
 
 from nmr_env.controller import (
     LANES,
-    M_COSGAMMA,
-    M_COSPHI,
-    M_D,
-    M_DT,
-    M_FIRST,
-    M_KBD,
-    M_KBPHI,
-    M_OMEGA,
-    M_SINGAMMA,
-    M_SINPHI,
-    M_V,
-    M_VJ,
-    M_ZD,
-    M_ZPHI,
+    MEAS,
     MEAS_SIZE,
     OUT_SIZE,
     OUT_WOMEGA,
@@ -61,6 +48,8 @@ from nmr_env.controller import (
     compile_kernel,
 )
 from nmr_env.formation import virtual_controls
+from nmr_env.jit import CACHED
+from nmr_env.trigger import TriggerConfig
 from nmr_env.vecmath import EXP, TANH, map_unary
 
 from .backstepping import et_arguments, et_from_tanh, rho_omega, rho_v, robust_gain
@@ -116,16 +105,16 @@ def _paper_kernel(meas, params, state, out, n):
     for j in range(n):
         # Initialise from the measurement rather than trusting the caller's reset: h(0) =
         # alpha(0) (10)-(11) and G(0) = 0 (SPEC section 4).
-        first = m[M_FIRST * L + j] != 0.0
+        first = m[MEAS.first * L + j] != 0.0
         alpha_v, alpha_omega = virtual_controls(
-            m[M_D * L + j], m[M_COSPHI * L + j], m[M_SINPHI * L + j], m[M_COSGAMMA * L + j],
-            m[M_SINGAMMA * L + j], m[M_V * L + j], m[M_VJ * L + j], m[M_ZD * L + j], m[M_ZPHI * L + j],
-            params[P_KD], params[P_KPHI],
+            m[MEAS.d * L + j], m[MEAS.cos_phi * L + j], m[MEAS.sin_phi * L + j], m[MEAS.cos_gamma * L + j],
+            m[MEAS.sin_gamma * L + j], m[MEAS.v * L + j], m[MEAS.v_j * L + j], m[MEAS.z_d * L + j],
+            m[MEAS.z_phi * L + j], params[P_KD], params[P_KPHI],
         )
         h1 = alpha_v if first else st[S_H1 * L + j]
         h2 = alpha_omega if first else st[S_H2 * L + j]
-        v = m[M_V * L + j]
-        omega = m[M_OMEGA * L + j]
+        v = m[MEAS.v * L + j]
+        omega = m[MEAS.omega * L + j]
         x[X_G1 * L + j], x[X_Q1 * L + j], x[X_P1 * L + j] = exponents(v)
         x[X_G2 * L + j], x[X_Q2 * L + j], x[X_P2 * L + j] = exponents(omega)
         x[X_H1 * L + j] = h1
@@ -136,22 +125,22 @@ def _paper_kernel(meas, params, state, out, n):
         x[X_HD2 * L + j] = filter_rate(h2, alpha_omega, delta)
     for k in range(2 * N_RULES):  # row by row: the loop over lanes is the inner one
         for j in range(n):
-            st[(S_G1 + k) * L + j] = 0.0 if m[M_FIRST * L + j] != 0.0 else st[(S_G1 + k) * L + j]
+            st[(S_G1 + k) * L + j] = 0.0 if m[MEAS.first * L + j] != 0.0 else st[(S_G1 + k) * L + j]
     for row in (X_G1, X_Q1, X_P1, X_G2, X_Q2, X_P2):
         map_unary(EXP, x, row * L, row * L, n)
     # the filter decay exp(-dt / delta) once per call (the engine's lanes share dt); a lane
     # with another sample period gets its own
-    dt0 = m[M_DT * L] if n > 0 else 0.0
+    dt0 = m[MEAS.dt * L] if n > 0 else 0.0
     decay0 = filter_decay(delta, dt0)
     other = 0
     for j in range(n):
-        other += 0 if m[M_DT * L + j] == dt0 else 1
+        other += 0 if m[MEAS.dt * L + j] == dt0 else 1
     for j in range(n):
         x[X_DECAY * L + j] = decay0
     if other > 0:  # guarded: LLVM would otherwise vectorise this loop and exponentiate every lane
         for j in range(n):
-            if m[M_DT * L + j] != dt0:
-                x[X_DECAY * L + j] = filter_decay(delta, m[M_DT * L + j])
+            if m[MEAS.dt * L + j] != dt0:
+                x[X_DECAY * L + j] = filter_decay(delta, m[MEAS.dt * L + j])
     barrier = params[P_BARRIER] != 0.0
     lambar, eps = params[P_LAMBAR], params[P_EPS]
     for j in range(n):
@@ -163,18 +152,18 @@ def _paper_kernel(meas, params, state, out, n):
               st[(S_G2 + 4) * L + j])
         h1, h2 = x[X_H1 * L + j], x[X_H2 * L + j]
         alpha_v, alpha_omega = x[X_AV * L + j], x[X_AW * L + j]
-        z_v = m[M_V * L + j] - h1
-        z_omega = m[M_OMEGA * L + j] - h2
-        r_v = rho_v(z_v, fuzzy_estimate(g1, phi1), x[X_HD1 * L + j], m[M_ZD * L + j], m[M_COSPHI * L + j],
-                    m[M_KBD * L + j], params[P_CV], params[P_QV], params[P_M1BAR], barrier)
-        r_omega = rho_omega(z_omega, fuzzy_estimate(g2, phi2), x[X_HD2 * L + j], m[M_ZPHI * L + j],
-                            m[M_KBPHI * L + j], params[P_COMEGA], params[P_QOMEGA], params[P_M2BAR], barrier)
+        z_v = m[MEAS.v * L + j] - h1
+        z_omega = m[MEAS.omega * L + j] - h2
+        r_v = rho_v(z_v, fuzzy_estimate(g1, phi1), x[X_HD1 * L + j], m[MEAS.z_d * L + j], m[MEAS.cos_phi * L + j],
+                    m[MEAS.kb_d * L + j], params[P_CV], params[P_QV], params[P_M1BAR], barrier)
+        r_omega = rho_omega(z_omega, fuzzy_estimate(g2, phi2), x[X_HD2 * L + j], m[MEAS.z_phi * L + j],
+                            m[MEAS.kb_phi * L + j], params[P_COMEGA], params[P_QOMEGA], params[P_M2BAR], barrier)
         x[X_T1 * L + j], x[X_T2 * L + j] = et_arguments(r_v, z_v, lambar, eps)
         x[X_T3 * L + j], x[X_T4 * L + j] = et_arguments(r_omega, z_omega, lambar, eps)
         decay = x[X_DECAY * L + j]
         # h advances exactly over the sample (10)-(11): h_next = alpha + (h - alpha) exp(-dt / delta)
-        x[X_H1 * L + j], _ = filter_step(h1, alpha_v, delta, m[M_DT * L + j], decay)
-        x[X_H2 * L + j], _ = filter_step(h2, alpha_omega, delta, m[M_DT * L + j], decay)
+        x[X_H1 * L + j], _ = filter_step(h1, alpha_v, delta, m[MEAS.dt * L + j], decay)
+        x[X_H2 * L + j], _ = filter_step(h2, alpha_omega, delta, m[MEAS.dt * L + j], decay)
         x[X_ZV * L + j] = z_v
         x[X_ZW * L + j] = z_omega
         x[X_RV * L + j] = r_v
@@ -194,7 +183,7 @@ def _paper_kernel(meas, params, state, out, n):
         st[S_H2 * L + j] = x[X_H2 * L + j]
     for k in range(N_RULES):
         for j in range(n):
-            dt = m[M_DT * L + j]
+            dt = m[MEAS.dt * L + j]
             st[(S_G1 + k) * L + j] = adapted(st[(S_G1 + k) * L + j], x[(X_PHI1 + k) * L + j], x[X_ZV * L + j], gain,
                                              sigma, sign, dt)
             st[(S_G2 + k) * L + j] = adapted(st[(S_G2 + k) * L + j], x[(X_PHI2 + k) * L + j], x[X_ZW * L + j], gain,
@@ -208,17 +197,19 @@ _paper_kernel_compiled = compile_kernel(_paper_kernel)
 class PaperController:
     """The paper's controller (16)-(17), (10)-(11), (30)-(33), (36)-(37) for the engine.
 
-    Satisfies :class:`nmr_env.controller.Controller`. Pair it with ``config.trigger()`` for the
-    paper's event-triggered actuator, or ``config.trigger("every_sample")`` for continuous
-    updating (see :func:`baselines.make_baseline`).
+    Satisfies :class:`nmr_env.controller.Controller`; its ``trigger`` is the rule the engine's
+    actuator applies (by default the paper's relative rule with the design's ``lambda``,
+    ``lambda2``; ``config.trigger("every_sample")`` for continuous updating).
 
     Args:
         config: design constants and nominal plant parameters.
         name: identifier used in reports.
+        trigger: the actuator's rule (``None``: ``config.trigger()``).
     """
 
     config: PaperControllerConfig = field(default_factory=PaperControllerConfig)
     name: str = "paper"
+    trigger: TriggerConfig | None = None
     state_size: int = field(default=STATE_SIZE, init=False)
 
     def __post_init__(self) -> None:
@@ -227,6 +218,10 @@ class PaperController:
                 f"PaperController.config must be a PaperControllerConfig, "
                 f"got {type(self.config).__name__}"
             )
+        if self.trigger is None:
+            object.__setattr__(self, "trigger", self.config.trigger())
+        elif not isinstance(self.trigger, TriggerConfig):
+            raise ValueError(f"PaperController.trigger must be a TriggerConfig, got {self.trigger!r}")
 
     @property
     def kernel(self):
@@ -249,7 +244,7 @@ class PaperController:
         return np.array([values[k] for k in PARAM_NAMES], dtype=np.float64)
 
 
-@njit(cache=True)
+@njit(**CACHED)
 def _evaluate(kernel, meas, params, state, out):
     # rows in blocks of LANES lanes, transposed into the kernel's structure-of-arrays layout
     n_rows, ns = meas.shape[0], state.shape[1]

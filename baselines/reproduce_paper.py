@@ -288,12 +288,8 @@ def _printed_law_unconstrained(scenario: ScenarioConfig) -> dict[str, Any]:
     controller, trigger = make_baseline("paper_printed", cfg)
     episode = scenario.build(np.random.default_rng(SEED))
     engine = Engine(scenario.spec, controller, trigger, dt=scenario.dt)
-    rows = engine.frows.copy()
-    rows[:, [F_DCOL]] = -np.inf
-    rows[:, [F_DCON, F_PHICON, F_KBD, F_KBPHI]] = np.inf
-    # Read-only like FormationSpec.rows, so numba reuses the engine's cached compilation.
-    rows.setflags(write=False)
-    engine.frows = rows
+    engine.formation[:, [F_DCOL]] = -np.inf  # the rows reset_team writes
+    engine.formation[:, [F_DCON, F_PHICON, F_KBD, F_KBPHI]] = np.inf
     engine.reset_team(0, episode.states, episode.plant_rows, episode.dist_rows)
     K = scenario.n_steps
     log = np.full((1, K, scenario.n_followers, len(LOG_FIELDS)), np.nan)

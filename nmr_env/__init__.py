@@ -2,16 +2,19 @@
 
 Physics (:mod:`~nmr_env.dynamics`), leader trajectories (:mod:`~nmr_env.leader`), formation
 geometry and barriers (:mod:`~nmr_env.formation`), the event-triggered actuator channel
-(:mod:`~nmr_env.trigger`), the controller protocol (:mod:`~nmr_env.controller`), the
-compiled engine (:mod:`~nmr_env.engine`) and the PettingZoo env (:mod:`~nmr_env.env`,
-versioned as :mod:`~nmr_env.formation_v0`).
+(:mod:`~nmr_env.trigger`), the controller protocol (:mod:`~nmr_env.controller`), names of
+controllers and trigger rules (:mod:`~nmr_env.registry`), the compiled engine
+(:mod:`~nmr_env.engine`: its declared layout :mod:`~nmr_env.layout` and the stages of a sample
+:mod:`~nmr_env.stages`), the task layer (:mod:`~nmr_env.observation`, :mod:`~nmr_env.reward`)
+and the PettingZoo env (:mod:`~nmr_env.env`, versioned as :mod:`~nmr_env.formation_v0`).
 """
 
-from gymnasium.envs.registration import register, registry
+from gymnasium.envs import registration as _gym_registration
 
+from . import jit as _jit  # first: it places numba's cache before any kernel is decorated  # noqa: F401
 from .controller import ComputedTorqueController, Controller, compile_kernel
 from .dynamics import RobotParams
-from .env import EnvConfig, FormationEnv, RewardWeights
+from .env import EnvConfig, FormationEnv
 from .formation import FormationSpec
 from .leader import (
     CallableLeader,
@@ -21,6 +24,8 @@ from .leader import (
     SampledLeader,
     StraightLeader,
 )
+from .registry import make_controller, make_trigger, register_controller, register_trigger
+from .reward import RewardWeights
 from .scenario import ScenarioConfig, simulate
 from .trigger import TriggerConfig
 
@@ -28,7 +33,8 @@ __all__ = [
     "CallableLeader", "CircleLeader", "ComputedTorqueController", "Controller", "EnvConfig",
     "FigureEightLeader", "FormationEnv", "FormationSpec", "PaperLeader", "REGISTERED_IDS",
     "RewardWeights", "RobotParams", "SampledLeader", "ScenarioConfig", "StraightLeader",
-    "TriggerConfig", "compile_kernel", "simulate",
+    "TriggerConfig", "compile_kernel", "make_controller", "make_trigger", "register_controller",
+    "register_trigger", "simulate",
 ]
 
 # The one registration table: id -> keyword arguments of the centralised view.
@@ -41,6 +47,6 @@ _REGISTRY = {
 REGISTERED_IDS = tuple(_REGISTRY)
 
 for _id, _kwargs in _REGISTRY.items():
-    if _id not in registry:
-        register(id=_id, entry_point="nmr_env.single_agent:CentralizedFormationEnv",
-                 kwargs=_kwargs, max_episode_steps=None)
+    if _id not in _gym_registration.registry:
+        _gym_registration.register(id=_id, entry_point="nmr_env.single_agent:CentralizedFormationEnv",
+                                   kwargs=_kwargs, max_episode_steps=None)

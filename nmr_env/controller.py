@@ -7,79 +7,77 @@ to the engine as a compiled kernel with one fixed signature::
            out: float64[:, ::1], n: int64) -> None
 
 called once per sample for a block of up to :data:`LANES` followers (of one or more teams), in
-structure-of-arrays layout: ``meas[k, j]`` is measurement ``k`` (layout ``M_*`` below) of lane
-``j``, ``state[k, j]`` entry ``k`` of that follower's own controller state (filters, adaptive
-weights; zero at reset), and the kernel writes the command ``(w_v, w_omega)`` [N m] into
-``out[0, j]``, ``out[1, j]`` for the lanes ``j < n``; ``meas`` and ``params`` are read only. Every array has :data:`LANES` columns;
-``params`` holds the controller's constants (shared by all followers). Lanes are independent:
-a kernel written as one loop over ``j`` with no calls to the C math library (see
-:mod:`nmr_env.vecmath` for whole-row transcendentals) is vectorised by LLVM across followers.
+structure-of-arrays layout: ``meas[k, j]`` is measurement ``k`` of lane ``j`` (the fields of
+:data:`MEASUREMENT`, indexed by name through :data:`MEAS`: ``meas[MEAS.v, j]``), ``state[k, j]``
+entry ``k`` of that follower's own controller state (filters, adaptive weights; zero at reset),
+and the kernel writes the command ``(w_v, w_omega)`` [N m] into ``out[OUT_WV, j]``,
+``out[OUT_WOMEGA, j]`` for the lanes ``j < n``; ``meas`` and ``params`` are read only. Every
+array has :data:`LANES` columns; ``params`` holds the controller's constants (shared by all
+followers). Lanes are independent: a kernel written as one loop over ``j`` with no calls to the
+C math library (see :mod:`nmr_env.vecmath` for whole-row transcendentals) is vectorised by LLVM
+across followers.
 
-Build the kernel with :func:`compile_kernel`, which makes a ``numba.cfunc``: the engine receives
-it as a typed function pointer, so the engine stays cached on disk for any controller (a
-dispatcher or closure argument would force a recompile in every process).
+A controller can also be written for one follower at a time, as a *lane law*::
 
-With ``NUMBA_DISABLE_JIT=1`` :func:`compile_kernel` returns the Python function and the
-whole loop runs as plain Python (slow, debuggable).
+    def law(m, params, state):          # m: this follower's measurement (m[MEAS.v], ...)
+        return w_v, w_omega             # state: its controller state, updated in place
+
+:func:`compile_kernel` recognises the three-argument form and wraps it in the block kernel (a
+loop over lanes), so a controller needs no knowledge of blocks; it is slower than a
+hand-vectorised kernel such as the paper controller's.
+
+:func:`compile_kernel` makes a ``numba.cfunc``: the engine receives it as a typed function
+pointer, so the engine stays cached on disk for any controller (a dispatcher or closure argument
+would force a recompile in every process). With ``NUMBA_DISABLE_JIT=1`` it returns a Python
+function and the whole loop runs as plain Python (slow, debuggable).
 
 This module also ships :class:`ComputedTorqueController`, a classical non-adaptive
 reference: kinematic virtual controls (16)-(17) tracked by computed torque on the nominal
-model of eq. 2.
+model of eq. 2, registered as ``"computed_torque"`` (:mod:`nmr_env.registry`).
 """
 
 from __future__ import annotations
 
+import inspect
 import math
+from collections import namedtuple
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from numba import cfunc, config, types
+from numba import cfunc, config, njit, types
+from numba.core.dispatcher import Dispatcher
 
 from .dynamics import RobotParams, drift
 from .formation import virtual_controls
-from .jit import HOT
+from .jit import HOT, HOT_INLINE
+from .layout import LANES, quantity
+from .layout import MEASUREMENT as _MEASUREMENT
+from .registry import register_controller
 
 __all__ = [
     "CONTROLLER_SIGNATURE",
     "LANES",
+    "MEAS",
+    "MEASUREMENT",
     "MEAS_SIZE",
+    "OUT_WOMEGA",
+    "OUT_WV",
     "ComputedTorqueController",
     "Controller",
     "check_controller",
     "compile_kernel",
 ]
 
-# Measurement vector layout (what follower i knows at a sample).
-(
-    M_T,  # time [s]
-    M_DT,  # sample period [s]
-    M_D,  # distance to parent d (4) [m]
-    M_PHI,  # bearing of parent phi (5) [rad]
-    M_GAMMA,  # gamma = phi + psi_i - psi_j [rad]
-    M_V,  # own linear velocity v [m/s]
-    M_OMEGA,  # own angular velocity omega [rad/s]
-    M_VJ,  # parent's signed linear velocity [m/s]
-    M_OMEGAJ,  # parent's angular velocity [rad/s]
-    M_ZD,  # z_d = d - d_des [m]
-    M_ZPHI,  # z_phi = phi - phi_des [rad]
-    M_KBD,  # barrier bound kb_d [m]
-    M_KBPHI,  # barrier bound kb_phi [rad]
-    M_FIRST,  # 1.0 at the first sample of an episode, else 0.0
-    M_COSPHI,  # cos phi
-    M_SINPHI,  # sin phi
-    M_COSGAMMA,  # cos gamma
-    M_SINGAMMA,  # sin gamma
-) = range(18)
-MEAS_SIZE = 18
+# What a follower knows at a sample, in the order of the rows of ``meas``: (name, unit, meaning).
+# These rows are the engine's own (nmr_env.layout.MEASUREMENT, consecutive there), so the kernel
+# reads them where the stages wrote them.
+MEASUREMENT = tuple((name, quantity(name).unit, quantity(name).doc) for name in _MEASUREMENT)
+MEAS = namedtuple("Meas", _MEASUREMENT)(*range(len(_MEASUREMENT)))
+"""Row of each measurement field: ``meas[MEAS.v, j]`` (a module-level constant in compiled code)."""
+MEAS_SIZE = len(MEASUREMENT)
 OUT_WV, OUT_WOMEGA = 0, 1
 OUT_SIZE = 2
-
-LANES = 64
-"""Columns of the controller's arrays: the engine's block of followers, and so the most followers
-one team can have. A compile-time constant, so the rows of a block sit at known distances and
-the robot loops vectorise; 64 keeps a block's scratch (about 80 KB) in the core's cache, which
-made it the fastest of the widths tried on one thread (32, 64, 128, 256)."""
 
 _vec = types.float64[::1]
 _rows = types.float64[:, ::1]
@@ -124,18 +122,39 @@ else:
         return CONTROLLER_TYPE(handle), codegen
 
 
-def compile_kernel(fn):
-    """Compile a controller kernel to a ``cfunc`` of :data:`CONTROLLER_SIGNATURE` (cached)."""
-    import inspect
+def _lane_block(law):
+    """The block kernel of a lane law ``law(m, params, state) -> (w_v, w_omega)``."""
 
-    n_args = len(inspect.signature(fn).parameters)
-    if n_args != 5:
-        raise TypeError(f"a controller kernel is kernel(meas, params, state, out, n) over a block of lanes; "
-                        f"{fn.__name__} takes {n_args} arguments (see nmr_env.controller)")
+    def block(meas, params, state, out, n):
+        for j in range(n):
+            w_v, w_omega = law(meas[:, j], params, state[:, j])
+            out[OUT_WV, j] = w_v
+            out[OUT_WOMEGA, j] = w_omega
+
+    return block
+
+
+def compile_kernel(fn):
+    """Compile a controller to a ``cfunc`` of :data:`CONTROLLER_SIGNATURE` (cached on disk).
+
+    ``fn`` is a block kernel ``kernel(meas, params, state, out, n)`` or a lane law
+    ``law(m, params, state) -> (w_v, w_omega)`` (module docstring); plain or ``@njit``.
+    """
+    py = fn.py_func if isinstance(fn, Dispatcher) else fn
+    if not callable(py):
+        raise TypeError(f"compile_kernel needs a function, got {type(fn).__name__}")
+    n_args = len(inspect.signature(py).parameters)
+    if n_args == 3:
+        law = py if config.DISABLE_JIT else njit(**HOT_INLINE)(py)
+        py = _lane_block(law)
+    elif n_args != 5:
+        raise TypeError(f"a controller is a block kernel kernel(meas, params, state, out, n) or a lane law "
+                        f"law(m, params, state) -> (w_v, w_omega); {getattr(py, '__name__', py)} takes {n_args} "
+                        "arguments (see nmr_env.controller)")
     if config.DISABLE_JIT:
-        return fn
+        return py
     # the hot loop's compiler options (nmr_env.jit)
-    return cfunc(CONTROLLER_SIGNATURE, **HOT)(fn)
+    return cfunc(CONTROLLER_SIGNATURE, **HOT)(py)
 
 
 def check_controller(controller: Any) -> None:
@@ -178,6 +197,9 @@ class Controller(Protocol):
         kernel: compiled with :func:`compile_kernel`.
         params: 1-D float64 constants passed to every kernel call.
         state_size: length of each follower's state vector (>= 1), zero at reset.
+
+    An optional ``trigger`` attribute (a :class:`nmr_env.trigger.TriggerConfig`) is the rule the
+    controller is designed for; the env uses it unless its config names another.
     """
 
     name: str
@@ -198,15 +220,16 @@ class Controller(Protocol):
 def _computed_torque(meas, params, state, out, n):
     for j in range(n):
         alpha_v, alpha_omega = virtual_controls(
-            meas[M_D, j], meas[M_COSPHI, j], meas[M_SINPHI, j], meas[M_COSGAMMA, j], meas[M_SINGAMMA, j],
-            meas[M_V, j], meas[M_VJ, j], meas[M_ZD, j], meas[M_ZPHI, j], params[CT_KD], params[CT_KPHI],
+            meas[MEAS.d, j], meas[MEAS.cos_phi, j], meas[MEAS.sin_phi, j], meas[MEAS.cos_gamma, j],
+            meas[MEAS.sin_gamma, j], meas[MEAS.v, j], meas[MEAS.v_j, j], meas[MEAS.z_d, j], meas[MEAS.z_phi, j],
+            params[CT_KD], params[CT_KPHI],
         )
         f_v, f_omega = drift(
-            meas[M_V, j], meas[M_OMEGA, j], params[CT_B], params[CT_M11], params[CT_M12], params[CT_C],
+            meas[MEAS.v, j], meas[MEAS.omega, j], params[CT_B], params[CT_M11], params[CT_M12], params[CT_C],
             params[CT_D11], params[CT_D22],
         )
-        out[OUT_WV, j] = (params[CT_KV] * (alpha_v - meas[M_V, j]) - f_v) / params[CT_M1BAR]
-        out[OUT_WOMEGA, j] = (params[CT_KOMEGA] * (alpha_omega - meas[M_OMEGA, j]) - f_omega) / params[CT_M2BAR]
+        out[OUT_WV, j] = (params[CT_KV] * (alpha_v - meas[MEAS.v, j]) - f_v) / params[CT_M1BAR]
+        out[OUT_WOMEGA, j] = (params[CT_KOMEGA] * (alpha_omega - meas[MEAS.omega, j]) - f_omega) / params[CT_M2BAR]
 
 
 _computed_torque_kernel = compile_kernel(_computed_torque)
@@ -232,8 +255,11 @@ class ComputedTorqueController:
     def __post_init__(self):
         for name in ("k_d", "k_phi", "k_v", "k_omega"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"ComputedTorqueController.{name} must be > 0, got {value}")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value)
+                                                                                    and value > 0):
+                raise ValueError(f"ComputedTorqueController.{name} must be > 0, got {value!r}")
+        if not isinstance(self.nominal, RobotParams):
+            raise TypeError(f"ComputedTorqueController.nominal must be a RobotParams, got {self.nominal!r}")
 
     @property
     def kernel(self):
@@ -247,6 +273,8 @@ class ComputedTorqueController:
             p.m1bar, p.m2bar,
         ])
 
+
+register_controller("computed_torque", ComputedTorqueController)
 
 
 def _zero(meas, params, state, out, n):

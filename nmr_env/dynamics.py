@@ -32,7 +32,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 from numba import njit
 
-from .jit import HOT, HOT_INLINE
+from .jit import CACHED, HOT, HOT_INLINE
 
 __all__ = [
     "PLANT_NPARAM",
@@ -205,7 +205,7 @@ def derivative_cs(cos_psi, sin_psi, w1, w2, tau1, tau2, r, b, m11, m12, c, d11, 
     return v * cos_psi, v * sin_psi, psi_dot, w1_dot, w2_dot
 
 
-@njit(cache=True)
+@njit(**CACHED)
 def derivative(psi, w1, w2, tau1, tau2, p):
     """Right-hand side of eq. 1 at heading ``psi`` for a plant row ``p`` (see :func:`derivative_cs`)."""
     return derivative_cs(math.cos(psi), math.sin(psi), w1, w2, tau1, tau2,
@@ -290,7 +290,7 @@ def rk4(x, y, psi, w1, w2, c0, s0, tau1, tau2, r, b, m11, m12, c, d11, d22, dt):
     return nx, ny, npsi, nw1, nw2
 
 
-@njit(cache=True)
+@njit(**CACHED)
 def rk4_step(s, tau1, tau2, p, dt):
     """Advance one robot state row ``s`` in place by one RK4 step (:func:`rk4`) for a plant row ``p``."""
     psi = s[2]
@@ -329,7 +329,7 @@ def _param_rows(params: RobotParams | np.ndarray, n: int) -> np.ndarray:
     return rows
 
 
-@njit(cache=True)
+@njit(**CACHED)
 def _step_batch(states, tau, dist, params, dt, tau_max):
     for i in range(states.shape[0]):
         tau1, tau2 = wheel_torques(tau[i, 0], tau[i, 1], tau_max)

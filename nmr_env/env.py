@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
@@ -12,53 +13,36 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from . import engine as E
-from .controller import ComputedTorqueController, Controller
+from .controller import Controller
+from .layout import R
 from .metrics import summarize
+from .observation import OBSERVATION_FIELDS, bounds
+from .registry import CONTROLLERS, make_trigger
+from .reward import REWARD_TERMS, RewardWeights
 from .scenario import ScenarioConfig
 from .trigger import TriggerConfig
 
 __all__ = ["OBSERVATION_FIELDS", "EnvConfig", "FormationEnv", "RewardWeights", "resolve_controller"]
 
-_STATUS_NAMES = {E.RUNNING: "truncated", E.VIOLATED: "violated", E.DIVERGED: "diverged",
-                 E.BARRIER_EXIT: "barrier_exit"}
-
-OBSERVATION_FIELDS = (
-    "z_d/kb_d", "z_phi/kb_phi", "(v-alpha_v)/v_scale", "(omega-alpha_omega)/omega_scale",
-    "v/v_scale", "omega/omega_scale", "v_parent/v_scale", "omega_parent/omega_scale",
-    "sin(gamma)", "cos(gamma)", "w_v/tau_scale", "w_omega/tau_scale", "u_v/tau_scale",
-    "u_omega/tau_scale", "margin_v", "margin_omega",
-)
+STATUS_NAMES = {E.RUNNING: "truncated", E.VIOLATED: "violated", E.DIVERGED: "diverged",
+                E.BARRIER_EXIT: "barrier_exit"}
+_STATUS_NAMES = STATUS_NAMES
+# the engine rows of the per-step info: cost, z_d, z_phi, events, tau_v, tau_omega (FormationEnv.step)
+_INFO_COLUMNS = [R.stopped, R.z_d, R.z_phi, R.call_events, R.u_v, R.u_omega]
 
 
-@dataclass(frozen=True)
-class RewardWeights:
-    """Weights of the per-agent reward (see :class:`FormationEnv`, Rewards).
-
-    The defaults are those the shipped policy was trained with (``configs/ppo_residual.yaml``):
-    with ``error = 1`` most of the expert's return was trigger cost, and a violation penalty of
-    10 cost less than the rest of an episode, so a policy could learn to end episodes early.
-    """
-
-    error: float = 20.0
-    """On the mean of ``(z_d/kb_d)^2 + (z_phi/kb_phi)^2`` over the control period."""
-    barrier: float = 0.1
-    """On the mean BLF value ``V_11 + V_12`` (14)-(15), capped at 10 each."""
-    trigger: float = 0.01
-    """Per trigger event (either channel) during the control period."""
-    effort: float = 0.001
-    """On ``|a|^2`` of the normalised residual action."""
-    violation: float = 200.0
-    """Subtracted once from the follower that ends the episode (see Episode End); larger than what
-    the rest of an episode costs, so ending early never pays."""
-    smoothness: float = 0.0
-    """On ``|a - a_prev|^2``, the change of the normalised residual since the last agent step: a
-    residual that moves every period moves the command, and so triggers events."""
-
-    def __post_init__(self):
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"reward weight {f.name} must be a finite number >= 0, got {v!r}")
+def _trigger_of(value: Any) -> TriggerConfig | None:
+    """A trigger rule from ``None``, a :class:`TriggerConfig`, a registered name or a mapping
+    (``{"mode": "dynamic", "beta": 5.0}``)."""
+    if value is None or isinstance(value, TriggerConfig):
+        return value
+    if isinstance(value, str):
+        return make_trigger(value)
+    if isinstance(value, Mapping):
+        kwargs = dict(value)
+        return make_trigger(kwargs.pop("mode", "relative"), **kwargs)
+    raise TypeError(f"trigger must be None, a TriggerConfig, a rule name or a mapping, got {type(value).__name__} "
+                    f"{value!r}")
 
 
 @dataclass(frozen=True)
@@ -68,13 +52,14 @@ class EnvConfig:
     Args:
         decimation: physics steps per agent step (control period = ``decimation * dt``).
         residual_limit: ``(lim_v, lim_omega)`` [N m] that scale an action in ``[-1, 1]^2``.
-        reward: :class:`RewardWeights`.
-        trigger: :class:`nmr_env.trigger.TriggerConfig` of the actuator channel; ``None`` =
-            the named expert's own trigger (e.g. ``every_sample`` for ``"paper_continuous"``),
+        reward: :class:`nmr_env.reward.RewardWeights` (or a mapping of its fields).
+        trigger: the actuator channel's rule: a :class:`nmr_env.trigger.TriggerConfig`, a rule
+            name of :mod:`nmr_env.registry` or a mapping (``{"mode": "dynamic", "beta": 5.0}``);
+            ``None`` = the expert's own rule (e.g. ``every_sample`` for ``"paper_continuous"``),
             else the paper's relative rule.
-        base_controller: the expert: a :class:`nmr_env.controller.Controller`, a name
-            (``"paper"`` and the other names of :func:`baselines.make_baseline`,
-            ``"computed_torque"``) or ``None`` (the action is the full torque).
+        base_controller: the expert: a :class:`nmr_env.controller.Controller`, a name registered
+            in :mod:`nmr_env.registry` (``"paper"``, ``"computed_torque"``, ...) or a dotted
+            ``"module:factory"``, or ``None`` (the action is the full torque).
         tau_max: wheel torque saturation [N m] (``inf`` = none, the paper's setting).
         obs_k_d, obs_k_phi: gains of the virtual controls (16)-(17) in the observation.
         v_scale, omega_scale, tau_scale: observation scales [m/s, rad/s, N m].
@@ -104,8 +89,7 @@ class EnvConfig:
         object.__setattr__(self, "residual_limit", lim)
         if isinstance(self.reward, Mapping):
             object.__setattr__(self, "reward", RewardWeights(**self.reward))
-        if isinstance(self.trigger, Mapping):
-            object.__setattr__(self, "trigger", TriggerConfig(**self.trigger))
+        object.__setattr__(self, "trigger", _trigger_of(self.trigger))
         for name in ("obs_k_d", "obs_k_phi", "v_scale", "omega_scale", "tau_scale", "tau_max"):
             v = getattr(self, name)
             if not (v > 0):
@@ -114,26 +98,34 @@ class EnvConfig:
             raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got {self.render_mode!r}")
 
 
+def _accepts(factory, name: str) -> bool:
+    try:
+        params = inspect.signature(factory).parameters.values()
+    except (TypeError, ValueError):
+        return True
+    return any(p.name == name or p.kind is p.VAR_KEYWORD for p in params)
+
+
 def resolve_controller(spec: Any, nominal=None) -> tuple[Controller | None, TriggerConfig]:
-    """``(controller, its trigger)`` from a name, an instance or ``None``.
+    """``(controller, its trigger)`` from a registered name (or ``"module:factory"``), an instance
+    or ``None``.
 
-    Names are those of :func:`baselines.make_baseline` (which also fixes the trigger rule) and
-    ``"computed_torque"``; an instance or ``None`` comes with the paper's relative rule.
+    A name is built by its factory with ``nominal=`` (when it takes it); the trigger is the
+    controller's ``trigger`` attribute, or the paper's relative rule.
     """
-    if spec is None or isinstance(spec, Controller):
-        return spec, TriggerConfig()
+    if spec is None:
+        return None, TriggerConfig()
     if isinstance(spec, str):
-        if spec == "computed_torque":
-            ctrl = ComputedTorqueController() if nominal is None else ComputedTorqueController(nominal=nominal)
-            return ctrl, TriggerConfig()
-        from baselines import PaperControllerConfig, make_baseline
-
-        config = PaperControllerConfig() if nominal is None else PaperControllerConfig(nominal=nominal)
-        return make_baseline(spec, config)
-    raise TypeError(
-        f"base_controller must be None, a name or a Controller (name, kernel, params, state_size), "
-        f"got {type(spec).__name__}"
-    )
+        factory = CONTROLLERS.factory(spec)
+        kwargs = {"nominal": nominal} if nominal is not None and _accepts(factory, "nominal") else {}
+        spec = factory(**kwargs)
+    if not isinstance(spec, Controller):
+        raise TypeError(
+            f"base_controller must be None, a name or a Controller (name, kernel, params, state_size), "
+            f"got {type(spec).__name__}"
+        )
+    trigger = getattr(spec, "trigger", None)
+    return spec, trigger if isinstance(trigger, TriggerConfig) else TriggerConfig()
 
 
 def split_kwargs(kwargs: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -153,12 +145,10 @@ def make_engine(scenario: ScenarioConfig, config: EnvConfig, n_teams: int):
     """``(engine, controller, trigger)`` for ``n_teams`` teams of this scenario and config."""
     controller, expert_trigger = resolve_controller(config.base_controller, nominal=scenario.plant)
     trigger = config.trigger or expert_trigger
-    rw = config.reward
     engine = E.Engine(
         scenario.spec, controller, trigger, n_teams=n_teams, dt=scenario.dt, tau_max=config.tau_max,
         scales=(config.obs_k_d, config.obs_k_phi, config.v_scale, config.omega_scale, config.tau_scale),
-        weights=(rw.error, rw.barrier, rw.trigger, rw.effort, rw.violation, *config.residual_limit,
-                 rw.smoothness),
+        reward=config.reward, action_scale=config.residual_limit,
     )
     return engine, controller, trigger
 
@@ -176,19 +166,20 @@ def merge_configs(scenario, config, kwargs) -> tuple[ScenarioConfig, EnvConfig]:
 
 
 def observation_bounds() -> tuple[np.ndarray, np.ndarray]:
-    """``(low, high)`` of one agent's observation (see the table in :class:`FormationEnv`); the
-    same for every follower, since the errors are normalised by its barrier bounds."""
-    low = np.full(E.OBS_DIM, -np.inf, np.float32)
-    high = np.full(E.OBS_DIM, np.inf, np.float32)
-    for k in (0, 1, 8, 9, 14, 15):
-        low[k], high[k] = -1.0, 1.0
-    return low, high
+    """``(low, high)`` of one agent's observation (:data:`nmr_env.observation.OBSERVATION`)."""
+    return bounds()
 
 
 def episode_track(scenario: ScenarioConfig, decimation: int) -> tuple[np.ndarray, int]:
     """The leader track of an episode (padded to whole control periods) and the agent steps."""
     n_agent_steps = math.ceil(scenario.n_steps / decimation)
     return scenario.leader_track(extra_steps=n_agent_steps * decimation - scenario.n_steps), n_agent_steps
+
+
+def episode_reward_terms(engine: E.Engine, b: int) -> list[dict[str, float]]:
+    """Per follower of team ``b``: each reward term's sum over the episode so far (they add up to
+    the episode return)."""
+    return [dict(zip(REWARD_TERMS, row, strict=True)) for row in engine.episode_reward_terms[b].tolist()]
 
 
 class FormationEnv(ParallelEnv):
@@ -224,41 +215,43 @@ class FormationEnv(ParallelEnv):
     ``(-1, 1)`` during an episode (the barrier set); in the terminal observation of an ended
     episode they are clipped to ``[-1, 1]``, and non-finite values of a diverged state read 0:
 
-    | Num | Observation                                   | Min   | Max  | Unit |
-    |-----|-----------------------------------------------|-------|------|------|
-    | 0   | distance error ``z_d / kb_d``                 | -1    | 1    | - |
-    | 1   | bearing error ``z_phi / kb_phi``              | -1    | 1    | - |
-    | 2   | ``(v - alpha_v) / v_scale``                   | -Inf  | Inf  | - |
-    | 3   | ``(omega - alpha_omega) / omega_scale``       | -Inf  | Inf  | - |
-    | 4   | own ``v / v_scale``                           | -Inf  | Inf  | - |
-    | 5   | own ``omega / omega_scale``                   | -Inf  | Inf  | - |
-    | 6   | parent's ``v_j / v_scale`` (signed)           | -Inf  | Inf  | - |
-    | 7   | parent's ``omega_j / omega_scale``            | -Inf  | Inf  | - |
-    | 8   | ``sin(gamma)``, ``gamma = phi + psi_i - psi_j`` | -1  | 1    | - |
-    | 9   | ``cos(gamma)``                                | -1    | 1    | - |
-    | 10  | expert command ``w_v / tau_scale`` (last sample) | -Inf | Inf | - |
-    | 11  | expert command ``w_omega / tau_scale``        | -Inf  | Inf  | - |
-    | 12  | held torque ``u_v / tau_scale``               | -Inf  | Inf  | - |
-    | 13  | held torque ``u_omega / tau_scale``           | -Inf  | Inf  | - |
-    | 14  | trigger margin ``v``: ``1 - |w+res-u| / (lam |u| + lam2)``, clipped | -1 | 1 | - |
-    | 15  | trigger margin ``omega`` (0 under ``every_sample``) | -1 | 1 | - |
+    | Num | Observation                                                             | Min  | Max | Unit |
+    |-----|-------------------------------------------------------------------------|------|-----|------|
+    | 0   | distance error ``z_d / kb_d``                                           | -1   | 1   | -    |
+    | 1   | bearing error ``z_phi / kb_phi``                                        | -1   | 1   | -    |
+    | 2   | ``(v - alpha_v) / v_scale``                                             | -Inf | Inf | -    |
+    | 3   | ``(omega - alpha_omega) / omega_scale``                                 | -Inf | Inf | -    |
+    | 4   | own ``v / v_scale``                                                     | -Inf | Inf | -    |
+    | 5   | own ``omega / omega_scale``                                             | -Inf | Inf | -    |
+    | 6   | parent's ``v_j / v_scale`` (signed)                                     | -Inf | Inf | -    |
+    | 7   | parent's ``omega_j / omega_scale``                                      | -Inf | Inf | -    |
+    | 8   | ``sin(gamma)``, ``gamma = phi + psi_i - psi_j``                         | -1   | 1   | -    |
+    | 9   | ``cos(gamma)``                                                          | -1   | 1   | -    |
+    | 10  | expert command ``w_v / tau_scale`` (last sample)                        | -Inf | Inf | -    |
+    | 11  | expert command ``w_omega / tau_scale``                                  | -Inf | Inf | -    |
+    | 12  | held torque ``u_v / tau_scale``                                         | -Inf | Inf | -    |
+    | 13  | held torque ``u_omega / tau_scale``                                     | -Inf | Inf | -    |
+    | 14  | ``tau_v`` trigger margin ``1 - abs(w + res - u) / (lam abs(u) + lam2)`` | -1   | 1   | -    |
+    | 15  | ``tau_omega`` trigger margin (0 under ``every_sample``)                 | -1   | 1   | -    |
 
     ## Rewards
 
-    Per agent and control period (means over its physics samples)::
+    Per agent and control period (means over its physics samples), named terms
+    (:mod:`nmr_env.reward`)::
 
-        r = -( error   * mean((z_d/kb_d)^2 + (z_phi/kb_phi)^2)
-             + barrier * mean(V_11 + V_12)          # BLFs (14)-(15), each capped at 10
-             + trigger * (events in the period)     # both channels
-             + effort  * |a|^2
-             + smoothness * |a - a_prev|^2 )       # a_prev = 0 at the first step
-            - violation * [this follower left (7)-(8)]
+        r = -( error      * mean((z_d/kb_d)^2 + (z_phi/kb_phi)^2)
+             + barrier    * mean(V_11 + V_12)          # BLFs (14)-(15), each capped at 10
+             + trigger    * (events in the period)     # both channels
+             + effort     * |a|^2
+             + smoothness * |a - a_prev|^2 )           # a_prev = 0 at the first step
+            - violation  * [this follower ended the episode]
 
     Weights are :class:`RewardWeights`. At the end of an episode ``info[agent]`` also holds
-    ``episode_metrics`` (this follower's SPEC section 6 metrics), ``episode_team`` (team totals)
-    and ``status``. ``info[agent]["cost"]`` is the Safety-Gymnasium style
-    constraint cost: 1.0 at the step this follower ends the episode (leaves (7)-(8) or the
-    barrier set, or diverges), else 0.0; ``violation`` is subtracted from that follower.
+    ``episode_metrics`` (this follower's SPEC section 6 metrics), ``episode_team`` (team totals),
+    ``reward_terms`` (each term's sum over the episode: they add up to the agent's return) and
+    ``status``. ``info[agent]["cost"]`` is the Safety-Gymnasium style constraint cost: 1.0 at the
+    step this follower ends the episode (leaves (7)-(8) or the barrier set, or diverges), else 0.0;
+    ``violation`` is subtracted from that follower.
 
     ## Starting State
 
@@ -309,7 +302,7 @@ class FormationEnv(ParallelEnv):
         self._decimation = int(config.decimation)
         # The leader is sampled once for the whole episode (plus the tail of the last period).
         self._track, self._n_agent_steps = episode_track(scenario, self._decimation)
-        self._obs_space = spaces.Box(*observation_bounds(), dtype=np.float32)
+        self._obs_space = spaces.Box(*bounds(), dtype=np.float32)
         self._act_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self._rng = np.random.default_rng()
         self._agent_step = 0
@@ -345,28 +338,40 @@ class FormationEnv(ParallelEnv):
         return {a: obs[i] for i, a in enumerate(self.agents)}, infos
 
     def _parse_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
+        """The live agents' actions as an ``(n, 2)`` float64 array clipped to ``[-1, 1]``."""
         if not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
-        if len(actions) != len(self.agents) or any(a not in actions for a in self.agents):
-            missing = [a for a in self.agents if a not in actions]
-            extra = [a for a in actions if a not in self._index or a not in self.agents]
+        agents = self.agents
+        if len(actions) != len(agents) or any(a not in actions for a in agents):
+            missing = [a for a in agents if a not in actions]
+            extra = [a for a in actions if a not in self._index or a not in agents]
             raise ValueError(f"actions must cover exactly the live agents; missing {missing}, unknown {extra}")
-        rows, bad = [], {}
-        for a in self.agents:
-            try:
-                row = np.asarray(actions[a], dtype=np.float64)
-            except (ValueError, TypeError):
-                raise ValueError(f"each action must be a sequence of 2 numbers; {a} got {actions[a]!r}") from None
-            if row.shape != (2,):
-                bad[a] = row.shape
-            rows.append(row)
-        if bad:
-            raise ValueError(f"each action must have shape (2,), got {bad}")
-        act = np.stack(rows)
+        raw = [actions[a] for a in agents]
+        try:
+            act = np.asarray(raw)
+        except (ValueError, TypeError):  # ragged
+            act = None
+        if act is None or act.dtype.kind not in "iuf" or act.shape != (len(agents), 2):
+            self._reject(raw)
+        act = act.astype(np.float64)
         if not np.isfinite(act).all():
-            bad = [a for a, row in zip(self.agents, act, strict=True) if not np.isfinite(row).all()]
+            bad = [a for a, row in zip(agents, act, strict=True) if not np.isfinite(row).all()]
             raise ValueError(f"non-finite action for {bad}: {[actions[a] for a in bad]}")
         return np.clip(act, -1.0, 1.0, out=act)
+
+    def _reject(self, raw: list[Any]) -> None:
+        """Raise the error that says which agent's action is not two real numbers, and why."""
+        shapes = {}
+        for a, value in zip(self.agents, raw, strict=True):
+            try:
+                row = np.asarray(value)
+            except (ValueError, TypeError):
+                row = None
+            if row is None or row.dtype.kind not in "iuf":
+                raise ValueError(f"each action must be a sequence of 2 numbers; {a} got {value!r}")
+            if row.shape != (2,):
+                shapes[a] = row.shape
+        raise ValueError(f"each action must have shape (2,), got {shapes}")
 
     def step(self, actions):
         if not self.agents:
@@ -383,27 +388,21 @@ class FormationEnv(ParallelEnv):
         truncated = not terminated and self._agent_step >= self._n_agent_steps
         agents = self.agents
         obs = eng.obs[0].copy()
-        rew = eng.reward[0].tolist()
-        rec = eng.record[0]
-        viol = (eng.metrics[0, :, E.MT_STOP] > 0).tolist()
-        events = eng.chunk[0, :, E.CH_EVENTS].tolist()
+        rows = eng.lanes[0][:, _INFO_COLUMNS].tolist()
         observations = {a: obs[i] for i, a in enumerate(agents)}
-        rewards = dict(zip(agents, rew, strict=True))
+        rewards = dict(zip(agents, eng.reward[0].tolist(), strict=True))
         terms = dict.fromkeys(agents, terminated)
         truncs = dict.fromkeys(agents, truncated)
-        zd, zphi = rec[:, E.R_ZD].tolist(), rec[:, E.R_ZPHI].tolist()
-        held = eng.held[0].tolist()
-        infos = {
-            a: {"cost": 1.0 if viol[i] else 0.0, "z_d": zd[i], "z_phi": zphi[i],
-                "events": events[i], "tau_v": held[i][0], "tau_omega": held[i][1]}
-            for i, a in enumerate(agents)
-        }
+        infos = {a: {"cost": 1.0 if row[0] > 0 else 0.0, "z_d": row[1], "z_phi": row[2], "events": row[3],
+                     "tau_v": row[4], "tau_omega": row[5]} for a, row in zip(agents, rows, strict=True)}
         if terminated or truncated:
-            per, team = summarize(eng.metrics[0], rec, self.scenario.spec, self.scenario.dt)
+            per, team = summarize(eng.lanes[0], self.scenario.spec, self.scenario.dt)
+            reward_terms = episode_reward_terms(eng, 0)
             for i, a in enumerate(agents):
                 infos[a]["episode_metrics"] = per[i]
                 infos[a]["episode_team"] = team
-                infos[a]["status"] = _STATUS_NAMES[status]
+                infos[a]["reward_terms"] = reward_terms[i]
+                infos[a]["status"] = STATUS_NAMES[status]
             self.agents = []
         if self.render_mode is not None:
             self._trail.append(self._positions())
@@ -413,8 +412,7 @@ class FormationEnv(ParallelEnv):
 
     def episode_metrics(self) -> tuple[list[dict[str, float]], dict[str, float]]:
         """SPEC section 6 metrics of the episode so far: per follower, and team totals."""
-        return summarize(self.engine.metrics[0], self.engine.record[0], self.scenario.spec,
-                         self.scenario.dt)
+        return summarize(self.engine.lanes[0], self.scenario.spec, self.scenario.dt)
 
     @property
     def time(self) -> float:

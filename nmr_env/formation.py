@@ -25,12 +25,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .jit import HOT, HOT_INLINE
+from .jit import CACHED, HOT, HOT_INLINE
 
 __all__ = [
     "FORMATION_NPARAM",
     "FormationSpec",
     "barrier_value",
+    "bearing_cos_sin",
     "bearing_terms",
     "blf_capped_sum",
     "blf_ratio",
@@ -40,6 +41,7 @@ __all__ = [
     "parent_in_frame",
     "place_behind",
     "relative_geometry",
+    "relative_heading",
     "relative_pose",
     "virtual_controls",
 ]
@@ -70,19 +72,31 @@ def parent_in_frame(xi, yi, cos_i, sin_i, xj, yj):
 
 
 @njit(**HOT_INLINE)
-def bearing_terms(phi, xt, yt, d, psii, cos_i, sin_i, psij, cos_j, sin_j):
-    """``(gamma, cos phi, sin phi, cos gamma, sin gamma)`` from the bearing ``phi`` (eq. 6).
-
-    The cosines and sines come from the same rotation that defines ``phi`` (``cos phi = x~ / d``)
-    and the angle-sum identities for ``gamma = phi + psi_i - psi_j``: no trigonometric call.
-    """
+def bearing_cos_sin(xt, yt, d):
+    """``(cos phi, sin phi)`` of the bearing (5) from the parent's position ``(x~, y~)`` in the
+    follower's frame (6) and ``d`` (4): ``cos phi = x~ / d``, no trigonometric call."""
     if d > 0.0:
-        cp, sp = xt / d, yt / d
-    else:
-        cp, sp = 1.0, 0.0  # atan2(0, 0) = 0
+        return xt / d, yt / d
+    return 1.0, 0.0  # atan2(0, 0) = 0
+
+
+@njit(**HOT_INLINE)
+def relative_heading(phi, cos_phi, sin_phi, psii, cos_i, sin_i, psij, cos_j, sin_j):
+    """``(gamma, cos gamma, sin gamma)`` of ``gamma = phi + psi_i - psi_j`` (wrapped), the cosine and
+    sine by the angle-sum identities (no trigonometric call). ``psi_j`` is the parent heading the
+    follower knows (:mod:`nmr_env.stages.communicate`)."""
     cr = cos_i * cos_j + sin_i * sin_j
     sr = sin_i * cos_j - cos_i * sin_j
-    return wrap_angle(phi + psii - psij), cp, sp, cp * cr - sp * sr, sp * cr + cp * sr
+    return wrap_angle(phi + psii - psij), cos_phi * cr - sin_phi * sr, sin_phi * cr + cos_phi * sr
+
+
+@njit(**HOT_INLINE)
+def bearing_terms(phi, xt, yt, d, psii, cos_i, sin_i, psij, cos_j, sin_j):
+    """``(gamma, cos phi, sin phi, cos gamma, sin gamma)`` from the bearing ``phi`` (eq. 6):
+    :func:`bearing_cos_sin` and :func:`relative_heading`."""
+    cp, sp = bearing_cos_sin(xt, yt, d)
+    gamma, cg, sg = relative_heading(phi, cp, sp, psii, cos_i, sin_i, psij, cos_j, sin_j)
+    return gamma, cp, sp, cg, sg
 
 
 @njit(**HOT)
@@ -99,7 +113,7 @@ def relative_pose(xi, yi, psii, cos_i, sin_i, xj, yj, psij, cos_j, sin_j):
     return d, phi, gamma, cp, sp, cg, sg
 
 
-@njit(cache=True)
+@njit(**CACHED)
 def relative_geometry(xi, yi, psii, xj, yj, psij):
     """``(d, phi, gamma)`` of follower i with respect to its parent j (eqs. 4-6)."""
     d, phi, gamma, _, _, _, _ = relative_pose(
@@ -108,7 +122,7 @@ def relative_geometry(xi, yi, psii, xj, yj, psij):
     return d, phi, gamma
 
 
-@njit(cache=True)
+@njit(**CACHED)
 def error_rates(d, phi, gamma, v, omega, v_j):
     """``(z_d_dot, z_phi_dot)`` of eqs. (12)-(13)."""
     zd_dot = -v * math.cos(phi) + v_j * math.cos(gamma)
@@ -185,7 +199,7 @@ def constraint_violated(d, phi, d_col, d_con, phi_con):
 # ---------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(**CACHED)
 def _geometry_batch(f, p, out):
     for k in range(f.shape[0]):
         out[k, 0], out[k, 1], out[k, 2] = relative_geometry(f[k, 0], f[k, 1], f[k, 2], p[k, 0], p[k, 1], p[k, 2])
@@ -203,7 +217,7 @@ def geometry(follower: np.ndarray, parent: np.ndarray) -> tuple[np.ndarray, np.n
     return out[:, 0].reshape(shape), out[:, 1].reshape(shape), out[:, 2].reshape(shape)
 
 
-@njit(cache=True)
+@njit(**CACHED)
 def _violations_batch(d, phi, rows, out):
     for i in range(d.shape[0]):
         out[i] = constraint_violated(d[i], phi[i], rows[i, F_DCOL], rows[i, F_DCON], rows[i, F_PHICON])

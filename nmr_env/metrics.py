@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import engine as E
 from .formation import FormationSpec
+from .layout import R
 
 __all__ = ["METRIC_NAMES", "summarize"]
 
@@ -30,39 +30,36 @@ METRIC_NAMES = (
 )
 
 
-def summarize(
-    metrics: np.ndarray, record: np.ndarray, spec: FormationSpec, dt: float
-) -> tuple[list[dict[str, float]], dict[str, float]]:
-    """Per-follower metric dicts and team totals for one team's ``(n, N_METRICS)`` accumulators."""
+def summarize(lanes: np.ndarray, spec: FormationSpec, dt: float) -> tuple[list[dict[str, float]], dict[str, float]]:
+    """Per-follower metric dicts and team totals from one team's engine rows ``(n, N_PERSISTENT)``
+    (:attr:`nmr_env.engine.Engine.lanes` of the team)."""
     per = []
-    for i in range(metrics.shape[0]):
-        m = metrics[i]
-        N = max(m[E.MT_NSAMP], 1.0)
-        n_ev = m[E.MT_NEV_V] + m[E.MT_NEV_W]
+    for i in range(lanes.shape[0]):
+        m = lanes[i]
+        N = max(m[R.n_samples], 1.0)
+        n_ev = m[R.n_ev_v] + m[R.n_ev_omega]
         per.append({
-            "n_v": int(m[E.MT_NEV_V]),
-            "n_omega": int(m[E.MT_NEV_W]),
+            "n_v": int(m[R.n_ev_v]),
+            "n_omega": int(m[R.n_ev_omega]),
             "saving_paper": 1.0 - n_ev / N,
             "saving_per_channel": 1.0 - n_ev / (2.0 * N),
-            "rms_zd": float(np.sqrt(m[E.MT_SUM_ZD2] / N)),
-            "rms_zphi": float(np.sqrt(m[E.MT_SUM_ZPHI2] / N)),
-            "iae_zd": float(m[E.MT_SUM_ABS_ZD] * dt),
-            "iae_zphi": float(m[E.MT_SUM_ABS_ZPHI] * dt),
-            "final_zd": float(abs(record[i, E.R_ZD])),
-            "final_zphi": float(abs(record[i, E.R_ZPHI])),
-            "max_zd_ratio": float(max(m[E.MT_MAX_ZD_RATIO], abs(record[i, E.R_ZD]) / spec.kb_d[i])),
-            "max_zphi_ratio": float(
-                max(m[E.MT_MAX_ZPHI_RATIO], abs(record[i, E.R_ZPHI]) / spec.kb_phi[i])
-            ),
-            "violations": int(m[E.MT_VIOL]),
-            "min_inter_event_s": float(min(m[E.MT_MIN_IET_V], m[E.MT_MIN_IET_W])),
-            "peak_tau_v": float(m[E.MT_PEAK_TV]),
-            "peak_tau_omega": float(m[E.MT_PEAK_TW]),
-            "rms_tau_v": float(np.sqrt(m[E.MT_SUM_TV2] / N)),
-            "rms_tau_omega": float(np.sqrt(m[E.MT_SUM_TW2] / N)),
-            "energy": float((m[E.MT_SUM_TV2] + m[E.MT_SUM_TW2]) * dt),
+            "rms_zd": float(np.sqrt(m[R.sum_zd2] / N)),
+            "rms_zphi": float(np.sqrt(m[R.sum_zphi2] / N)),
+            "iae_zd": float(m[R.sum_abs_zd] * dt),
+            "iae_zphi": float(m[R.sum_abs_zphi] * dt),
+            "final_zd": float(abs(m[R.z_d])),
+            "final_zphi": float(abs(m[R.z_phi])),
+            "max_zd_ratio": float(max(m[R.max_zd_ratio], abs(m[R.z_d]) / spec.kb_d[i])),
+            "max_zphi_ratio": float(max(m[R.max_zphi_ratio], abs(m[R.z_phi]) / spec.kb_phi[i])),
+            "violations": int(m[R.violations]),
+            "min_inter_event_s": float(min(m[R.min_iet_v], m[R.min_iet_omega])),
+            "peak_tau_v": float(m[R.peak_tau_v]),
+            "peak_tau_omega": float(m[R.peak_tau_omega]),
+            "rms_tau_v": float(np.sqrt(m[R.sum_tau_v2] / N)),
+            "rms_tau_omega": float(np.sqrt(m[R.sum_tau_omega2] / N)),
+            "energy": float((m[R.sum_tau_v2] + m[R.sum_tau_omega2]) * dt),
         })
-    N_team = float(sum(max(metrics[i, E.MT_NSAMP], 1.0) for i in range(metrics.shape[0])))
+    N_team = float(sum(max(lanes[i, R.n_samples], 1.0) for i in range(lanes.shape[0])))
     n_v = sum(p["n_v"] for p in per)
     n_w = sum(p["n_omega"] for p in per)
     team = {

@@ -15,8 +15,9 @@ from typing import Any
 import numpy as np
 
 from .dynamics import RobotParams
-from .engine import DIST_NPARAM, LOG_FIELDS, Engine
+from .engine import LOG_FIELDS, Engine
 from .formation import FormationSpec, place_behind
+from .layout import group_fields
 from .leader import Leader, make_leader
 from .metrics import summarize
 from .trigger import TriggerConfig
@@ -182,16 +183,15 @@ class ScenarioConfig:
         states[:, :3] = poses[1:]
         base = self.plant.scaled(dict(self.param_scale)) if self.param_scale else self.plant
         plant_rows = np.stack([base.perturbed(rng, self.param_spread).as_array() for _ in range(n)])
-        dist = np.zeros((n, DIST_NPARAM))
         amp = np.full(n, self.disturbance_amplitude)
         phases = np.tile([0.0, math.pi / 2], (n, 1))
         if self.disturbance_random:
             amp = rng.uniform(0.0, self.disturbance_amplitude, n)
             phases = rng.uniform(0.0, 2 * math.pi, (n, 2))
-        dist[:, 0] = dist[:, 1] = self.disturbance_bias
-        dist[:, 2] = dist[:, 3] = amp
-        dist[:, 4] = self.disturbance_frequency
-        dist[:, 5:7] = phases
+        columns = {"dist_bias1": self.disturbance_bias, "dist_bias2": self.disturbance_bias, "dist_amp1": amp,
+                   "dist_amp2": amp, "dist_freq": self.disturbance_frequency, "dist_phase1": phases[:, 0],
+                   "dist_phase2": phases[:, 1]}
+        dist = np.stack([np.broadcast_to(columns[name], (n,)) for name in group_fields("disturbance")], axis=1)
         return Episode(states, plant_rows, dist)
 
     def leader_track(self, extra_steps: int = 0) -> np.ndarray:
@@ -246,6 +246,6 @@ def simulate(
     eng.advance(track, K, log=log)
     done = int(eng.step_count[0])
     logd = {name: log[0, :done, :, j] for j, name in enumerate(LOG_FIELDS)}
-    per, team = summarize(eng.metrics[0], eng.record[0], scenario.spec, scenario.dt)
+    per, team = summarize(eng.lanes[0], scenario.spec, scenario.dt)
     return Rollout(np.arange(done) * scenario.dt, track[:done], logd, per, team,
                    int(eng.status[0]), done)

@@ -163,11 +163,26 @@ def _row_unary(scalar: str, py):
     return fn
 
 
-_row_exp = _row_unary("exp", math.exp)
+def _ieee(fn, overflow: float):
+    """``fn`` with IEEE results instead of Python's exceptions, as in the compiled code: rows are
+    processed ROW_WIDTH lanes at a time, and the lanes past the caller's count may hold anything."""
+
+    def safe(x: float) -> float:
+        try:
+            return fn(x)
+        except OverflowError:
+            return overflow
+        except ValueError:  # sin/cos of an infinity
+            return math.nan
+
+    return safe
+
+
+_row_exp = _row_unary("exp", _ieee(math.exp, math.inf))
 _row_tanh = _row_unary("tanh", math.tanh)
 _row_log = _row_unary("log", _py_log)
-_row_sin = _row_unary("sin", math.sin)
-_row_cos = _row_unary("cos", math.cos)
+_row_sin = _row_unary("sin", _ieee(math.sin, math.nan))
+_row_cos = _row_unary("cos", _ieee(math.cos, math.nan))
 
 if config.DISABLE_JIT:
     def _row_atan2(a, src_y, src_x, dst):
@@ -180,13 +195,29 @@ else:
 
 
 @njit(**HOT)
+def _pad(a, src, n):
+    """Set the lanes ``[n, n rounded up to ROW_WIDTH)`` of the row at ``src`` to 1.0.
+
+    Those lanes go through the vector call too, and whatever a caller's scratch holds there
+    (uninitialised memory, infinities, NaN, subnormals, huge arguments) sends libmvec down its
+    slow path for special inputs: measured, a single env's episode took 70 ms instead of 20 ms
+    in processes whose scratch happened to hold such values. 1.0 is an ordinary argument of
+    every function here.
+    """
+    for k in range(n, -(-n // ROW_WIDTH) * ROW_WIDTH):
+        a[src + k] = 1.0
+
+
+@njit(**HOT)
 def map_unary(fn, a, src, dst, n):
     """``a[dst:dst + n] = f(a[src:src + n])`` for a C-contiguous float64 row buffer ``a``, with
     ``f`` one of ``EXP, TANH, LOG, SIN, COS``.
 
     Works ROW_WIDTH lanes at a time and rounds ``n`` up to a multiple of it: the caller's rows
-    must have room for that (the engine's rows are :data:`nmr_env.controller.LANES` long).
+    must have room for that (the engine's rows are :data:`nmr_env.controller.LANES` long). The
+    source lanes past ``n`` are set to 1.0 first (:func:`_pad`).
     """
+    _pad(a, src, n)
     for k in range(0, n, ROW_WIDTH):
         if fn == EXP:
             _row_exp(a, src + k, dst + k)
@@ -202,6 +233,9 @@ def map_unary(fn, a, src, dst, n):
 
 @njit(**HOT)
 def map_atan2(a, src_y, src_x, dst, n):
-    """``a[dst + k] = atan2(a[src_y + k], a[src_x + k])`` for ``k < n`` (rounded up to ROW_WIDTH)."""
+    """``a[dst + k] = atan2(a[src_y + k], a[src_x + k])`` for ``k < n`` (rounded up to ROW_WIDTH,
+    the sources' lanes past ``n`` set to 1.0 first, as in :func:`map_unary`)."""
+    _pad(a, src_y, n)
+    _pad(a, src_x, n)
     for k in range(0, n, ROW_WIDTH):
         _row_atan2(a, src_y + k, src_x + k, dst + k)

@@ -25,15 +25,10 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from . import engine as E
-from .env import (
-    _STATUS_NAMES,
-    EnvConfig,
-    episode_track,
-    make_engine,
-    merge_configs,
-    observation_bounds,
-)
+from .env import STATUS_NAMES, EnvConfig, episode_reward_terms, episode_track, make_engine, merge_configs
+from .layout import R
 from .metrics import summarize
+from .observation import bounds
 from .scenario import ScenarioConfig
 
 __all__ = ["FormationVectorEnv"]
@@ -70,7 +65,7 @@ class FormationVectorEnv(VectorEnv):
         self._limits = np.array(config.residual_limit)
         self._decimation = int(config.decimation)
         self._track, self._n_agent_steps = episode_track(scenario, self._decimation)
-        low, high = observation_bounds()
+        low, high = bounds()
         self.single_observation_space = spaces.Box(np.tile(low, (n, 1)), np.tile(high, (n, 1)),
                                                    dtype=np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, (n, 2), dtype=np.float32)
@@ -121,17 +116,17 @@ class FormationVectorEnv(VectorEnv):
         agent_rewards = eng.reward.copy()
         terminated = eng.status != E.RUNNING
         truncated = ~terminated & (self._agent_steps >= self._n_agent_steps)
-        cost = eng.metrics[:, :, E.MT_STOP].copy()
+        cost = eng.lanes[:, :, R.stopped].copy()
         infos = {"agent_rewards": agent_rewards, "cost": cost, "status": eng.status.copy()}
         ended = terminated | truncated
         obs = eng.obs.copy()
         if ended.any():
             final_info = np.full(self.num_envs, None, dtype=object)
             for b in np.flatnonzero(ended):
-                per, team = summarize(eng.metrics[b], eng.record[b], self.scenario.spec, self.scenario.dt)
+                per, team = summarize(eng.lanes[b], self.scenario.spec, self.scenario.dt)
                 status = E.RUNNING if truncated[b] else int(eng.status[b])
                 final_info[b] = {"episode_metrics": per, "team_metrics": team,
-                                 "status": _STATUS_NAMES[status]}
+                                 "reward_terms": episode_reward_terms(eng, b), "status": STATUS_NAMES[status]}
                 self._reset_team(b)
             infos["final_obs"] = obs
             infos["_final_obs"] = ended

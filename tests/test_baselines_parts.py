@@ -292,28 +292,28 @@ def test_config_from_dict_builds_nominal_and_rejects_unknown_keys():
 
 def _meas(d, phi, gamma, v, omega, v_j, first, dt=1e-3, d_des=4.0, phi_des=0.0, kb=(1.0, 1.0)):
     m = np.zeros(ctl.MEAS_SIZE)
-    m[ctl.M_T], m[ctl.M_DT] = 0.0, dt
-    m[ctl.M_D], m[ctl.M_PHI], m[ctl.M_GAMMA] = d, phi, gamma
-    m[ctl.M_COSPHI], m[ctl.M_SINPHI] = math.cos(phi), math.sin(phi)
-    m[ctl.M_COSGAMMA], m[ctl.M_SINGAMMA] = math.cos(gamma), math.sin(gamma)
-    m[ctl.M_V], m[ctl.M_OMEGA], m[ctl.M_VJ], m[ctl.M_OMEGAJ] = v, omega, v_j, 0.0
-    m[ctl.M_ZD], m[ctl.M_ZPHI] = d - d_des, phi - phi_des
-    m[ctl.M_KBD], m[ctl.M_KBPHI] = kb
-    m[ctl.M_FIRST] = float(first)
+    m[ctl.MEAS.time], m[ctl.MEAS.dt] = 0.0, dt
+    m[ctl.MEAS.d], m[ctl.MEAS.phi], m[ctl.MEAS.gamma] = d, phi, gamma
+    m[ctl.MEAS.cos_phi], m[ctl.MEAS.sin_phi] = math.cos(phi), math.sin(phi)
+    m[ctl.MEAS.cos_gamma], m[ctl.MEAS.sin_gamma] = math.cos(gamma), math.sin(gamma)
+    m[ctl.MEAS.v], m[ctl.MEAS.omega], m[ctl.MEAS.v_j], m[ctl.MEAS.omega_j] = v, omega, v_j, 0.0
+    m[ctl.MEAS.z_d], m[ctl.MEAS.z_phi] = d - d_des, phi - phi_des
+    m[ctl.MEAS.kb_d], m[ctl.MEAS.kb_phi] = kb
+    m[ctl.MEAS.first] = float(first)
     return m
 
 
 def _reference(meas, h, G1, G2, cfg):
     """SPEC section 4 written out again with numpy: returns w, next (h, G1, G2)."""
-    d, phi, gamma = meas[ctl.M_D], meas[ctl.M_PHI], meas[ctl.M_GAMMA]
-    v, omega, v_j = meas[ctl.M_V], meas[ctl.M_OMEGA], meas[ctl.M_VJ]
-    z_d, z_phi, kb_d, kb_phi = meas[ctl.M_ZD], meas[ctl.M_ZPHI], meas[ctl.M_KBD], meas[ctl.M_KBPHI]
-    dt = meas[ctl.M_DT]
+    d, phi, gamma = meas[ctl.MEAS.d], meas[ctl.MEAS.phi], meas[ctl.MEAS.gamma]
+    v, omega, v_j = meas[ctl.MEAS.v], meas[ctl.MEAS.omega], meas[ctl.MEAS.v_j]
+    z_d, z_phi, kb_d, kb_phi = meas[ctl.MEAS.z_d], meas[ctl.MEAS.z_phi], meas[ctl.MEAS.kb_d], meas[ctl.MEAS.kb_phi]
+    dt = meas[ctl.MEAS.dt]
     alpha = np.array([
         (v_j * np.cos(gamma) + cfg.k_d * z_d) / np.cos(phi),
         (v * np.sin(phi) - v_j * np.sin(gamma)) / d + cfg.k_phi * z_phi,
     ])
-    if meas[ctl.M_FIRST]:
+    if meas[ctl.MEAS.first]:
         h, G1, G2 = alpha.copy(), np.zeros(5), np.zeros(5)
     h_dot = (alpha - h) / cfg.delta
     z = np.array([v, omega]) - h
@@ -436,16 +436,20 @@ def test_make_baseline_pairs():
     assert isinstance(pairs["computed_torque"][0], ComputedTorqueController)
     assert pairs["computed_torque"][1].mode == "relative"
     assert {pairs[n][0].name for n in BASELINES} == set(BASELINES)
-    with pytest.raises(ValueError, match=r"unknown baseline 'fuzzy'.*computed_torque"):
+    with pytest.raises(ValueError, match=r"unknown controller 'fuzzy'.*computed_torque.*paper"):
         make_baseline("fuzzy")
 
 
-def test_make_baseline_passes_the_config_through():
+def test_make_baseline_passes_the_design_through():
     cfg = PaperControllerConfig(c_v=12.0, lam=0.02, nominal=RobotParams(m_c=33.0))
-    ct, trig = make_baseline("computed_torque", cfg)
-    assert (ct.k_v, ct.nominal.m_c, trig.lam) == (12.0, 33.0, 0.02)
-    paper, _ = make_baseline("paper_no_barrier", cfg)
-    assert paper.config.c_v == 12.0 and not paper.config.use_barrier
+    paper, trig = make_baseline("paper_no_barrier", cfg)
+    assert paper.config.c_v == 12.0 and not paper.config.use_barrier and trig.lam == 0.02
+    tuned, _ = make_baseline("paper", cfg, Gamma=1000.0)  # any config field as a keyword
+    assert (tuned.config.Gamma, tuned.config.c_v) == (1000.0, 12.0)
+    ct, _ = make_baseline("computed_torque", k_v=12.0, nominal=RobotParams(m_c=33.0))
+    assert (ct.k_v, ct.nominal.m_c) == (12.0, 33.0)
+    with pytest.raises(ValueError, match=r"unknown PaperControllerConfig field\(s\) \['Gama'\]"):
+        make_baseline("paper", Gama=1000.0)
 
 
 def test_kernel_runs_with_jit_disabled():

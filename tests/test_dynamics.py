@@ -12,6 +12,7 @@ from nmr_env.dynamics import (
     body_drift,
     body_velocities,
     kinetic_energy,
+    plant_constants,
     state_derivative,
     step,
 )
@@ -290,28 +291,31 @@ def test_series_rk4_equals_the_exact_step_up_to_the_series_limit(paper_params):
 
 def test_engine_fixes_fast_turning_lanes_exactly(paper_params):
     # one robot of a block spins fast enough to need the exact rotation, its neighbours do not:
-    # each lane's state after the engine's RK4 passes equals dynamics.step
-    from nmr_env import engine as E
+    # each lane's state after the integrate stage equals dynamics.step
+    from nmr_env.layout import N_ROWS, L, R
+    from nmr_env.stages import integrate as I
 
-    L = E.L
-    sc = np.zeros(E.N_Q * L)
+    sc = np.zeros(N_ROWS * L)
     p = paper_params.as_array()
-    hr, kp, m1d, m2d = E.plant_constants(p[0], p[1], p[2], p[3])
+    hr, kp, m1d, m2d = plant_constants(p[0], p[1], p[2], p[3])
     states = np.array([[0.0, 0.0, 0.3, 1.0, 1.2], [1.0, 2.0, -0.5, 200.0, -200.0], [3.0, -1.0, 2.0, -4.0, 3.0]])
     tau = np.array([[3.0, 1.0], [0.0, 50.0], [-2.0, 0.5]])
+    pose = (R.x, R.y, R.psi, R.w1, R.w2)
     for r, s in enumerate(states):
-        for c in range(5):
-            sc[(E.Q_X + c) * L + r] = s[c]
-        sc[(E.Q_REC + E.R_COSPSI) * L + r] = math.cos(s[2])
-        sc[(E.Q_REC + E.R_SINPSI) * L + r] = math.sin(s[2])
-        sc[E.Q_MASK * L + r] = 1.0
-        sc[E.Q_HELD * L + r], sc[(E.Q_HELD + 1) * L + r] = tau[r]
-        for row, v in ((E.Q_R, p[0]), (E.Q_B, p[1]), (E.Q_HR, hr), (E.Q_KPSI, kp), (E.Q_M1D, m1d), (E.Q_M2D, m2d),
-                       (E.Q_C, p[4]), (E.Q_D11, p[5]), (E.Q_D22, p[6])):
+        for row, v in zip(pose, s, strict=True):
             sc[row * L + r] = v
-    E._pass_rk4(sc, 3, 1e-3, math.inf)
-    assert list(sc[E.Q_FIX * L:E.Q_FIX * L + 3]) == [0.0, 1.0, 0.0]
-    E._fix_rk4(sc, 3, 1e-3, math.inf)
+        sc[R.cos_psi * L + r] = math.cos(s[2])
+        sc[R.sin_psi * L + r] = math.sin(s[2])
+        sc[R.mask * L + r] = 1.0
+        sc[R.u_v * L + r], sc[R.u_omega * L + r] = tau[r]
+        for row, v in ((R.r, p[0]), (R.b, p[1]), (R.half_r, hr), (R.k_psi, kp), (R.m11_det, m1d),
+                       (R.m12_det, m2d), (R.c, p[4]), (R.d11, p[5]), (R.d22, p[6])):
+            sc[row * L + r] = v
+    before = sc.copy()
+    assert I._rk4(sc, 3, 1e-3, math.inf)
+    assert list(sc[R.rk4_fix * L:R.rk4_fix * L + 3]) == [0.0, 1.0, 0.0]
+    sc[:] = before
+    I.integrate(sc, 3, 1e-3, math.inf, False)
     want = step(states, tau, paper_params, dt=1e-3)
-    got = np.array([[sc[(E.Q_X + c) * L + r] for c in range(5)] for r in range(3)])
+    got = np.array([[sc[row * L + r] for row in pose] for r in range(3)])
     np.testing.assert_array_equal(got, want)

@@ -473,13 +473,14 @@ def test_the_readme_controller_example_runs(make_env, tmp_path, monkeypatch):
 
     @dataclass(frozen=True, eq=False)
     class Damper:
+        kernel: object
         name: str = "damper"
-        kernel: object = field(default_factory=lambda: ns["kernel"])
         params: np.ndarray = field(default_factory=lambda: np.array([2.0, 3.0]))
         state_size: int = 1
 
-    env = make_env(base_controller=Damper(), decimation=1)
-    obs, _ = env.reset(seed=0)
-    _, _, _, _, info = env.step({a: np.zeros(2) for a in env.agents})
-    for a in env.possible_agents:
-        assert info[a]["tau_omega"] == pytest.approx(-3.0 * obs[a][1], abs=1e-6)  # phi = z_phi here
+    for kernel in (ns["kernel"], ns["lane_kernel"]):  # the block kernel and the lane law
+        env = make_env(base_controller=Damper(kernel), decimation=1)
+        obs, _ = env.reset(seed=0)
+        _, _, _, _, info = env.step({a: np.zeros(2) for a in env.agents})
+        for a in env.possible_agents:
+            assert info[a]["tau_omega"] == pytest.approx(-3.0 * obs[a][1], abs=1e-6)  # phi = z_phi here

@@ -195,7 +195,7 @@ def test_unknown_keyword_argument():
         ({"residual_limit": (5.0, -1.0)}, ValueError, r"residual_limit must be two positive"),
         ({"render_mode": "ascii"}, ValueError, r"render_mode must be None, 'human' or 'rgb_array'"),
         ({"reward": {"error": -1.0}}, ValueError, r"reward weight error must be .* got -1\.0"),
-        ({"trigger": {"mode": "often"}}, ValueError, r"unknown trigger mode 'often'"),
+        ({"trigger": {"mode": "often"}}, ValueError, r"unknown trigger rule 'often'"),
         ({"base_controller": 42}, TypeError, r"base_controller must be None, a name or a Controller"),
     ],
 )
@@ -206,7 +206,7 @@ def test_infeasible_or_invalid_configuration(kwargs, error, match):
 
 
 def test_unknown_expert_name(require_make_baseline):
-    with pytest.raises(ValueError, match=r"unknown baseline 'no_such_expert'"):
+    with pytest.raises(ValueError, match=r"unknown controller 'no_such_expert'; known: \[.*'paper'"):
         formation_v0.parallel_env(base_controller="no_such_expert")
 
 

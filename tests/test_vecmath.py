@@ -123,7 +123,11 @@ def test_rows_match_the_c_library_and_leave_other_rows_alone(n):
     vecmath.map_atan2(a, 0, L, 3 * L, n)
     want = np.array([math.atan2(y, x) for y, x in zip(a[:n], a[L:L + n], strict=True)])
     assert _ulps(a[3 * L:3 * L + n], want).max() <= ULP_BOUND
-    # the source rows are untouched; only the destination rows (rounded up to the width) change
-    np.testing.assert_array_equal(a[:2 * L], before[:2 * L])
+    # the sources' lanes < n are untouched and the lanes up to the width are padded with 1.0 (no
+    # special input reaches the vector call); past the width nothing changes
     width = -(-n // vecmath.ROW_WIDTH) * vecmath.ROW_WIDTH
+    for row in (0, L):
+        np.testing.assert_array_equal(a[row:row + n], before[row:row + n])
+        np.testing.assert_array_equal(a[row + n:row + width], 1.0)
+        np.testing.assert_array_equal(a[row + width:row + L], before[row + width:row + L])
     np.testing.assert_array_equal(a[2 * L + width:3 * L], 0.0)

@@ -8,6 +8,7 @@ import pytest
 
 from nmr_env import engine as E
 from nmr_env.env import FormationEnv
+from nmr_env.layout import IN_ROWS, N_PERSISTENT
 from nmr_env.vector_env import FormationVectorEnv
 
 # Randomised plants, poses and disturbances; short episodes so autoreset happens often.
@@ -186,7 +187,7 @@ def test_a_team_whose_track_ends_mid_call_keeps_its_last_record_whatever_its_blo
         eng.step_count[0] = 21
         eng.advance(short, 20)
         assert eng.step_count[0] == 29 and (B == 1 or eng.step_count[1] == 20)
-        results.append((eng.record[0].copy(), eng.obs[0].copy(), eng.states[0].copy()))
+        results.append((eng.lanes[0].copy(), eng.obs[0].copy(), eng.states[0].copy()))
     for a, b in zip(*results, strict=True):
         np.testing.assert_array_equal(a, b)
 
@@ -196,13 +197,14 @@ def test_a_stopped_team_records_the_stopping_sample_and_then_keeps_it():
     eng.advance(track, 5)
     eng.states[0, 1, 0] += 50.0  # follower 2 jumps far outside (7): the team stops at the next sample
     eng.advance(track, 5)
-    assert eng.status[0] == E.VIOLATED and eng.metrics[0, 1, E.MT_STOP] == 1.0
+    assert eng.status[0] == E.VIOLATED and eng.view("stopped")[0, 1] == 1.0
     assert eng.status[1] == E.RUNNING
     # every follower's record is the measurement of the (frozen) state at the stop
     pos = np.vstack([track[eng.step_count[0], :3], eng.states[0, :, :3]])
     d = np.hypot(*(pos[1:, :2] - pos[list(eng.spec.parents), :2]).T)
-    np.testing.assert_allclose(eng.record[0, :, E.R_D], d, rtol=1e-14)
-    record, states = eng.record[0].copy(), eng.states[0].copy()
+    np.testing.assert_allclose(eng.view("d")[0], d, rtol=1e-14)
+    record, states = eng.lanes[0].copy(), eng.states[0].copy()
     eng.advance(track, 5)  # a stopped team is left alone, whatever its block-mates do
-    np.testing.assert_array_equal(eng.record[0], record)
+    record[:, IN_ROWS:N_PERSISTENT] = 0.0  # nothing accumulated in the period of this call
+    np.testing.assert_array_equal(eng.lanes[0], record)
     np.testing.assert_array_equal(eng.states[0], states)

@@ -1,0 +1,49 @@
+"""Stage 4, actuate: the event-triggered actuator channel (26)-(29).
+
+Per lane and channel, the command ``cmd = w + residual`` passes the trigger rule
+(:func:`nmr_env.trigger.decide`); on an event the held torque ``u`` becomes ``cmd``. Rows written:
+``cmd_v``, ``cmd_omega`` (of running lanes), ``u_v``, ``u_omega``, the rule's state ``eta_v``,
+``eta_omega`` and the sample's ``event_v``, ``event_omega``.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from ..jit import HOT
+from ..layout import L, R
+from ..trigger import dynamic_event, is_stateful, static_event
+
+__all__ = ["actuate"]
+
+
+@njit(**HOT)
+def actuate(sc, code, tp, nl):
+    """Trigger rule ``code`` with parameters ``tp`` (:meth:`nmr_env.trigger.TriggerConfig.params`).
+
+    A stateless rule and a stateful one run separate loops: the rule is the same for every lane,
+    and the stateless loop (the paper's) then neither reads nor writes ``eta``."""
+    stateful = is_stateful(code)
+    for r in range(nl):
+        alive = sc[R.mask * L + r] > 0.0
+        first = sc[R.first * L + r] > 0.0
+        c_v = sc[R.w_v * L + r] + sc[R.res_v * L + r]
+        c_w = sc[R.w_omega * L + r] + sc[R.res_omega * L + r]
+        u_v = sc[R.u_v * L + r]
+        u_w = sc[R.u_omega * L + r]
+        if stateful:
+            ev_v, eta_v = dynamic_event(c_v, u_v, sc[R.eta_v * L + r], first, tp)
+            ev_w, eta_w = dynamic_event(c_w, u_w, sc[R.eta_omega * L + r], first, tp)
+            sc[R.eta_v * L + r] = eta_v if alive else sc[R.eta_v * L + r]
+            sc[R.eta_omega * L + r] = eta_w if alive else sc[R.eta_omega * L + r]
+        else:
+            ev_v = static_event(code, c_v, u_v, first, tp)
+            ev_w = static_event(code, c_w, u_w, first, tp)
+        ev_v = alive and ev_v
+        ev_w = alive and ev_w
+        sc[R.u_v * L + r] = c_v if ev_v else u_v
+        sc[R.u_omega * L + r] = c_w if ev_w else u_w
+        sc[R.cmd_v * L + r] = c_v if alive else sc[R.cmd_v * L + r]
+        sc[R.cmd_omega * L + r] = c_w if alive else sc[R.cmd_omega * L + r]
+        sc[R.event_v * L + r] = 1.0 if ev_v else 0.0
+        sc[R.event_omega * L + r] = 1.0 if ev_w else 0.0

@@ -1,0 +1,65 @@
+"""Stage 2, communicate: what a follower knows of its parent at ``t_k``.
+
+Rows written: ``v_j``, ``omega_j``, ``psi_j`` with ``cos_j``, ``sin_j`` (of the leader for its
+followers), and the relative heading ``gamma = phi + psi_i - psi_j`` with its cosine and sine,
+which need the parent heading the follower knows.
+
+Variants (fixed when the engine is built, :data:`VARIANTS`):
+
+``ideal``  the parent's state at ``t_k``, exactly and at once (the paper's assumption).
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from ..formation import relative_heading
+from ..jit import HOT
+from ..layout import L, R
+
+__all__ = ["IDEAL", "VARIANTS", "communicate"]
+
+VARIANTS = ("ideal",)
+IDEAL = 0
+
+
+@njit(**HOT)
+def _ideal(sc, parents, nb, n):
+    for i in range(n):
+        j = parents[i]
+        base = i * nb
+        if j == 0:
+            for t in range(nb):
+                r = base + t
+                sc[R.psi_j * L + r] = sc[R.lead_psi * L + t]
+                sc[R.cos_j * L + r] = sc[R.lead_cos * L + t]
+                sc[R.sin_j * L + r] = sc[R.lead_sin * L + t]
+                sc[R.v_j * L + r] = sc[R.lead_v * L + t]
+                sc[R.omega_j * L + r] = sc[R.lead_omega * L + t]
+        else:
+            pbase = (j - 1) * nb
+            for t in range(nb):
+                r = base + t
+                q = pbase + t
+                sc[R.psi_j * L + r] = sc[R.psi * L + q]
+                sc[R.cos_j * L + r] = sc[R.cos_psi * L + q]
+                sc[R.sin_j * L + r] = sc[R.sin_psi * L + q]
+                sc[R.v_j * L + r] = sc[R.v * L + q]
+                sc[R.omega_j * L + r] = sc[R.omega * L + q]
+
+
+@njit(**HOT)
+def communicate(variant, sc, parents, nb, n):
+    """The parent's state as known to each lane (``variant``: a code of :data:`VARIANTS`), then
+    the relative heading. Runs after :func:`nmr_env.stages.sense.sense` of the same sample."""
+    if variant == IDEAL:
+        _ideal(sc, parents, nb, n)
+    for r in range(n * nb):
+        gamma, cg, sg = relative_heading(
+            sc[R.phi * L + r], sc[R.cos_phi * L + r], sc[R.sin_phi * L + r], sc[R.psi * L + r],
+            sc[R.cos_psi * L + r], sc[R.sin_psi * L + r], sc[R.psi_j * L + r], sc[R.cos_j * L + r],
+            sc[R.sin_j * L + r],
+        )
+        sc[R.gamma * L + r] = gamma
+        sc[R.cos_gamma * L + r] = cg
+        sc[R.sin_gamma * L + r] = sg
