@@ -39,7 +39,7 @@ import numba
 import numpy as np
 from numba import config, njit, prange
 
-from .controller import OUT_SIZE, ZERO_KERNEL, check_controller, controller_at, kernel_handle
+from .controller import OUT_SIZE, ZERO_KERNEL, check_controller, kernel_handle
 from .dynamics import plant_constants
 from .jit import CACHED, HOT
 from .layout import GROUPS, IN_ROWS, LANES, N_PERSISTENT, N_ROWS, OUT_FIRST, PARKED, L, R
@@ -50,7 +50,7 @@ from .stages import communicate as _communicate
 from .stages.account import account
 from .stages.actuate import actuate
 from .stages.communicate import communicate
-from .stages.control import control, measure_fixed
+from .stages.control import control, measure_fixed, measurement
 from .stages.integrate import integrate, shaking
 from .stages.sense import BARRIER_EXIT, DIVERGED, RUNNING, VIOLATED, sense
 from .vecmath import COS, SIN, map_unary
@@ -154,10 +154,9 @@ def _copy_out(b0, nb, ran, teams, sc, ctl):
 
 
 @njit(**HOT)
-def _start_sample(b0, nb, n, done, final, teams, track, dt, sc):
+def _start_sample(b0, nb, n, done, final, step, t0, track, dt, sc):
     """The sample's per-team rows (the leader; mask, time, first flag of every lane). A team whose
     track ends here is done. Returns ``(any team runs, any team does not)``."""
-    step, t0 = teams.step, teams.t0
     any_alive = False
     any_dead = False
     for t in range(nb):
@@ -236,7 +235,8 @@ def _write_log(sc, log, b0, nb, n, k):
 @njit(**HOT)
 def advance_block(b0, nb, world, teams, buf, ctrl, track, n_steps, active, log):
     """Advance teams ``b0 .. b0 + nb - 1`` (one block, ``nb * n <= LANES`` lanes, buffers ``buf``
-    of :class:`Scratch`) by ``n_steps`` physics steps; returns which teams ran."""
+    of :class:`Scratch`, the controller kernel at address ``ctrl``) by ``n_steps`` physics steps;
+    returns which teams ran."""
     sc, ctl, saved, out = buf
     n = teams.lanes.shape[1]
     nl = nb * n
@@ -249,9 +249,10 @@ def advance_block(b0, nb, world, teams, buf, ctrl, track, n_steps, active, log):
     shake = shaking(sc, nl)
     logging = log.shape[0] > 0
     measure_fixed(sc, nl, world.dt)
+    me = measurement(sc)
     for k in range(n_steps + 1):
         final = k == n_steps  # the measurement at t_K, for the observation
-        any_alive, any_dead = _start_sample(b0, nb, n, done, final, teams, track, world.dt, sc)
+        any_alive, any_dead = _start_sample(b0, nb, n, done, final, teams.step, teams.t0, track, world.dt, sc)
         if not any_alive:
             break
         if any_dead:
@@ -264,8 +265,8 @@ def advance_block(b0, nb, world, teams, buf, ctrl, track, n_steps, active, log):
             any_dead = True
         if final:
             break
-        control(ctrl, world.ctrl_params, sc, ctl, saved, out, nl, any_dead)
-        actuate(sc, world.trigger_code, world.trigger_params, nl)
+        control(ctrl, world.ctrl_params, sc, me, ctl, saved, out, nl, any_dead)
+        actuate(sc, out, world.trigger_code, world.trigger_params, nl)
         account(sc, nl)
         if logging:
             _write_log(sc, log, b0, nb, n, k)
@@ -282,7 +283,7 @@ def _advance_one(blk, world, teams, task, scratch, ctrl, track, n_steps, active,
     """Block ``blk``, then the observation and reward of its active teams."""
     b0, nb = world.blocks[blk, 0], world.blocks[blk, 1]
     buf = (scratch.rows[blk], scratch.ctl[blk], scratch.saved[blk], scratch.out[blk])
-    ran = advance_block(b0, nb, world, teams, buf, controller_at(ctrl), track, n_steps, active, log)
+    ran = advance_block(b0, nb, world, teams, buf, ctrl, track, n_steps, active, log)
     lanes = teams.lanes
     for t in range(nb):
         b = b0 + t

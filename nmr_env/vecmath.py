@@ -26,7 +26,7 @@ from numba import config, njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from .jit import HOT
+from .jit import HOT_INLINE
 
 __all__ = ["BACKEND", "COS", "EXP", "LOG", "ROW_WIDTH", "SIN", "TANH", "exp4", "map_atan2", "map_unary", "tanh4"]
 
@@ -194,7 +194,7 @@ else:
         return types.void(a, types.int64, types.int64, types.int64), _row_codegen("atan2", 2)
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def _pad(a, src, n):
     """Set the lanes ``[n, n rounded up to ROW_WIDTH)`` of the row at ``src`` to 1.0.
 
@@ -208,7 +208,7 @@ def _pad(a, src, n):
         a[src + k] = 1.0
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def map_unary(fn, a, src, dst, n):
     """``a[dst:dst + n] = f(a[src:src + n])`` for a C-contiguous float64 row buffer ``a``, with
     ``f`` one of ``EXP, TANH, LOG, SIN, COS``.
@@ -231,7 +231,7 @@ def map_unary(fn, a, src, dst, n):
             _row_cos(a, src + k, dst + k)
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def map_atan2(a, src_y, src_x, dst, n):
     """``a[dst + k] = atan2(a[src_y + k], a[src_x + k])`` for ``k < n`` (rounded up to ROW_WIDTH,
     the sources' lanes past ``n`` set to 1.0 first, as in :func:`map_unary`)."""

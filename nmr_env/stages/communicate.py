@@ -14,13 +14,25 @@ from __future__ import annotations
 from numba import njit
 
 from ..formation import relative_heading
-from ..jit import HOT
+from ..jit import HOT, HOT_INLINE
 from ..layout import L, R
 
 __all__ = ["IDEAL", "VARIANTS", "communicate"]
 
 VARIANTS = ("ideal",)
 IDEAL = 0
+
+
+@njit(**HOT_INLINE)
+def _heading(sc, r):
+    """``gamma`` and its cosine and sine of lane ``r`` from the parent heading it knows."""
+    gamma, cg, sg = relative_heading(
+        sc[R.phi * L + r], sc[R.cos_phi * L + r], sc[R.sin_phi * L + r], sc[R.psi * L + r], sc[R.cos_psi * L + r],
+        sc[R.sin_psi * L + r], sc[R.psi_j * L + r], sc[R.cos_j * L + r], sc[R.sin_j * L + r],
+    )
+    sc[R.gamma * L + r] = gamma
+    sc[R.cos_gamma * L + r] = cg
+    sc[R.sin_gamma * L + r] = sg
 
 
 @njit(**HOT)
@@ -36,6 +48,7 @@ def _ideal(sc, parents, nb, n):
                 sc[R.sin_j * L + r] = sc[R.lead_sin * L + t]
                 sc[R.v_j * L + r] = sc[R.lead_v * L + t]
                 sc[R.omega_j * L + r] = sc[R.lead_omega * L + t]
+                _heading(sc, r)
         else:
             pbase = (j - 1) * nb
             for t in range(nb):
@@ -46,20 +59,12 @@ def _ideal(sc, parents, nb, n):
                 sc[R.sin_j * L + r] = sc[R.sin_psi * L + q]
                 sc[R.v_j * L + r] = sc[R.v * L + q]
                 sc[R.omega_j * L + r] = sc[R.omega * L + q]
+                _heading(sc, r)
 
 
 @njit(**HOT)
 def communicate(variant, sc, parents, nb, n):
-    """The parent's state as known to each lane (``variant``: a code of :data:`VARIANTS`), then
-    the relative heading. Runs after :func:`nmr_env.stages.sense.sense` of the same sample."""
+    """The parent's state as known to each lane (``variant``: a code of :data:`VARIANTS`) and the
+    relative heading. Runs after :func:`nmr_env.stages.sense.sense` of the same sample."""
     if variant == IDEAL:
         _ideal(sc, parents, nb, n)
-    for r in range(n * nb):
-        gamma, cg, sg = relative_heading(
-            sc[R.phi * L + r], sc[R.cos_phi * L + r], sc[R.sin_phi * L + r], sc[R.psi * L + r],
-            sc[R.cos_psi * L + r], sc[R.sin_psi * L + r], sc[R.psi_j * L + r], sc[R.cos_j * L + r],
-            sc[R.sin_j * L + r],
-        )
-        sc[R.gamma * L + r] = gamma
-        sc[R.cos_gamma * L + r] = cg
-        sc[R.sin_gamma * L + r] = sg

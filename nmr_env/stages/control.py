@@ -2,20 +2,20 @@
 
 The controller (:mod:`nmr_env.controller`) reads a block of lanes of the measurement rows
 (:data:`nmr_env.layout.MEASUREMENT`: ``meas[MEAS.d, j]`` is row ``R.d``, as the stages wrote it).
-:func:`measure_fixed` writes the sample period once per call; :func:`control` calls the kernel and
-records the command (``w_v``, ``w_omega``) of the lanes whose team runs. Lanes of stopped teams
-keep their controller state: it is set aside around the call.
+:func:`measure_fixed` writes the sample period once per call; :func:`control` calls the kernel, whose
+command ``out`` the actuate stage takes. Lanes of stopped teams keep their controller state: it is
+set aside around the call.
 """
 
 from __future__ import annotations
 
 from numba import njit
 
-from ..controller import MEAS_SIZE, OUT_WOMEGA, OUT_WV
+from ..controller import MEAS_SIZE, controller_at
 from ..jit import HOT
 from ..layout import L, R
 
-__all__ = ["control", "measure_fixed"]
+__all__ = ["control", "measure_fixed", "measurement"]
 
 @njit(**HOT)
 def measure_fixed(sc, nl, dt):
@@ -26,20 +26,30 @@ def measure_fixed(sc, nl, dt):
 
 
 @njit(**HOT)
-def control(ctrl, params, sc, ctl, saved, out, nl, any_dead):
-    """The expert's command for every running lane: ``ctrl(meas, params, ctl, out, nl)`` with
-    ``meas`` the block's measurement rows (:data:`nmr_env.layout.MEASUREMENT`, a view)."""
-    me = sc[R.kb_d * L:(R.kb_d + MEAS_SIZE) * L].reshape(MEAS_SIZE, L)
+def measurement(sc):
+    """The block's measurement rows as the controller's ``(MEAS_SIZE, LANES)`` array (a view)."""
+    return sc[R.kb_d * L:(R.kb_d + MEAS_SIZE) * L].reshape(MEAS_SIZE, L)
+
+
+@njit(**HOT)
+def control(ctrl, params, sc, me, ctl, saved, out, nl, any_dead):
+    """The expert's command for every running lane: the kernel at address ``ctrl``
+    (:func:`nmr_env.controller.kernel_handle`) called as ``kernel(me, params, ctl, out, nl)``, ``me``
+    the block's :func:`measurement`.
+
+    The kernel is made from its address here, where it is called: a first-class function value
+    passed on as an argument costs about 50 ns more per call."""
     ns = ctl.shape[0]
+    # element loops, not slice assignments: those compile numba's shape-mismatch error message,
+    # which took 2.7 s of a cold start
     if any_dead:
-        saved[:, :nl] = ctl[:, :nl]
-    out[:, :nl] = 0.0  # a kernel that leaves a lane alone commands zero there
-    ctrl(me, params, ctl, out, nl)
-    o = out.reshape(out.size)
-    for r in range(nl):
-        alive = sc[R.mask * L + r] > 0.0
-        sc[R.w_v * L + r] = o[OUT_WV * L + r] if alive else sc[R.w_v * L + r]
-        sc[R.w_omega * L + r] = o[OUT_WOMEGA * L + r] if alive else sc[R.w_omega * L + r]
+        for c in range(ns):
+            for r in range(nl):
+                saved[c, r] = ctl[c, r]
+    for r in range(nl):  # a kernel that leaves a lane alone commands zero there
+        out[0, r] = 0.0
+        out[1, r] = 0.0
+    controller_at(ctrl)(me, params, ctl, out, nl)
     if any_dead:
         for r in range(nl):
             if sc[R.mask * L + r] == 0.0:

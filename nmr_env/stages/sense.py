@@ -33,10 +33,6 @@ def sense(sc, parents, nb, n):
     nl = n * nb
     map_unary(COS, sc, R.psi * L, R.cos_psi * L, nl)
     map_unary(SIN, sc, R.psi * L, R.sin_psi * L, nl)
-    for r in range(nl):
-        v, w = wheel_to_body(sc[R.w1 * L + r], sc[R.w2 * L + r], sc[R.r * L + r], sc[R.b * L + r])
-        sc[R.v * L + r] = v
-        sc[R.omega * L + r] = w
     for i in range(n):
         j = parents[i]
         base = i * nb
@@ -62,8 +58,9 @@ def sense(sc, parents, nb, n):
     for r in range(nl):
         d = sc[R.d * L + r]
         phi = sc[R.phi * L + r]
-        v = sc[R.v * L + r]
-        w = sc[R.omega * L + r]
+        v, w = wheel_to_body(sc[R.w1 * L + r], sc[R.w2 * L + r], sc[R.r * L + r], sc[R.b * L + r])
+        sc[R.v * L + r] = v
+        sc[R.omega * L + r] = w
         cp, sp = bearing_cos_sin(sc[R.x_rel * L + r], sc[R.y_rel * L + r], d)
         sc[R.cos_phi * L + r] = cp
         sc[R.sin_phi * L + r] = sp
