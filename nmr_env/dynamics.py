@@ -173,13 +173,14 @@ def wheel_torques(tau_v, tau_omega, tau_max):
 
 
 @njit(**HOT_INLINE)
-def body_rates(w1, w2, tau1, tau2, half_r, k_psi, m11_det, m12_det, c, d11, d22):
-    """``(v, psi_dot, w1_dot, w2_dot)`` of eq. 1 with the plant constants pre-divided.
+def body_rates(w1, w2, tau1, tau2, k):
+    """``(v, psi_dot, w1_dot, w2_dot)`` of eq. 1 with the plant constants ``k`` pre-divided.
 
-    ``half_r = r / 2``, ``k_psi = r / (2 b)``, ``m11_det = m11 / det M``, ``m12_det = m12 / det M``
-    (:func:`plant_constants`): ``M`` is inverted in closed form (2x2, symmetric) and no division
-    is left in an RK4 stage. ``C`` is skew, so it does no work (energy test).
+    ``k = (r / 2, r / (2 b), m11 / det M, m12 / det M, c, d11, d22)`` (:func:`plant_constants`):
+    ``M`` is inverted in closed form (2x2, symmetric) and no division is left in an RK4 stage.
+    ``C`` is skew, so it does no work (energy test).
     """
+    half_r, k_psi, m11_det, m12_det, c, d11, d22 = k
     v = half_r * (w1 + w2)
     psi_dot = k_psi * (w1 - w2)
     rhs1 = -c * psi_dot * w2 - d11 * w1 + tau1
@@ -189,27 +190,33 @@ def body_rates(w1, w2, tau1, tau2, half_r, k_psi, m11_det, m12_det, c, d11, d22)
 
 @njit(**HOT_INLINE)
 def plant_constants(r, b, m11, m12):
-    """``(r / 2, r / (2 b), m11 / det M, m12 / det M)`` for :func:`body_rates`."""
+    """``(r / 2, r / (2 b), m11 / det M, m12 / det M)``: the divided part of :func:`body_rates`'s
+    constants (``c, d11, d22`` complete them)."""
     det = m11 * m11 - m12 * m12
     return 0.5 * r, 0.5 * r / b, m11 / det, m12 / det
 
 
+@njit(**HOT_INLINE)
+def rate_constants(p):
+    """:func:`body_rates`'s constants of a plant row ``p`` (:meth:`RobotParams.as_array`)."""
+    hr, kp, m1d, m2d = plant_constants(p[P_R], p[P_B], p[P_M11], p[P_M12])
+    return hr, kp, m1d, m2d, p[P_C], p[P_D11], p[P_D22]
+
+
 @njit(**HOT)
-def derivative_cs(cos_psi, sin_psi, w1, w2, tau1, tau2, r, b, m11, m12, c, d11, d22):
-    """Right-hand side of eq. 1 for one robot given ``cos psi, sin psi`` and its plant parameters.
+def derivative_cs(cos_psi, sin_psi, w1, w2, tau1, tau2, p):
+    """Right-hand side of eq. 1 for one robot given ``cos psi, sin psi`` and its plant row ``p``.
 
     Returns ``(x_dot, y_dot, psi_dot, w1_dot, w2_dot)`` (see :func:`body_rates`).
     """
-    half_r, k_psi, m11_det, m12_det = plant_constants(r, b, m11, m12)
-    v, psi_dot, w1_dot, w2_dot = body_rates(w1, w2, tau1, tau2, half_r, k_psi, m11_det, m12_det, c, d11, d22)
+    v, psi_dot, w1_dot, w2_dot = body_rates(w1, w2, tau1, tau2, rate_constants(p))
     return v * cos_psi, v * sin_psi, psi_dot, w1_dot, w2_dot
 
 
 @njit(**CACHED)
 def derivative(psi, w1, w2, tau1, tau2, p):
     """Right-hand side of eq. 1 at heading ``psi`` for a plant row ``p`` (see :func:`derivative_cs`)."""
-    return derivative_cs(math.cos(psi), math.sin(psi), w1, w2, tau1, tau2,
-                         p[P_R], p[P_B], p[P_M11], p[P_M12], p[P_C], p[P_D11], p[P_D22])
+    return derivative_cs(math.cos(psi), math.sin(psi), w1, w2, tau1, tau2, p)
 
 
 # An RK4 stage turns the heading by delta = h psi_dot, a few milliradians: up to SERIES_MAX the
@@ -240,53 +247,54 @@ def rotate(cos_a, sin_a, delta):
 
 
 @njit(**HOT_INLINE)
-def rk4_stages(x, y, psi, w1, w2, c0, s0, tau1, tau2, hr, kp, m1d, m2d, c, d11, d22, dt, series_only):
-    """Classical RK4 of eq. 1 with held wheel torques and pre-divided plant constants.
+def rk4_stages(state, c0, s0, tau1, tau2, k, dt, series_only):
+    """Classical RK4 of eq. 1 with held wheel torques and pre-divided plant constants ``k``
+    (:func:`body_rates`) from ``state = (x, y, psi, w1, w2)``, ``c0, s0 = cos psi, sin psi``.
 
     Returns the new ``(x, y, psi, w1, w2)`` and the largest stage turn ``|delta|``.
     ``series_only`` (a literal at every call site) turns every stage with
     :func:`rotate_series`: branch-free, so a loop over robots vectorises; the result equals
     :func:`rk4`'s whenever the largest turn is at most ``SERIES_MAX``.
     """
-    v1, c1, d1, e1 = body_rates(w1, w2, tau1, tau2, hr, kp, m1d, m2d, c, d11, d22)
+    x, y, psi, w1, w2 = state
+    v1, c1, d1, e1 = body_rates(w1, w2, tau1, tau2, k)
     h = 0.5 * dt
     if series_only:
         cs2, sn2 = rotate_series(c0, s0, h * c1)
     else:
         cs2, sn2 = rotate(c0, s0, h * c1)
-    v2, c2, d2, e2 = body_rates(w1 + h * d1, w2 + h * e1, tau1, tau2, hr, kp, m1d, m2d, c, d11, d22)
+    v2, c2, d2, e2 = body_rates(w1 + h * d1, w2 + h * e1, tau1, tau2, k)
     if series_only:
         cs3, sn3 = rotate_series(c0, s0, h * c2)
     else:
         cs3, sn3 = rotate(c0, s0, h * c2)
-    v3, c3, d3, e3 = body_rates(w1 + h * d2, w2 + h * e2, tau1, tau2, hr, kp, m1d, m2d, c, d11, d22)
+    v3, c3, d3, e3 = body_rates(w1 + h * d2, w2 + h * e2, tau1, tau2, k)
     if series_only:
         cs4, sn4 = rotate_series(c0, s0, dt * c3)
     else:
         cs4, sn4 = rotate(c0, s0, dt * c3)
-    v4, c4, d4, e4 = body_rates(w1 + dt * d3, w2 + dt * e3, tau1, tau2, hr, kp, m1d, m2d, c, d11, d22)
-    k = dt / 6.0
+    v4, c4, d4, e4 = body_rates(w1 + dt * d3, w2 + dt * e3, tau1, tau2, k)
+    q = dt / 6.0
     turn = max(abs(h * c1), abs(h * c2), abs(dt * c3))
     return (
-        x + k * (v1 * c0 + 2.0 * v2 * cs2 + 2.0 * v3 * cs3 + v4 * cs4),
-        y + k * (v1 * s0 + 2.0 * v2 * sn2 + 2.0 * v3 * sn3 + v4 * sn4),
-        psi + k * (c1 + 2.0 * c2 + 2.0 * c3 + c4),
-        w1 + k * (d1 + 2.0 * d2 + 2.0 * d3 + d4),
-        w2 + k * (e1 + 2.0 * e2 + 2.0 * e3 + e4),
+        x + q * (v1 * c0 + 2.0 * v2 * cs2 + 2.0 * v3 * cs3 + v4 * cs4),
+        y + q * (v1 * s0 + 2.0 * v2 * sn2 + 2.0 * v3 * sn3 + v4 * sn4),
+        psi + q * (c1 + 2.0 * c2 + 2.0 * c3 + c4),
+        w1 + q * (d1 + 2.0 * d2 + 2.0 * d3 + d4),
+        w2 + q * (e1 + 2.0 * e2 + 2.0 * e3 + e4),
         turn,
     )
 
 
 @njit(**HOT)
-def rk4(x, y, psi, w1, w2, c0, s0, tau1, tau2, r, b, m11, m12, c, d11, d22, dt):
-    """One classical RK4 step of eq. 1 with held wheel torques; returns the new ``(x, y, psi, w1, w2)``.
+def rk4(state, c0, s0, tau1, tau2, p, dt):
+    """One classical RK4 step of eq. 1 with held wheel torques for a plant row ``p``; returns the new
+    ``(x, y, psi, w1, w2)`` of ``state = (x, y, psi, w1, w2)``.
 
     ``c0, s0`` are ``cos psi, sin psi`` of the start state (the engine has them from the
     measurement of the same sample).
     """
-    hr, kp, m1d, m2d = plant_constants(r, b, m11, m12)
-    nx, ny, npsi, nw1, nw2, _ = rk4_stages(x, y, psi, w1, w2, c0, s0, tau1, tau2, hr, kp, m1d, m2d, c, d11, d22,
-                                           dt, False)
+    nx, ny, npsi, nw1, nw2, _ = rk4_stages(state, c0, s0, tau1, tau2, rate_constants(p), dt, False)
     return nx, ny, npsi, nw1, nw2
 
 
@@ -294,10 +302,8 @@ def rk4(x, y, psi, w1, w2, c0, s0, tau1, tau2, r, b, m11, m12, c, d11, d22, dt):
 def rk4_step(s, tau1, tau2, p, dt):
     """Advance one robot state row ``s`` in place by one RK4 step (:func:`rk4`) for a plant row ``p``."""
     psi = s[2]
-    s[0], s[1], s[2], s[3], s[4] = rk4(
-        s[0], s[1], psi, s[3], s[4], math.cos(psi), math.sin(psi), tau1, tau2,
-        p[P_R], p[P_B], p[P_M11], p[P_M12], p[P_C], p[P_D11], p[P_D22], dt,
-    )
+    s[0], s[1], s[2], s[3], s[4] = rk4((s[0], s[1], psi, s[3], s[4]), math.cos(psi), math.sin(psi), tau1, tau2,
+                                       p, dt)
 
 
 @njit(**HOT_INLINE)

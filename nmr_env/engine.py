@@ -266,7 +266,7 @@ def advance_block(b0, nb, world, teams, buf, ctrl, track, n_steps, active, log):
         if final:
             break
         control(ctrl, world.ctrl_params, sc, me, ctl, saved, out, nl, any_dead)
-        actuate(sc, out, world.trigger_code, world.trigger_params, nl)
+        actuate(sc, world.trigger_code, world.trigger_params, nl)
         account(sc, nl)
         if logging:
             _write_log(sc, log, b0, nb, n, k)

@@ -189,8 +189,8 @@ QUANTITIES: tuple[Quantity, ...] = (
     _q("sin_psi", "sense", "state", "-", "sin of the own heading"),
     _q("alpha_v", "observe", "state", "m/s", "virtual control (16) with the observation's gains"),
     _q("alpha_omega", "observe", "state", "rad/s", "virtual control (17) with the observation's gains"),
-    _q("w_v", "actuate", "state", "N m", "expert command, tau_v channel (last sample)"),
-    _q("w_omega", "actuate", "state", "N m", "expert command, tau_omega channel (last sample)"),
+    _q("w_v", "control", "state", "N m", "expert command, tau_v channel (last sample)"),
+    _q("w_omega", "control", "state", "N m", "expert command, tau_omega channel (last sample)"),
     _q("cmd_v", "actuate", "state", "N m", "command w + residual the trigger saw, tau_v"),
     _q("cmd_omega", "actuate", "state", "N m", "command w + residual the trigger saw, tau_omega"),
     # -- state: episode metrics (SPEC section 6; nmr_env.metrics reads them)

@@ -276,10 +276,11 @@ def test_series_rk4_equals_the_exact_step_up_to_the_series_limit(paper_params):
         x, y, psi = rng.uniform(-5, 5, 3)
         w1, w2 = rng.uniform(-150, 150, 2)
         tau1, tau2 = rng.uniform(-50, 50, 2)
-        args = (x, y, psi, w1, w2, math.cos(psi), math.sin(psi), tau1, tau2)
-        *series, turn = rk4_stages(*args, *consts, p[4], p[5], p[6], dt, True)
-        *exact, _ = rk4_stages(*args, *consts, p[4], p[5], p[6], dt, False)
-        assert tuple(exact) == rk4(*args, *p, dt)
+        args = ((x, y, psi, w1, w2), math.cos(psi), math.sin(psi), tau1, tau2)
+        k = (*consts, p[4], p[5], p[6])
+        *series, turn = rk4_stages(*args, k, dt, True)
+        *exact, _ = rk4_stages(*args, k, dt, False)
+        assert tuple(exact) == rk4(*args, p, dt)
         if turn <= SERIES_MAX:
             slow += 1
             assert tuple(series) == tuple(exact)

@@ -1,17 +1,15 @@
 """Stage 4, actuate: the event-triggered actuator channel (26)-(29).
 
-Per lane and channel, the command ``cmd = w + residual`` (``w`` the controller's output ``out`` of
-:mod:`~nmr_env.stages.control`) passes the trigger rule (:mod:`nmr_env.trigger`); on an event the
-held torque ``u`` becomes ``cmd``. Rows written: ``w_v``, ``w_omega``, ``cmd_v``, ``cmd_omega`` (of
-running lanes), ``u_v``, ``u_omega``, the rule's state ``eta_v``, ``eta_omega`` and the sample's
-``event_v``, ``event_omega``.
+Per lane and channel, the command ``cmd = w + residual`` (``w`` from :mod:`~nmr_env.stages.control`)
+passes the trigger rule (:mod:`nmr_env.trigger`); on an event the held torque ``u`` becomes ``cmd``.
+Rows written: ``cmd_v``, ``cmd_omega`` (of running lanes), ``u_v``, ``u_omega``, the rule's state
+``eta_v``, ``eta_omega`` and the sample's ``event_v``, ``event_omega``.
 """
 
 from __future__ import annotations
 
 from numba import njit
 
-from ..controller import OUT_WOMEGA, OUT_WV
 from ..jit import HOT
 from ..layout import L, R
 from ..trigger import dynamic_event, is_stateful, static_event
@@ -20,9 +18,8 @@ __all__ = ["actuate"]
 
 
 @njit(**HOT)
-def actuate(sc, out, code, tp, nl):
-    """Trigger rule ``code`` with parameters ``tp`` (:meth:`nmr_env.trigger.TriggerConfig.params`)
-    on the commands ``out`` ``(2, LANES)``.
+def actuate(sc, code, tp, nl):
+    """Trigger rule ``code`` with parameters ``tp`` (:meth:`nmr_env.trigger.TriggerConfig.params`).
 
     A stateless rule and a stateful one run separate loops: the rule is the same for every lane,
     and the stateless loop (the paper's) then neither reads nor writes ``eta``."""
@@ -30,10 +27,8 @@ def actuate(sc, out, code, tp, nl):
     for r in range(nl):
         alive = sc[R.mask * L + r] > 0.0
         first = sc[R.first * L + r] > 0.0
-        w_v = out[OUT_WV, r]
-        w_w = out[OUT_WOMEGA, r]
-        c_v = w_v + sc[R.res_v * L + r]
-        c_w = w_w + sc[R.res_omega * L + r]
+        c_v = sc[R.w_v * L + r] + sc[R.res_v * L + r]
+        c_w = sc[R.w_omega * L + r] + sc[R.res_omega * L + r]
         u_v = sc[R.u_v * L + r]
         u_w = sc[R.u_omega * L + r]
         if stateful:
@@ -48,8 +43,6 @@ def actuate(sc, out, code, tp, nl):
         ev_w = alive and ev_w
         sc[R.u_v * L + r] = c_v if ev_v else u_v
         sc[R.u_omega * L + r] = c_w if ev_w else u_w
-        sc[R.w_v * L + r] = w_v if alive else sc[R.w_v * L + r]
-        sc[R.w_omega * L + r] = w_w if alive else sc[R.w_omega * L + r]
         sc[R.cmd_v * L + r] = c_v if alive else sc[R.cmd_v * L + r]
         sc[R.cmd_omega * L + r] = c_w if alive else sc[R.cmd_omega * L + r]
         sc[R.event_v * L + r] = 1.0 if ev_v else 0.0

@@ -48,7 +48,6 @@ def _ideal(sc, parents, nb, n):
                 sc[R.sin_j * L + r] = sc[R.lead_sin * L + t]
                 sc[R.v_j * L + r] = sc[R.lead_v * L + t]
                 sc[R.omega_j * L + r] = sc[R.lead_omega * L + t]
-                _heading(sc, r)
         else:
             pbase = (j - 1) * nb
             for t in range(nb):
@@ -59,7 +58,6 @@ def _ideal(sc, parents, nb, n):
                 sc[R.sin_j * L + r] = sc[R.sin_psi * L + q]
                 sc[R.v_j * L + r] = sc[R.v * L + q]
                 sc[R.omega_j * L + r] = sc[R.omega * L + q]
-                _heading(sc, r)
 
 
 @njit(**HOT)
@@ -68,3 +66,5 @@ def communicate(variant, sc, parents, nb, n):
     relative heading. Runs after :func:`nmr_env.stages.sense.sense` of the same sample."""
     if variant == IDEAL:
         _ideal(sc, parents, nb, n)
+    for r in range(n * nb):  # a loop of its own over every lane: it vectorises better than per parent
+        _heading(sc, r)

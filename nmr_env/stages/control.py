@@ -2,16 +2,16 @@
 
 The controller (:mod:`nmr_env.controller`) reads a block of lanes of the measurement rows
 (:data:`nmr_env.layout.MEASUREMENT`: ``meas[MEAS.d, j]`` is row ``R.d``, as the stages wrote it).
-:func:`measure_fixed` writes the sample period once per call; :func:`control` calls the kernel, whose
-command ``out`` the actuate stage takes. Lanes of stopped teams keep their controller state: it is
-set aside around the call.
+:func:`measure_fixed` writes the sample period once per call; :func:`control` calls the kernel and
+records its command (``w_v``, ``w_omega``) for the lanes whose team runs. Lanes of stopped teams keep
+their controller state: it is set aside around the call.
 """
 
 from __future__ import annotations
 
 from numba import njit
 
-from ..controller import MEAS_SIZE, controller_at
+from ..controller import MEAS_SIZE, OUT_WOMEGA, OUT_WV, controller_at
 from ..jit import HOT
 from ..layout import L, R
 
@@ -50,6 +50,10 @@ def control(ctrl, params, sc, me, ctl, saved, out, nl, any_dead):
         out[0, r] = 0.0
         out[1, r] = 0.0
     controller_at(ctrl)(me, params, ctl, out, nl)
+    for r in range(nl):
+        alive = sc[R.mask * L + r] > 0.0
+        sc[R.w_v * L + r] = out[OUT_WV, r] if alive else sc[R.w_v * L + r]
+        sc[R.w_omega * L + r] = out[OUT_WOMEGA, r] if alive else sc[R.w_omega * L + r]
     if any_dead:
         for r in range(nl):
             if sc[R.mask * L + r] == 0.0:

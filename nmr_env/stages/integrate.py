@@ -40,6 +40,18 @@ def _wheel_torques(sc, r, tau_max):
     return tau1, tau2
 
 
+@njit(**HOT_INLINE)
+def _state(sc, r):
+    return sc[R.x * L + r], sc[R.y * L + r], sc[R.psi * L + r], sc[R.w1 * L + r], sc[R.w2 * L + r]
+
+
+@njit(**HOT_INLINE)
+def _constants(sc, r):
+    """The lane's :func:`nmr_env.dynamics.body_rates` constants."""
+    return (sc[R.half_r * L + r], sc[R.k_psi * L + r], sc[R.m11_det * L + r], sc[R.m12_det * L + r],
+            sc[R.c * L + r], sc[R.d11 * L + r], sc[R.d22 * L + r])
+
+
 @njit(**HOT)
 def _rk4(sc, nl, dt, tau_max):
     """The series RK4 step of every running lane; returns whether a lane needs :func:`_fix_rk4`."""
@@ -47,12 +59,8 @@ def _rk4(sc, nl, dt, tau_max):
     for r in range(nl):
         alive = sc[R.mask * L + r] > 0.0
         tau1, tau2 = _wheel_torques(sc, r, tau_max)
-        x, y, psi, w1, w2, turn = rk4_stages(
-            sc[R.x * L + r], sc[R.y * L + r], sc[R.psi * L + r], sc[R.w1 * L + r], sc[R.w2 * L + r],
-            sc[R.cos_psi * L + r], sc[R.sin_psi * L + r], tau1, tau2, sc[R.half_r * L + r],
-            sc[R.k_psi * L + r], sc[R.m11_det * L + r], sc[R.m12_det * L + r], sc[R.c * L + r], sc[R.d11 * L + r],
-            sc[R.d22 * L + r], dt, True,
-        )
+        x, y, psi, w1, w2, turn = rk4_stages(_state(sc, r), sc[R.cos_psi * L + r], sc[R.sin_psi * L + r], tau1, tau2,
+                                        _constants(sc, r), dt, True)
         ok = alive and turn <= SERIES_MAX
         bad = alive and not ok
         sc[R.rk4_fix * L + r] = 1.0 if bad else 0.0
@@ -72,12 +80,8 @@ def _fix_rk4(sc, nl, dt, tau_max):
         if sc[R.rk4_fix * L + r] == 0.0:
             continue
         tau1, tau2 = _wheel_torques(sc, r, tau_max)
-        x, y, psi, w1, w2, _ = rk4_stages(
-            sc[R.x * L + r], sc[R.y * L + r], sc[R.psi * L + r], sc[R.w1 * L + r], sc[R.w2 * L + r],
-            sc[R.cos_psi * L + r], sc[R.sin_psi * L + r], tau1, tau2, sc[R.half_r * L + r],
-            sc[R.k_psi * L + r], sc[R.m11_det * L + r], sc[R.m12_det * L + r], sc[R.c * L + r], sc[R.d11 * L + r],
-            sc[R.d22 * L + r], dt, False,
-        )
+        x, y, psi, w1, w2, _ = rk4_stages(_state(sc, r), sc[R.cos_psi * L + r], sc[R.sin_psi * L + r], tau1, tau2,
+                                        _constants(sc, r), dt, False)
         sc[R.x * L + r] = x
         sc[R.y * L + r] = y
         sc[R.psi * L + r] = psi
