@@ -60,7 +60,8 @@ __all__ = ["BARRIER_EXIT", "DIVERGED", "LOG_FIELDS", "RUNNING", "VIOLATED", "Eng
 # The per-sample log (only written when a log array is passed): field name -> layout row.
 _LOG = (("x", "x"), ("y", "y"), ("psi", "psi"), ("v", "v"), ("omega", "omega"), ("d", "d"), ("phi", "phi"),
         ("z_d", "z_d"), ("z_phi", "z_phi"), ("w_v", "w_v"), ("w_omega", "w_omega"), ("tau_v", "u_v"),
-        ("tau_omega", "u_omega"), ("event_v", "event_v"), ("event_omega", "event_omega"))
+        ("tau_omega", "u_omega"), ("event_v", "event_v"), ("event_omega", "event_omega"), ("eta_v", "eta_v"),
+        ("eta_omega", "eta_omega"))
 LOG_FIELDS = tuple(name for name, _ in _LOG)
 LOG_ROWS = tuple(getattr(R, row) for _, row in _LOG)
 N_LOG = len(LOG_FIELDS)

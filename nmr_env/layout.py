@@ -44,6 +44,8 @@ __all__ = [
     "L",
     "LANES",
     "MEASUREMENT",
+    "MEAS_END",
+    "MEAS_FIRST",
     "N_PERSISTENT",
     "N_ROWS",
     "OUT_FIRST",
@@ -64,10 +66,9 @@ the fastest of the widths tried on one thread (32, 64, 128, 256)."""
 L = LANES
 
 KINDS = ("input", "state", "call", "scratch")
-STAGES = ("engine", "sense", "communicate", "control", "actuate", "account", "integrate", "observe")
-"""Owners of rows: the per-sample stages in the order they run (``nmr_env.stages``), ``engine``
-for the sample's bookkeeping, ``observe`` for what only the observation at the end of a call
-needs."""
+STAGES = ("engine", "sense", "communicate", "control", "actuate", "account", "integrate")
+"""Owners of rows: the per-sample stages in the order they run (``nmr_env.stages``) and ``engine``
+for the sample's bookkeeping."""
 
 
 @dataclass(frozen=True)
@@ -117,10 +118,10 @@ def _q(name, stage, kind, unit, doc, **kw):
 MEASUREMENT = ("kb_d", "kb_phi", "d", "phi", "gamma", "v", "omega", "v_j", "omega_j", "z_d", "z_phi", "cos_phi",
                "sin_phi", "cos_gamma", "sin_gamma", "time", "first", "dt")
 
-# The measurement rows a sample writes (sense, communicate, observe): a team that stopped, or
+# The measurement rows a sample writes (sense, communicate): a team that stopped, or
 # whose track ended, earlier in a call keeps them; the engine parks them around the passes.
 _MEASURED = ("cos_psi", "sin_psi", "v", "omega", "d", "phi", "cos_phi", "sin_phi", "z_d", "z_phi",
-             "v_j", "omega_j", "gamma", "cos_gamma", "sin_gamma", "alpha_v", "alpha_omega")
+             "v_j", "omega_j", "gamma", "cos_gamma", "sin_gamma")
 
 QUANTITIES: tuple[Quantity, ...] = (
     # -- inputs: the true plant (eq. 1, RobotParams.as_array) and its pre-divided constants
@@ -187,8 +188,6 @@ QUANTITIES: tuple[Quantity, ...] = (
     _q("dt", "engine", "state", "s", "sample period"),
     _q("cos_psi", "sense", "state", "-", "cos of the own heading"),
     _q("sin_psi", "sense", "state", "-", "sin of the own heading"),
-    _q("alpha_v", "observe", "state", "m/s", "virtual control (16) with the observation's gains"),
-    _q("alpha_omega", "observe", "state", "rad/s", "virtual control (17) with the observation's gains"),
     _q("w_v", "control", "state", "N m", "expert command, tau_v channel (last sample)"),
     _q("w_omega", "control", "state", "N m", "expert command, tau_omega channel (last sample)"),
     _q("cmd_v", "actuate", "state", "N m", "command w + residual the trigger saw, tau_v"),
@@ -291,6 +290,9 @@ OUT_FIRST = _kind_end("input")
 N_PERSISTENT = _kind_end("call")
 """Columns of the engine's per-team array (every row that is not scratch)."""
 PARKED = tuple(_ROWS[name] for name in _MEASURED)
+MEAS_FIRST = _ROWS[MEASUREMENT[0]]
+MEAS_END = MEAS_FIRST + len(MEASUREMENT)
+"""The controller's measurement is rows ``[MEAS_FIRST, MEAS_END)``."""
 """The rows set aside for lanes that do not measure (``R.parked + k`` holds ``PARKED[k]``)."""
 
 

@@ -484,3 +484,31 @@ def test_the_readme_controller_example_runs(make_env, tmp_path, monkeypatch):
         _, _, _, _, info = env.step({a: np.zeros(2) for a in env.agents})
         for a in env.possible_agents:
             assert info[a]["tau_omega"] == pytest.approx(-3.0 * obs[a][1], abs=1e-6)  # phi = z_phi here
+
+
+def test_reward_terms_add_up_to_the_return(make_env):
+    from nmr_env.reward import REWARD_TERMS
+
+    env = make_env(episode_seconds=2.0, position_noise=0.2, reward={"smoothness": 0.5})
+    env.reset(seed=4)
+    rng = np.random.default_rng(0)
+    returns = dict.fromkeys(env.possible_agents, 0.0)
+    while env.agents:
+        _, rew, _, _, infos = env.step({a: rng.uniform(-1, 1, 2) for a in env.agents})
+        for a, r in rew.items():
+            returns[a] += r
+    for a in env.possible_agents:
+        terms = infos[a]["reward_terms"]
+        assert tuple(terms) == REWARD_TERMS
+        assert all(v <= 0.0 for v in terms.values())
+        assert terms["smoothness"] < 0.0 and terms["violation"] == 0.0
+        assert sum(terms.values()) == pytest.approx(returns[a], rel=1e-12)
+
+
+def test_reward_terms_of_a_violation(make_env):
+    env = make_env()
+    env.reset(seed=0)
+    env.engine.states[0, 0, 0] += 50.0
+    _, rew, _, _, infos = env.step({a: np.zeros(2) for a in env.agents})
+    assert infos["follower_1"]["reward_terms"]["violation"] == -200.0 and rew["follower_1"] <= -200.0
+    assert infos["follower_2"]["reward_terms"]["violation"] == 0.0

@@ -21,13 +21,13 @@ from training import config as C  # noqa: E402
 from training.evaluate import load_model, run_episodes, sb3_act  # noqa: E402
 from training.train import build_model, make_vec_env, train, wrap  # noqa: E402
 
-# 1 s episodes (50 agent steps), 2 copies x 4 followers = 8 slots, 2 PPO updates.
+# 0.5 s episodes (25 agent steps: they end within the run), 2 copies x 4 followers = 8 slots, 2 PPO updates.
 TINY = {
     "name": "tiny",
     "seed": 3,
     "total_timesteps": 256,
     "n_envs": 2,
-    "env": {"base_controller": "computed_torque", "episode_seconds": 1.0,
+    "env": {"base_controller": "computed_torque", "episode_seconds": 0.5,
             "residual_limit": [20.0, 5.0]},
     "train_scenarios": [{}, {"position_noise": 0.2}],
     "ppo": {"n_steps": 16, "batch_size": 64, "n_epochs": 2, "net_arch": [16, 16],
@@ -54,7 +54,12 @@ def test_run_directory_holds_everything(run_dir):
     assert list((run_dir / "checkpoints").glob("rl_model_*_steps.zip"))
     assert list((run_dir / "checkpoints").glob("rl_model_vecnormalize_*_steps.pkl"))
     assert list(run_dir.glob("logs/segment_0/events.out.tfevents.*"))
-    assert (run_dir / "logs/segment_0/progress.csv").read_text().count("\n") >= 2
+    progress = (run_dir / "logs/segment_0/progress.csv").read_text()
+    assert progress.count("\n") >= 2
+    from nmr_env.reward import REWARD_TERMS
+
+    header = progress.splitlines()[0].split(",")
+    assert {f"reward/{term}" for term in REWARD_TERMS} <= set(header)  # each named term, logged
     assert C.load_config(run_dir / "config.yaml") == tiny()
 
 

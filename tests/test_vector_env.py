@@ -208,3 +208,18 @@ def test_a_stopped_team_records_the_stopping_sample_and_then_keeps_it():
     record[:, IN_ROWS:N_PERSISTENT] = 0.0  # nothing accumulated in the period of this call
     np.testing.assert_array_equal(eng.lanes[0], record)
     np.testing.assert_array_equal(eng.states[0], states)
+
+
+def test_final_info_reports_reward_terms_that_add_up_to_the_team_return():
+    vec = FormationVectorEnv(3, base_controller="computed_torque", episode_seconds=0.4, parallel=False)
+    vec.reset(seed=1)
+    returns = np.zeros((3, 4))
+    for _ in range(20):  # 20 agent steps: one whole episode per team
+        _, _, term, trunc, info = vec.step(np.full((3, 4, 2), 0.3, np.float32))
+        returns += info["agent_rewards"]
+        if (term | trunc).all():
+            break
+    assert (term | trunc).all()
+    for b in range(3):
+        terms = info["final_info"][b]["reward_terms"]
+        np.testing.assert_allclose([sum(t.values()) for t in terms], returns[b], rtol=1e-12)

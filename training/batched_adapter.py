@@ -81,8 +81,10 @@ class BatchedVecEnv(SlotActions, VecEnv):
                 for i in range(n):
                     slot = {"cost": float(cost[b, i]), "TimeLimit.truncated": bool(trunc[b] and not term[b])}
                     if ended:
+                        final = info["final_info"][b]
                         slot["terminal_observation"] = info["final_obs"][b, i].copy()
-                        slot["episode_metrics"] = info["final_info"][b]["episode_metrics"][i]
+                        slot["episode_metrics"] = final["episode_metrics"][i]
+                        slot["reward_terms"] = final["reward_terms"][i]
                     infos.append(slot)
         return (np.concatenate(obs_parts), np.concatenate(rew_parts).astype(np.float32),
                 np.concatenate(done_parts), infos)

@@ -206,6 +206,13 @@ def validate_env_kwargs(kwargs: Mapping[str, Any], where: str) -> None:
     base = kwargs.get("base_controller", "paper")
     if base is not None and not isinstance(base, str):
         raise ConfigError(f"{where}.base_controller = {base!r}; allowed: a controller name or null")
+    if base is not None:
+        from nmr_env.registry import CONTROLLERS
+
+        try:
+            CONTROLLERS.factory(base)  # resolves the name (registry, entry point or module:factory)
+        except (ValueError, TypeError) as e:
+            raise ConfigError(f"{where}.base_controller = {base!r}: {e}") from None
 
 
 def env_kwargs(cfg: TrainConfig, overrides: Mapping[str, Any] | None = None, copy: int = 0) -> dict[str, Any]:

@@ -2,14 +2,16 @@
 
 ``python -m training.evaluate --policies expert,expert_continuous,ppo_residual --model DIR --out DIR``
 
-Policies by name (``NAME=DIR`` gives any ``ppo_*`` policy its own model directory):
+Policies by name (``NAME=DIR`` is the model trained into DIR, under any name):
 
 =================== =====================================================================
 ``expert``            the paper controller, relative event trigger, zero residual
 ``expert_continuous`` the paper controller updated at every sample (trigger ``every_sample``)
-``computed_torque``   the non-adaptive computed-torque reference, relative trigger
+any controller name   registered in :mod:`nmr_env.registry` (``computed_torque``,
+                      ``paper_no_barrier``, ...) or ``package.module:factory``: that expert
+                      with its own trigger rule and zero residual
 ``ppo_residual``      a trained model directory (``--model``), deterministic actions
-``ppo_scratch``       a model trained without expert (``ppo_scratch=DIR``)
+``NAME=DIR``          the model in DIR (e.g. ``ppo_scratch=models/ppo_scratch``)
 =================== =====================================================================
 
 Every policy sees the same scenarios with the same seeds, and the same reward weights (those
@@ -135,24 +137,44 @@ def sb3_act(model, vecnorm=None) -> Act:
     return act
 
 
+# Evaluation names that are not controller names: the paper's expert with a fixed trigger rule.
+ALIASES: dict[str, dict[str, Any]] = {
+    "expert": {"base_controller": "paper", "trigger": {"mode": "relative"}},
+    "expert_continuous": {"base_controller": "paper", "trigger": {"mode": "every_sample"}},
+}
+
+
+def _learned(name: str, path: str | Path) -> Policy:
+    cfg, model, vecnorm = load_model(path)
+    iface = {k: v for k, v in env_kwargs(cfg).items() if k in AGENT_INTERFACE_KEYS}
+    return Policy(name, iface, sb3_act(model, vecnorm), Path(path))
+
+
 def make_policy(spec: str, model_dir: str | Path | None = None) -> Policy:
-    """A policy from ``NAME`` or ``NAME=DIR`` (see the module table)."""
+    """A policy from ``NAME`` or ``NAME=DIR`` (see the module table).
+
+    ``NAME=DIR`` is a model trained by :mod:`training.train`; a ``ppo*`` name without ``=DIR``
+    uses ``model_dir``. Otherwise ``NAME`` is an alias of :data:`ALIASES` or any controller name
+    of :mod:`nmr_env.registry` (or ``"package.module:factory"``), run with zero residual and its
+    own trigger rule.
+    """
+    from nmr_env.registry import CONTROLLERS
+
     name, _, path = spec.partition("=")
-    if name == "expert":
-        return Policy(name, {"base_controller": "paper", "trigger": {"mode": "relative"}})
-    if name == "expert_continuous":
-        return Policy(name, {"base_controller": "paper", "trigger": {"mode": "every_sample"}})
-    if name == "computed_torque":
-        return Policy(name, {"base_controller": "computed_torque", "trigger": {"mode": "relative"}})
+    if path:
+        return _learned(name, path)
     if name.startswith("ppo"):
-        path = path or model_dir
-        if not path:
+        if not model_dir:
             raise ValueError(f"policy {name!r} needs a model directory: --model DIR or {name}=DIR")
-        cfg, model, vecnorm = load_model(path)
-        iface = {k: v for k, v in env_kwargs(cfg).items() if k in AGENT_INTERFACE_KEYS}
-        return Policy(name, iface, sb3_act(model, vecnorm), Path(path))
-    raise ValueError(f"unknown policy {name!r}; known: expert, expert_continuous, computed_torque, "
-                     "ppo_<anything>=DIR")
+        return _learned(name, model_dir)
+    if name in ALIASES:
+        return Policy(name, dict(ALIASES[name]))
+    try:
+        CONTROLLERS.factory(name)
+    except (ValueError, TypeError) as e:
+        raise ValueError(f"unknown policy {name!r}: not an alias {sorted(ALIASES)}, nor 'NAME=MODEL_DIR', nor a "
+                         f"controller ({e})") from None
+    return Policy(name, {"base_controller": name, "trigger": None})
 
 
 # ---------------------------------------------------------------------------

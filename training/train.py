@@ -109,7 +109,8 @@ def _linear(initial: float, progress_remaining: float) -> float:
 
 
 class EpisodeMetricsCallback(BaseCallback):
-    """Log SPEC section 6 metrics of finished training episodes (mean over the rollout)."""
+    """Log SPEC section 6 metrics of finished training episodes and the episode sum of each named
+    reward term (``reward/<term>``, as mujoco_playground does), means over the rollout."""
 
     KEYS = ("rms_zd", "rms_zphi", "violations")
 
@@ -120,6 +121,8 @@ class EpisodeMetricsCallback(BaseCallback):
                 for k in self.KEYS:
                     self.logger.record_mean(f"train/{k}", float(m[k]))
                 self.logger.record_mean("train/events", float(m["n_v"] + m["n_omega"]))
+            for term, value in info.get("reward_terms", {}).items():
+                self.logger.record_mean(f"reward/{term}", float(value))
         return True
 
 

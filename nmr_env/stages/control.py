@@ -13,7 +13,7 @@ from numba import njit
 
 from ..controller import MEAS_SIZE, OUT_WOMEGA, OUT_WV, controller_at
 from ..jit import HOT
-from ..layout import L, R
+from ..layout import MEAS_END, MEAS_FIRST, L, R
 
 __all__ = ["control", "measure_fixed", "measurement"]
 
@@ -28,7 +28,7 @@ def measure_fixed(sc, nl, dt):
 @njit(**HOT)
 def measurement(sc):
     """The block's measurement rows as the controller's ``(MEAS_SIZE, LANES)`` array (a view)."""
-    return sc[R.kb_d * L:(R.kb_d + MEAS_SIZE) * L].reshape(MEAS_SIZE, L)
+    return sc[MEAS_FIRST * L:MEAS_END * L].reshape(MEAS_SIZE, L)
 
 
 @njit(**HOT)

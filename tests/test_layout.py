@@ -1,0 +1,120 @@
+"""The declared layout of the engine (nmr_env.layout) and the tables generated from declarations."""
+
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nmr_env import layout
+from nmr_env.controller import MEAS, MEAS_SIZE
+from nmr_env.env import FormationEnv
+from nmr_env.observation import OBSERVATION, OBSERVATION_FIELDS, bounds, observation_table
+from nmr_env.reward import REWARD_TERMS, RewardWeights
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_rows_have_no_overlaps_and_no_gaps():
+    owner = {}
+    for q in layout.ORDERED:
+        for k in range(q.width):
+            row = layout.R._asdict()[q.name] + k
+            assert row not in owner, f"row {row} is both {owner[row]} and {q.name}"
+            owner[row] = q.name
+    assert sorted(owner) == list(range(layout.N_ROWS))
+    assert sum(q.width for q in layout.QUANTITIES) == layout.N_ROWS
+
+
+def test_persistent_rows_come_first_in_kind_order():
+    kinds = [layout.KINDS.index(q.kind) for q in layout.ORDERED]
+    assert kinds == sorted(kinds)
+    persistent = [q for q in layout.ORDERED if q.kind != "scratch"]
+    assert sum(q.width for q in persistent) == layout.N_PERSISTENT
+    assert all(q.kind == "input" for q in layout.ORDERED[:1])
+    # what is copied into a block (inputs, state) and out of it (state, call sums)
+    first_state = min(layout.R._asdict()[q.name] for q in layout.ORDERED if q.kind == "state")
+    assert first_state == layout.OUT_FIRST
+    assert all(q.kind in ("input", "state") for q in layout.ORDERED if layout.R._asdict()[q.name] < layout.IN_ROWS)
+
+
+def test_groups_are_contiguous_views_and_name_their_fields():
+    for group, (start, width) in layout.GROUPS.items():
+        names = layout.group_fields(group)
+        assert len(names) == width
+        assert [layout.R._asdict()[n] for n in names] == list(range(start, start + width))
+    assert layout.group_fields("plant") == ("r", "b", "m11", "m12", "c", "d11", "d22")  # RobotParams.as_array
+    assert layout.group_fields("plant_state") == ("x", "y", "psi", "w1", "w2")
+
+
+def test_the_controllers_measurement_is_a_consecutive_span_of_engine_rows():
+    first = layout.R.kb_d
+    assert len(layout.MEASUREMENT) == MEAS_SIZE
+    for name in MEAS._fields:
+        assert layout.R._asdict()[name] == first + getattr(MEAS, name)
+
+
+def test_parked_rows_are_the_measured_ones_and_fit():
+    assert layout.quantity("parked").width == len(layout.PARKED)
+    by_row = {layout.R._asdict()[q.name]: q for q in layout.ORDERED}
+    assert {by_row[row].stage for row in layout.PARKED} == {"sense", "communicate"}
+    assert all(by_row[row].kind == "state" for row in layout.PARKED)
+
+
+def test_declarations_are_validated():
+    with pytest.raises(ValueError, match="unknown stage 'decide'"):
+        layout.Quantity("x2", "decide", "state", "m", "")
+    with pytest.raises(ValueError, match="unknown kind"):
+        layout.Quantity("x2", "sense", "kept", "m", "")
+    with pytest.raises(ValueError, match="width must be an integer >= 1"):
+        layout.Quantity("x2", "sense", "state", "m", "", width=0)
+    with pytest.raises(ValueError, match="not an identifier"):
+        layout.Quantity("x 2", "sense", "state", "m", "")
+    with pytest.raises(ValueError, match="declared twice"):
+        layout._build((*layout.QUANTITIES, layout.Quantity("psi", "sense", "state", "rad", "")))
+
+
+def test_architecture_doc_has_the_generated_layout_table():
+    doc = (ROOT / "docs" / "architecture.md").read_text()
+    assert layout.layout_table() in doc, "regenerate the table: python -m nmr_env.layout"
+
+
+def test_observation_table_generates_fields_bounds_and_the_env_docstring():
+    assert tuple(e.label for e in OBSERVATION) == OBSERVATION_FIELDS
+    low, high = bounds()
+    np.testing.assert_array_equal(low, [e.low for e in OBSERVATION])
+    np.testing.assert_array_equal(high, [e.high for e in OBSERVATION])
+    doc = "\n".join(line.strip() for line in FormationEnv.__doc__.splitlines())
+    assert observation_table() in doc, "paste nmr_env.observation.observation_table() into the env docstring"
+    assert f"Box(low, high, ({len(OBSERVATION)},), float32)" in doc
+
+
+def test_reward_terms_are_the_weights_fields():
+    assert tuple(RewardWeights().__dataclass_fields__) == REWARD_TERMS
+    assert RewardWeights(trigger=0.5).as_array()[REWARD_TERMS.index("trigger")] == 0.5
+
+
+def test_no_function_in_nmr_env_takes_more_than_12_parameters():
+    too_many = []
+    for path in sorted((ROOT / "nmr_env").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                a = node.args
+                names = [x.arg for x in (*a.posonlyargs, *a.args, *a.kwonlyargs)]
+                count = len(names) - (names[:1] == ["self"]) + (a.vararg is not None) + (a.kwarg is not None)
+                if count > 12:
+                    too_many.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name} ({count})")
+    assert not too_many
+
+
+def test_stage_code_writes_no_hand_made_offsets():
+    # stage code names rows (R.<quantity>); a sum of layout constants would be a hand-made offset
+    offending = []
+    for path in sorted((ROOT / "nmr_env" / "stages").glob("*.py")):
+        for k, line in enumerate(path.read_text().splitlines(), 1):
+            if re.search(r"\(R\.\w+ \+ (?!k\))", line) or re.search(r"\bQ_[A-Z]", line):
+                offending.append(f"{path.name}:{k}: {line.strip()}")
+    assert not offending
