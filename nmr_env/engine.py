@@ -259,7 +259,7 @@ def advance_block(b0, nb, world, teams, buf, ctrl, track, n_steps, active, log):
         if any_dead:
             _park(sc, nl, False)
         sense(sc, world.parents, nb, n)
-        communicate(world.communicate, sc, world.parents, nb, n)
+        communicate(world.communicate, sc, world.parents, nb, n, final)
         if any_dead:
             _park(sc, nl, True)
         if _stop(b0, nb, n, done, teams.status, sc):

@@ -123,7 +123,7 @@ def test_sense_stop_codes(block):
 def test_communicate_ideal_hands_over_the_parents_state_and_the_relative_heading(block):
     sc, lead = block
     sense(sc, PARENTS, NB, N)
-    communicate(IDEAL, sc, PARENTS, NB, N)
+    communicate(IDEAL, sc, PARENTS, NB, N, False)
     for t in range(NB):
         for i in range(N):
             r = _lane(i, t)
@@ -150,7 +150,7 @@ ECHO = compile_kernel(_echo_law)
 def test_control_calls_the_kernel_on_the_measurement_rows_and_spares_stopped_lanes(block):
     sc, _ = block
     sense(sc, PARENTS, NB, N)
-    communicate(IDEAL, sc, PARENTS, NB, N)
+    communicate(IDEAL, sc, PARENTS, NB, N, False)
     _put(sc, "time", np.arange(NL) * 0.5)
     dead = _lane(1, 2)
     sc[R.mask * L + dead] = 0.0

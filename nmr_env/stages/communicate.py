@@ -4,7 +4,8 @@ Rows written: ``v_j``, ``omega_j``, ``psi_j`` with ``cos_j``, ``sin_j`` (of the 
 followers), and the relative heading ``gamma = phi + psi_i - psi_j`` with its cosine and sine,
 which need the parent heading the follower knows.
 
-Variants (fixed when the engine is built, :data:`VARIANTS`):
+Variants (fixed when the engine is built, :data:`VARIANTS`; a variant may keep state in rows of its
+own, see :func:`communicate` for when to advance it):
 
 ``ideal``  the parent's state at ``t_k``, exactly and at once (the paper's assumption).
 """
@@ -61,9 +62,13 @@ def _ideal(sc, parents, nb, n):
 
 
 @njit(**HOT)
-def communicate(variant, sc, parents, nb, n):
+def communicate(variant, sc, parents, nb, n, final):
     """The parent's state as known to each lane (``variant``: a code of :data:`VARIANTS`) and the
-    relative heading. Runs after :func:`nmr_env.stages.sense.sense` of the same sample."""
+    relative heading. Runs after :func:`nmr_env.stages.sense.sense` of the same sample.
+
+    ``final`` marks the measurement after a call's last sample, for the observation: the next
+    call's first sample measures the same instant again, so a variant with state (a delay line,
+    a channel) must read it then without advancing it."""
     if variant == IDEAL:
         _ideal(sc, parents, nb, n)
     for r in range(n * nb):  # a loop of its own over every lane: it vectorises better than per parent
