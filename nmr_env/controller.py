@@ -145,7 +145,7 @@ def compile_kernel(fn):
         raise TypeError(f"compile_kernel needs a function, got {type(fn).__name__}")
     n_args = len(inspect.signature(py).parameters)
     if n_args == 3:
-        law = py if config.DISABLE_JIT else njit(**HOT_INLINE)(py)
+        law = py if config.DISABLE_JIT else _cached(lambda opts: njit(**opts)(py), HOT_INLINE)
         py = _lane_block(law)
     elif n_args != 5:
         raise TypeError(f"a controller is a block kernel kernel(meas, params, state, out, n) or a lane law "
@@ -154,7 +154,18 @@ def compile_kernel(fn):
     if config.DISABLE_JIT:
         return py
     # the hot loop's compiler options (nmr_env.jit)
-    return cfunc(CONTROLLER_SIGNATURE, **HOT)(py)
+    return _cached(lambda opts: cfunc(CONTROLLER_SIGNATURE, **opts)(py), HOT)
+
+
+def _cached(decorate, options):
+    """``decorate(options)``, without the on-disk cache when the function has no file to key it by
+    (defined in a REPL or ``python -c``): numba refuses to cache those."""
+    try:
+        return decorate(options)
+    except RuntimeError as e:
+        if "no locator available" not in str(e):
+            raise
+        return decorate({**options, "cache": False})
 
 
 def check_controller(controller: Any) -> None:

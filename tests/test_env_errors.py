@@ -291,3 +291,16 @@ def test_a_kernel_of_the_wrong_arity_is_rejected_when_compiled():
 def test_bad_user_controller_fields(make_env, over, exc, match):
     with pytest.raises(exc, match=match):
         make_env(base_controller=_user_controller(**over))
+
+
+def test_kernels_defined_without_a_source_file_compile_uncached():
+    # a controller typed into a REPL or `python -c` has no file for numba's cache to key on
+    import subprocess
+    import sys
+
+    code = ("from nmr_env import compile_kernel\nfrom nmr_env.controller import MEAS\n"
+            "def law(m, params, state):\n    return -params[0] * m[MEAS.v], -params[1] * m[MEAS.phi]\n"
+            "def block(meas, params, state, out, n):\n    out[0, 0] = 0.0\n"
+            "print(compile_kernel(law).address > 0, compile_kernel(block).address > 0)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["True", "True"]
