@@ -15,7 +15,7 @@ the stage that owns (writes) it, its kind and its unit. Everything else is deriv
 - the controller's measurement (:mod:`nmr_env.controller`): the rows :data:`MEASUREMENT` are
   consecutive, so the kernel reads them where the stages wrote them (``meas[MEAS.d, j]`` is row
   ``R.d``), without a copy;
-- the layout table of ``docs/architecture.md`` (``python -m nmr_env.layout``).
+- the layout table of ``docs/architecture.md`` (``python -m nmr_env layout docs/architecture.md``).
 
 Kinds:
 
@@ -323,5 +323,13 @@ def layout_table() -> str:
     return "\n".join(lines)
 
 
-if __name__ == "__main__":
-    print(layout_table())
+def write_layout_table(path: str) -> None:
+    """Replace the table between the ``<!-- layout-table -->`` markers of the file ``path``."""
+    from pathlib import Path
+
+    text = Path(path).read_text()
+    start, end = "<!-- layout-table -->\n", "<!-- /layout-table -->"
+    if start not in text or end not in text:
+        raise ValueError(f"{path} has no {start.strip()} ... {end} markers")
+    head, rest = text.split(start, 1)
+    Path(path).write_text(head + start + layout_table() + "\n" + end + rest.split(end, 1)[1])

@@ -79,7 +79,7 @@ def test_declarations_are_validated():
 
 def test_architecture_doc_has_the_generated_layout_table():
     doc = (ROOT / "docs" / "architecture.md").read_text()
-    assert layout.layout_table() in doc, "regenerate the table: python -m nmr_env.layout"
+    assert layout.layout_table() in doc, "regenerate the table: python -m nmr_env layout docs/architecture.md"
 
 
 def test_observation_table_generates_fields_bounds_and_the_env_docstring():
@@ -118,3 +118,21 @@ def test_stage_code_writes_no_hand_made_offsets():
             if re.search(r"\(R\.\w+ \+ (?!k\))", line) or re.search(r"\bQ_[A-Z]", line):
                 offending.append(f"{path.name}:{k}: {line.strip()}")
     assert not offending
+
+
+@pytest.mark.parametrize("patch", sorted((ROOT / "docs" / "examples").glob("*.patch")), ids=lambda p: p.stem)
+def test_the_worked_examples_still_apply_and_are_the_ones_shown(patch):
+    import shutil
+    import subprocess
+
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("needs a git checkout")
+    subprocess.run(["git", "apply", "--check", str(patch)], cwd=ROOT, check=True, capture_output=True)
+    assert patch.read_text() in (ROOT / "docs" / "architecture.md").read_text()
+
+
+def test_the_controller_example_runs():
+    import runpy
+
+    team = runpy.run_path(str(ROOT / "examples" / "pd_controller.py"))["run"]()
+    assert team["violations"] == 0 and team["rms_zd"] < 0.05

@@ -1,0 +1,27 @@
+"""Tables generated from nmr_env's declarations.
+
+    python -m nmr_env layout [FILE]      the engine's layout (into FILE between its markers)
+    python -m nmr_env observation        the observation table of the env's docstring
+"""
+
+from __future__ import annotations
+
+import sys
+
+from .layout import layout_table, write_layout_table
+from .observation import observation_table
+
+
+def main(argv: list[str]) -> None:
+    if not argv or argv[0] not in ("layout", "observation"):
+        raise SystemExit(__doc__)
+    if argv[0] == "observation":
+        print(observation_table())
+    elif len(argv) > 1:
+        write_layout_table(argv[1])
+    else:
+        print(layout_table())
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
