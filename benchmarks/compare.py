@@ -1,9 +1,10 @@
 """Speed of two revisions side by side: interleaved runs, medians and their ratio.
 
-    python -m benchmarks.compare --base REV [--rounds 7] [--out docs/benchmarks/compare.json]
+    python -m benchmarks.compare --base REV [--base-patch FILE] [--rounds 7] [--out FILE.json]
 
 The working tree is measured against revision ``REV`` (checked out with ``git worktree`` in a
-temporary directory). Each round runs every measurement once per tree, alternating which goes
+temporary directory, with ``--base-patch`` applied to it when given: to measure one change on its
+own against the old code). Each round runs every measurement once per tree, alternating which goes
 first, each in a fresh interpreter with its own numba cache (warmed up before the first round),
 so both trees see the same machine; on this shared VM single runs vary by 10-20%, which is why
 the figures are medians over rounds. Measured, with the paper expert in the loop and zero
@@ -98,13 +99,15 @@ def _run(tree: Path, what: str) -> float:
 
 
 def _describe(rev: str) -> str:
-    return subprocess.run(["git", "log", "-1", "--format=%h %s", rev], cwd=ROOT, capture_output=True,
+    line = subprocess.run(["git", "log", "-1", "--format=%h %s", rev], cwd=ROOT, capture_output=True,
                           text=True, check=True).stdout.strip()
+    return line if len(line) <= 80 else line[:77] + "..."
 
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--base", required=True, help="git revision to compare the working tree against")
+    ap.add_argument("--base-patch", default=None, help="a patch applied to the base checkout (git apply)")
     ap.add_argument("--rounds", type=int, default=7, help="interleaved rounds (medians over them)")
     ap.add_argument("--only", default=",".join(MEASUREMENTS), help=f"subset of {list(MEASUREMENTS)}")
     ap.add_argument("--out", default=None, help="also write the figures to this JSON file")
@@ -120,6 +123,8 @@ def main(argv=None) -> dict:
     subprocess.run(["git", "worktree", "add", "--detach", str(base), args.base], cwd=ROOT, check=True,
                    capture_output=True)
     try:
+        if args.base_patch:
+            subprocess.run(["git", "apply", str(Path(args.base_patch).resolve())], cwd=base, check=True)
         trees = {"base": base, "head": ROOT}
         for name, tree in trees.items():  # warm-up: compile or load each tree's numba cache
             for what in whats:
@@ -137,7 +142,8 @@ def main(argv=None) -> dict:
         subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=ROOT, check=False,
                        capture_output=True)
         shutil.rmtree(tmp, ignore_errors=True)
-    result = {"base": _describe(args.base), "head": "working tree at " + _describe("HEAD"), "rounds": args.rounds,
+    base_name = _describe(args.base) + (f" + {Path(args.base_patch).name}" if args.base_patch else "")
+    result = {"base": base_name, "head": "working tree at " + _describe("HEAD"), "rounds": args.rounds,
               "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version(),
                           "processor": platform.processor() or platform.machine()},
               "measurements": {}}
