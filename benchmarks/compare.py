@@ -106,12 +106,19 @@ def _describe(rev: str) -> str:
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--base", required=True, help="git revision to compare the working tree against")
+    ap.add_argument("--base", help="git revision to compare the working tree against")
+    ap.add_argument("--render", default=None, help="only write the markdown of an earlier run's JSON")
     ap.add_argument("--base-patch", default=None, help="a patch applied to the base checkout (git apply)")
     ap.add_argument("--rounds", type=int, default=7, help="interleaved rounds (medians over them)")
     ap.add_argument("--only", default=",".join(MEASUREMENTS), help=f"subset of {list(MEASUREMENTS)}")
     ap.add_argument("--out", default=None, help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
+    if args.render:
+        path = Path(args.render)
+        path.with_suffix(".md").write_text(markdown(json.loads(path.read_text())))
+        return json.loads(path.read_text())
+    if not args.base:
+        ap.error("--base is required")
     if args.rounds < 1:
         ap.error(f"--rounds must be >= 1, got {args.rounds}")
     whats = [w for w in args.only.split(",") if w]
@@ -147,17 +154,29 @@ def main(argv=None) -> dict:
               "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version(),
                           "processor": platform.processor() or platform.machine()},
               "measurements": {}}
-    print(f"\nbase: {result['base']}\nhead: {result['head']}\n")
-    print("| measurement | unit | base (median) | head (median) | head / base |\n|---|---|---|---|---|")
     for what in whats:
         b, h = statistics.median(values[what]["base"]), statistics.median(values[what]["head"])
         result["measurements"][what] = {"unit": MEASUREMENTS[what]["unit"], "base": values[what]["base"],
                                         "head": values[what]["head"], "base_median": b, "head_median": h,
                                         "ratio": h / b}
-        print(f"| {what} | {MEASUREMENTS[what]['unit']} | {b:,.1f} | {h:,.1f} | {h / b:.3f} |")
+    print("\n" + markdown(result))
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=1))
+        Path(args.out).with_suffix(".md").write_text(markdown(result))
     return result
+
+
+def markdown(result: dict) -> str:
+    """A comparison (the JSON :func:`main` writes) as markdown; ``--render FILE.json`` writes it again."""
+    lines = [f"base: {result['base']}  ", f"head: {result['head']}  ",
+             f"{result['rounds']} interleaved rounds, medians ({result['machine']['cpu_count']} cores)", "",
+             "| measurement | unit | base (median) | head (median) | head / base | base range | head range |",
+             "|---|---|---|---|---|---|---|"]
+    for what, m in result["measurements"].items():
+        lines.append(f"| {what} | {m['unit']} | {m['base_median']:,.1f} | {m['head_median']:,.1f} | "
+                     f"{m['ratio']:.3f} | {min(m['base']):,.1f}-{max(m['base']):,.1f} | "
+                     f"{min(m['head']):,.1f}-{max(m['head']):,.1f} |")
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":
