@@ -46,6 +46,8 @@ from nmr_env.controller import (
     OUT_WV,
     Controller,
     compile_kernel,
+    controller_at,
+    kernel_handle,
 )
 from nmr_env.formation import virtual_controls
 from nmr_env.jit import CACHED
@@ -245,7 +247,7 @@ class PaperController:
 
 
 @njit(**CACHED)
-def _evaluate(kernel, meas, params, state, out):
+def _evaluate(handle, meas, params, state, out):
     # rows in blocks of LANES lanes, transposed into the kernel's structure-of-arrays layout
     n_rows, ns = meas.shape[0], state.shape[1]
     m = np.zeros((MEAS_SIZE, LANES))
@@ -258,7 +260,7 @@ def _evaluate(kernel, meas, params, state, out):
                 m[k, j] = meas[start + j, k]
             for k in range(ns):
                 st[k, j] = state[start + j, k]
-        kernel(m, params, st, o, n)
+        controller_at(handle)(m, params, st, o, n)
         for j in range(n):
             for k in range(ns):
                 state[start + j, k] = st[k, j]
@@ -285,5 +287,5 @@ def evaluate(controller: Controller, meas: np.ndarray, state: np.ndarray) -> np.
             and state.flags.c_contiguous):
         raise ValueError(f"state must be a C-contiguous float64 array of shape {expected}")
     out = np.zeros((n, OUT_SIZE))
-    _evaluate(controller.kernel, meas, np.ascontiguousarray(controller.params), state, out)
+    _evaluate(kernel_handle(controller.kernel), meas, np.ascontiguousarray(controller.params), state, out)
     return out

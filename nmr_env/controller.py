@@ -26,10 +26,11 @@ A controller can also be written for one follower at a time, as a *lane law*::
 loop over lanes), so a controller needs no knowledge of blocks; it is slower than a
 hand-vectorised kernel such as the paper controller's.
 
-:func:`compile_kernel` makes a ``numba.cfunc``: the engine receives it as a typed function
-pointer, so the engine stays cached on disk for any controller (a dispatcher or closure argument
-would force a recompile in every process). With ``NUMBA_DISABLE_JIT=1`` it returns a Python
-function and the whole loop runs as plain Python (slow, debuggable).
+:func:`compile_kernel` makes a :class:`Kernel`, a ``numba.cfunc`` compiled when an engine first
+needs it: the engine receives it as a typed function pointer, so the engine stays cached on disk
+for any controller (a dispatcher or closure argument would force a recompile in every process).
+With ``NUMBA_DISABLE_JIT=1`` the kernel is a Python function and the whole loop runs as plain
+Python (slow, debuggable).
 
 This module also ships :class:`ComputedTorqueController`, a classical non-adaptive
 reference: kinematic virtual controls (16)-(17) tracked by computed torque on the nominal
@@ -57,6 +58,7 @@ from .registry import register_controller
 
 __all__ = [
     "CONTROLLER_SIGNATURE",
+    "Kernel",
     "LANES",
     "MEAS",
     "MEASUREMENT",
@@ -92,6 +94,8 @@ def kernel_handle(kernel):
     Handing numba the ``cfunc`` object instead costs about 12 us per engine call just to type
     it, more than a single env's whole physics step.
     """
+    if isinstance(kernel, Kernel):
+        return kernel.handle
     return kernel if config.DISABLE_JIT else int(kernel.address)
 
 
@@ -134,8 +138,51 @@ def _lane_block(law):
     return block
 
 
-def compile_kernel(fn):
-    """Compile a controller to a ``cfunc`` of :data:`CONTROLLER_SIGNATURE` (cached on disk).
+class Kernel:
+    """A controller kernel, compiled to a ``cfunc`` of :data:`CONTROLLER_SIGNATURE` on first use.
+
+    :func:`compile_kernel` makes it. Nothing compiles when a module that defines a controller is
+    imported, only when an engine first runs it (from the disk cache after the first time). It
+    pickles as the function it was made from, so envs and controllers holding it pickle too.
+    """
+
+    def __init__(self, source, block):
+        self.source = source  # what compile_kernel was given (a block kernel or a lane law)
+        self._block = block  # the block kernel
+        self._cfunc = None
+
+    @property
+    def cfunc(self):
+        """The compiled ``cfunc`` (compiled, or loaded from the cache, now if not yet)."""
+        if self._cfunc is None:
+            # the hot loop's compiler options (nmr_env.jit)
+            self._cfunc = _cached(lambda opts: cfunc(CONTROLLER_SIGNATURE, **opts)(self._block), HOT)
+        return self._cfunc
+
+    @property
+    def address(self) -> int:
+        return self.cfunc.address
+
+    @property
+    def handle(self):
+        """What the engine calls: the address, or the Python function without JIT."""
+        return self._block if config.DISABLE_JIT else self.address
+
+    def __call__(self, meas, params, state, out, n):
+        """Run the kernel from Python (tests; slow, through ctypes)."""
+        if config.DISABLE_JIT:
+            return self._block(meas, params, state, out, n)
+        return _call_kernel(self.address, meas, params, state, out, n)
+
+    def __reduce__(self):
+        return compile_kernel, (self.source,)
+
+    def __repr__(self):
+        return f"Kernel({getattr(self.source, '__qualname__', self.source)!r})"
+
+
+def compile_kernel(fn) -> Kernel:
+    """A controller :class:`Kernel` of ``fn`` (compiled on first use, cached on disk).
 
     ``fn`` is a block kernel ``kernel(meas, params, state, out, n)`` or a lane law
     ``law(m, params, state) -> (w_v, w_omega)`` (module docstring); plain or ``@njit``.
@@ -146,15 +193,14 @@ def compile_kernel(fn):
     n_args = len(inspect.signature(py).parameters)
     if n_args == 3:
         law = py if config.DISABLE_JIT else _cached(lambda opts: njit(**opts)(py), HOT_INLINE)
-        py = _lane_block(law)
-    elif n_args != 5:
+        block = _lane_block(law)
+    elif n_args == 5:
+        block = py
+    else:
         raise TypeError(f"a controller is a block kernel kernel(meas, params, state, out, n) or a lane law "
                         f"law(m, params, state) -> (w_v, w_omega); {getattr(py, '__name__', py)} takes {n_args} "
                         "arguments (see nmr_env.controller)")
-    if config.DISABLE_JIT:
-        return py
-    # the hot loop's compiler options (nmr_env.jit)
-    return _cached(lambda opts: cfunc(CONTROLLER_SIGNATURE, **opts)(py), HOT)
+    return Kernel(fn, block)
 
 
 def _cached(decorate, options):
@@ -168,6 +214,11 @@ def _cached(decorate, options):
         return decorate({**options, "cache": False})
 
 
+@njit(**HOT)
+def _call_kernel(handle, meas, params, state, out, n):
+    controller_at(handle)(meas, params, state, out, n)
+
+
 def check_controller(controller: Any) -> None:
     """Raise a clear error unless ``controller`` satisfies :class:`Controller` as the engine needs.
 
@@ -178,7 +229,9 @@ def check_controller(controller: Any) -> None:
         missing = [a for a in ("name", "kernel", "params", "state_size") if not hasattr(controller, a)]
         raise TypeError(f"controller {controller!r} lacks the Controller attribute(s) {missing}")
     kernel = controller.kernel
-    if config.DISABLE_JIT:
+    if isinstance(kernel, Kernel):
+        pass
+    elif config.DISABLE_JIT:
         if not callable(kernel):
             raise TypeError(f"controller {controller.name!r}: kernel must be callable, got {type(kernel).__name__}")
     else:
@@ -186,8 +239,8 @@ def check_controller(controller: Any) -> None:
 
         if not isinstance(kernel, CFunc) or kernel._sig != CONTROLLER_SIGNATURE:
             raise TypeError(
-                f"controller {controller.name!r}: kernel must be built with nmr_env.compile_kernel (a numba "
-                f"cfunc of signature {CONTROLLER_SIGNATURE}), got {type(kernel).__name__}"
+                f"controller {controller.name!r}: kernel must be built with nmr_env.compile_kernel (a kernel of "
+                f"signature {CONTROLLER_SIGNATURE}), got {type(kernel).__name__}"
             )
     params = np.asarray(controller.params)
     if params.ndim != 1 or params.size == 0 or not np.issubdtype(params.dtype, np.number) \
@@ -205,7 +258,7 @@ class Controller(Protocol):
 
     Attributes:
         name: short identifier used in reports.
-        kernel: compiled with :func:`compile_kernel`.
+        kernel: a :class:`Kernel` (made by :func:`compile_kernel`).
         params: 1-D float64 constants passed to every kernel call.
         state_size: length of each follower's state vector (>= 1), zero at reset.
 

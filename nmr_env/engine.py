@@ -41,7 +41,7 @@ from numba import config, njit, prange
 
 from .controller import OUT_SIZE, ZERO_KERNEL, check_controller, kernel_handle
 from .dynamics import plant_constants
-from .jit import CACHED, HOT
+from .jit import CACHED, HOT, HOT_INLINE
 from .layout import GROUPS, IN_ROWS, LANES, N_PERSISTENT, N_ROWS, OUT_FIRST, PARKED, L, R
 from .observation import N_PARAMS as N_OBS_PARAMS
 from .observation import OBS_DIM, observe
@@ -279,7 +279,7 @@ def advance_block(b0, nb, world, teams, buf, ctrl, track, n_steps, active, log):
     return ran
 
 
-@njit(**HOT)
+@njit(**HOT_INLINE)
 def _advance_one(blk, world, teams, task, scratch, ctrl, track, n_steps, active, log):
     """Block ``blk``, then the observation and reward of its active teams."""
     b0, nb = world.blocks[blk, 0], world.blocks[blk, 1]
@@ -404,6 +404,10 @@ class Engine:
         self.scratch = Scratch(np.zeros((nblk, N_ROWS * LANES)), np.zeros((nblk, ns, LANES)),
                                np.zeros((nblk, ns, LANES)), np.zeros((nblk, OUT_SIZE, LANES)))
         self.formation = np.array(spec.rows, dtype=np.float64)  # (n, 7): what reset_team writes
+        self._views()
+
+    def _views(self) -> None:
+        """Named views of the bundles' arrays and the drivers (rebuilt after unpickling)."""
         self.lanes = self.teams.lanes
         self.states = self.view("plant_state")
         self.plant = self.view("plant")
@@ -418,10 +422,21 @@ class Engine:
         self.reward = self.task.reward
         self.reward_terms = self.task.terms
         self.episode_reward_terms = self.task.episode_terms
-        self._no_log = np.zeros((0, 0, n, N_LOG))
-        self._all = np.ones(B, dtype=np.bool_)
+        self._no_log = np.zeros((0, 0, self.n, N_LOG))
+        self._all = np.ones(self.n_teams, dtype=np.bool_)
         self._serial = _Driver(advance)
         self._parallel = _Driver(advance_parallel)
+
+    # Pickling keeps the bundles (the whole state), not the views into them nor the drivers.
+    _DERIVED = ("lanes", "states", "plant", "dist", "held", "residual", "ctrl_state", "step_count", "status", "t0",
+                "obs", "reward", "reward_terms", "episode_reward_terms", "_no_log", "_all", "_serial", "_parallel")
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in self._DERIVED}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._views()
 
     def view(self, name: str) -> np.ndarray:
         """The teams' rows of quantity or group ``name`` of :mod:`nmr_env.layout`: ``(B, n)`` for a

@@ -13,6 +13,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from . import engine as E
+from .checks import real, reals
 from .controller import Controller
 from .layout import R
 from .metrics import summarize
@@ -83,17 +84,23 @@ class EnvConfig:
         if isinstance(self.decimation, bool) or not isinstance(self.decimation, (int, np.integer)) \
                 or self.decimation < 1:
             raise ValueError(f"decimation must be a positive integer, got {self.decimation!r}")
-        lim = tuple(float(x) for x in np.broadcast_to(self.residual_limit, (2,)))
-        if not all(math.isfinite(x) and x > 0 for x in lim):
-            raise ValueError(f"residual_limit must be two positive numbers, got {self.residual_limit}")
-        object.__setattr__(self, "residual_limit", lim)
+        lim = reals("residual_limit", self.residual_limit)
+        if lim.shape not in ((), (2,)) or not np.all(lim > 0):
+            raise ValueError(f"residual_limit must be a positive number or two of them (lim_v, lim_omega) [N m], "
+                             f"got {self.residual_limit!r}")
+        object.__setattr__(self, "residual_limit", tuple(float(x) for x in np.broadcast_to(lim, (2,))))
         if isinstance(self.reward, Mapping):
+            unknown = sorted(set(self.reward) - set(REWARD_TERMS))
+            if unknown:
+                raise ValueError(f"unknown reward term(s) {unknown}; terms: {list(REWARD_TERMS)}")
             object.__setattr__(self, "reward", RewardWeights(**self.reward))
+        if not isinstance(self.reward, RewardWeights):
+            raise ValueError(f"reward must be a RewardWeights or a mapping of its terms {list(REWARD_TERMS)}, got "
+                             f"{self.reward!r}")
         object.__setattr__(self, "trigger", _trigger_of(self.trigger))
-        for name in ("obs_k_d", "obs_k_phi", "v_scale", "omega_scale", "tau_scale", "tau_max"):
-            v = getattr(self, name)
-            if not (v > 0):
-                raise ValueError(f"{name} must be > 0, got {v}")
+        for name in ("obs_k_d", "obs_k_phi", "v_scale", "omega_scale", "tau_scale"):
+            real(name, getattr(self, name), lambda v: v > 0, "a finite number > 0")  # inf would zero a column
+        real("tau_max", self.tau_max, lambda v: v > 0, "a number > 0 (inf: no saturation)", finite=False)
         if self.render_mode not in (None, "human", "rgb_array"):
             raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got {self.render_mode!r}")
 
@@ -155,6 +162,10 @@ def make_engine(scenario: ScenarioConfig, config: EnvConfig, n_teams: int):
 
 def merge_configs(scenario, config, kwargs) -> tuple[ScenarioConfig, EnvConfig]:
     """Apply flat keyword overrides to the two config objects (unknown names fail loudly)."""
+    if scenario is not None and not isinstance(scenario, ScenarioConfig):
+        raise TypeError(f"scenario must be a ScenarioConfig (or None), got {type(scenario).__name__} {scenario!r}")
+    if config is not None and not isinstance(config, EnvConfig):
+        raise TypeError(f"config must be an EnvConfig (or None), got {type(config).__name__} {config!r}")
     scen_kw, env_kw = split_kwargs(kwargs)
     scenario = scenario or ScenarioConfig()
     if scen_kw:
@@ -424,6 +435,8 @@ class FormationEnv(ParallelEnv):
         return np.vstack([lead, self.engine.states[0, :, :3]])
 
     def render(self):
+        if not self._trail:
+            raise RuntimeError("render() called before reset(); call reset() first")
         if self.render_mode is None:
             import gymnasium
 
@@ -434,6 +447,11 @@ class FormationEnv(ParallelEnv):
         self._fig, frame = draw_frame(self._fig, np.array(self._trail), self.scenario.spec,
                                       self.time, self.render_mode)
         return frame
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_fig"] = None  # a matplotlib figure is a window, not state; render() draws a new one
+        return state
 
     def close(self):
         if self._fig is not None:

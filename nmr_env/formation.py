@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from .checks import reals
 from .jit import CACHED, HOT, HOT_INLINE
 
 __all__ = [
@@ -224,13 +225,11 @@ def _violations_batch(d, phi, rows, out):
 
 
 def _per_follower(name: str, value, n: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
+    arr = reals(name, value)
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
     if arr.shape != (n,):
         raise ValueError(f"{name} must be a scalar or have one entry per follower ({n}), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
     return arr
 
 

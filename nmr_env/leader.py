@@ -166,17 +166,32 @@ class CallableLeader(Leader):
         self.fn = fn
         self.name = name
 
-    def _sample(self, t):
+    _FIELDS = ("x", "y", "psi", "v", "omega", "v_dot")
+
+    def _columns(self, t):
+        """The callable's output at ``t`` as ``(T,)`` float columns, checked."""
         out = self.fn(t)
-        if len(out) not in (5, 6):
-            raise ValueError(
-                f"leader callable must return 5 or 6 arrays (x, y, psi, v, omega[, v_dot]), got {len(out)}"
-            )
-        cols = [np.broadcast_to(np.asarray(c, np.float64), t.shape) for c in out]
+        if not isinstance(out, (tuple, list)) or len(out) not in (5, 6):
+            got = f"{len(out)} values" if isinstance(out, (tuple, list)) else f"{type(out).__name__} {out!r}"[:120]
+            raise ValueError(f"leader callable {self.name!r} must return 5 or 6 values (x, y, psi, v, omega[, v_dot]) "
+                             f"for an array of times, got {got}")
+        cols = []
+        for name, c in zip(self._FIELDS, out, strict=False):
+            arr = np.asarray(c)
+            if arr.dtype.kind not in "iuf":
+                raise ValueError(f"leader callable {self.name!r}: {name} must be real numbers, got {c!r}"[:200])
+            try:
+                cols.append(np.broadcast_to(arr.astype(np.float64), t.shape))
+            except ValueError:
+                raise ValueError(f"leader callable {self.name!r}: {name} has shape {arr.shape}, which does not fit "
+                                 f"{t.shape[0]} times (return one value per time, or a scalar)") from None
+        return cols
+
+    def _sample(self, t):
+        cols = self._columns(t)
         if len(cols) == 5:
             h = 1e-5
-            v_plus = np.broadcast_to(np.asarray(self.fn(t + h)[3], np.float64), t.shape)
-            v_minus = np.broadcast_to(np.asarray(self.fn(t - h)[3], np.float64), t.shape)
+            v_plus, v_minus = self._columns(t + h)[3], self._columns(t - h)[3]
             cols.append((v_plus - v_minus) / (2 * h))
         return np.stack(cols, axis=1)
 
@@ -236,4 +251,4 @@ def make_leader(spec: str | Leader | Callable, **kwargs) -> Leader:
             raise ValueError(f"bad arguments for leader {spec!r}: {e}") from None
     if callable(spec):
         return CallableLeader(spec, **kwargs)
-    raise TypeError(f"leader must be a name, a Leader or a callable, got {type(spec).__name__}")
+    raise TypeError(f"leader must be a name, a Leader or a callable, got {type(spec).__name__} {spec!r}")

@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 
 from .formation import virtual_controls
-from .jit import CACHED
+from .jit import HOT
 from .layout import R
 from .trigger import T_LAMBDA, T_LAMBDA2, threshold_of
 
@@ -98,7 +98,7 @@ def observation_table() -> str:
     return "\n".join(lines)
 
 
-@njit(**CACHED)
+@njit(**HOT)
 def _clip_finite(x, lo, hi):
     """``x`` clipped to ``[lo, hi]``; 0 when not finite (a diverged state)."""
     if not math.isfinite(x):
@@ -106,7 +106,7 @@ def _clip_finite(x, lo, hi):
     return min(hi, max(lo, x))
 
 
-@njit(**CACHED)
+@njit(**HOT)
 def observe(lanes, params, code, tp, obs):
     """Write one team's observation ``obs`` ``(n, OBS_DIM)`` from its rows ``lanes`` ``(n, W)``
     (observation parameters ``params``, trigger rule ``code`` with parameters ``tp``)."""
@@ -136,7 +136,7 @@ def observe(lanes, params, code, tp, obs):
         o[O.margin_omega] = _margin(q[R.cmd_omega], q[R.u_omega], code, tp)
 
 
-@njit(**CACHED)
+@njit(**HOT)
 def _margin(cmd, u, code, tp):
     th = threshold_of(u, code, tp[T_LAMBDA], tp[T_LAMBDA2])
     if th > 0.0:

@@ -29,7 +29,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numba import njit
 
-from .jit import CACHED
+from .jit import HOT
 from .layout import R
 
 __all__ = ["REWARD_TERMS", "RT", "RewardWeights", "reward_team"]
@@ -79,37 +79,37 @@ N_TERMS = len(REWARD_TERMS)
 # Each term's weighted cost w_k c_k of one follower and control period. The products keep the
 # order of operations of the reward as it was first written (w * sum / n, not w * mean), so
 # returns are reproduced to the bit.
-@njit(**CACHED)
+@njit(**HOT)
 def _cost_error(w, q, n_samples):
     return w * q[R.call_err] / n_samples
 
 
-@njit(**CACHED)
+@njit(**HOT)
 def _cost_barrier(w, q, n_samples):
     return w * q[R.call_blf] / n_samples
 
 
-@njit(**CACHED)
+@njit(**HOT)
 def _cost_trigger(w, q):
     return w * q[R.call_events]
 
 
-@njit(**CACHED)
+@njit(**HOT)
 def _cost_effort(w, a_v, a_w):
     return w * (a_v * a_v + a_w * a_w)
 
 
-@njit(**CACHED)
+@njit(**HOT)
 def _cost_smoothness(w, d_v, d_w):
     return w * (d_v * d_v + d_w * d_w)
 
 
-@njit(**CACHED)
+@njit(**HOT)
 def _cost_violation(w, q):
     return w if q[R.stopped] > 0.0 else 0.0
 
 
-@njit(**CACHED)
+@njit(**HOT)
 def reward_team(lanes, weights, scale, prev_residual, terms, episode_terms, reward):
     """One team's reward of the last call: ``lanes`` ``(n, W)`` its rows, ``weights`` in
     :data:`REWARD_TERMS` order, ``scale`` the residual limits (``a = residual / scale``).

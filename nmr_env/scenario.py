@@ -14,15 +14,20 @@ from typing import Any
 
 import numpy as np
 
+from .checks import integer, real, reals
 from .dynamics import RobotParams
 from .engine import LOG_FIELDS, Engine
 from .formation import FormationSpec, place_behind
-from .layout import group_fields
+from .layout import LANES, group_fields
 from .leader import Leader, make_leader
 from .metrics import summarize
 from .trigger import TriggerConfig
 
-__all__ = ["PAPER_LITERAL_POSES", "Episode", "Rollout", "ScenarioConfig", "simulate"]
+__all__ = ["MAX_EPISODE_SAMPLES", "PAPER_LITERAL_POSES", "Episode", "Rollout", "ScenarioConfig", "simulate"]
+
+MAX_EPISODE_SAMPLES = 2**21
+"""The most physics samples an episode may have (35 min at dt = 1 ms): the leader track of a whole
+episode is sampled ahead, so this bounds each env's memory (about 100 MB)."""
 
 # Section 4's printed initial poses (leader first): followers 0.1 m from the leader, d < d_col.
 PAPER_LITERAL_POSES = (
@@ -101,29 +106,46 @@ class ScenarioConfig:
     dt: float = 1e-3
 
     def __post_init__(self):
+        integer("n_followers", self.n_followers, 1, LANES)
         spec = FormationSpec(self.n_followers, self.parents, self.d_des, self.phi_des, self.d_col,
                              self.d_con, self.phi_con)
         object.__setattr__(self, "_spec", spec)
+        if not isinstance(self.leader_kwargs, Mapping):
+            raise ValueError(f"leader_kwargs must be a mapping of the leader's arguments, got {self.leader_kwargs!r}")
         object.__setattr__(self, "_leader", make_leader(self.leader, **dict(self.leader_kwargs)))
         if not isinstance(self.plant, RobotParams):
             raise TypeError(f"plant must be a RobotParams, got {type(self.plant).__name__}")
         if self.param_scale is not None:
+            if not isinstance(self.param_scale, Mapping):
+                raise ValueError(f"param_scale must be a mapping of RobotParams fields to factors, got "
+                                 f"{self.param_scale!r}")
+            for key, factor in self.param_scale.items():
+                real(f"param_scale[{key!r}]", factor, lambda v: v > 0, "a finite number > 0")
             self.plant.scaled(dict(self.param_scale))  # validates names and the result
-        for name in ("position_noise", "heading_noise", "disturbance_amplitude",
-                     "disturbance_frequency"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
-        if not (math.isfinite(self.disturbance_bias)):
-            raise ValueError(f"disturbance_bias must be finite, got {self.disturbance_bias}")
-        if not 0.0 <= self.param_spread < 1.0:
-            raise ValueError(f"param_spread must lie in [0, 1), got {self.param_spread}")
-        if not (math.isfinite(self.dt) and 0 < self.dt <= 0.1):
-            raise ValueError(f"dt must lie in (0, 0.1] s, got {self.dt}")
-        if not (math.isfinite(self.episode_seconds) and self.episode_seconds >= self.dt):
-            raise ValueError(f"episode_seconds must be >= dt, got {self.episode_seconds}")
-        if any(not s > 0 for s in self.spacing) or not self.spacing:
-            raise ValueError(f"spacing must be positive distances, got {self.spacing}")
+        for name in ("position_noise", "heading_noise", "disturbance_amplitude", "disturbance_frequency"):
+            real(name, getattr(self, name), lambda v: v >= 0, "a finite number >= 0")
+        real("disturbance_bias", self.disturbance_bias)
+        real("param_spread", self.param_spread, lambda v: 0.0 <= v < 1.0, "a number in [0, 1)")
+        for name in ("paper_literal", "disturbance_random"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        dt = real("dt", self.dt, lambda v: 0 < v <= 0.1, "a number in (0, 0.1] s")
+        real("episode_seconds", self.episode_seconds, lambda v: v >= dt, f"a number >= dt = {dt} s")
+        if self.n_steps > MAX_EPISODE_SAMPLES:
+            raise ValueError(
+                f"episode_seconds={self.episode_seconds} at dt={dt} is {self.n_steps:,} samples, more than the "
+                f"{MAX_EPISODE_SAMPLES:,} an episode may have: the leader is sampled for the whole episode ahead "
+                f"(48 bytes a sample, {MAX_EPISODE_SAMPLES * 48 / 2**20:.0f} MB at the limit); shorten the episode "
+                "or raise dt")
+        for name in ("spacing", "heading_offsets"):
+            values = getattr(self, name)
+            if not isinstance(values, (tuple, list)) or not values:
+                raise ValueError(f"{name} must be a non-empty sequence of numbers (cycled over the followers), "
+                                 f"got {values!r}")
+        for k, value in enumerate(self.spacing):
+            real(f"spacing[{k}]", value, lambda v: v > 0, "a distance > 0 [m]")
+        for k, value in enumerate(self.heading_offsets):
+            real(f"heading_offsets[{k}]", value, allowed="a finite angle [rad]")
         # Fail at construction, not at the first reset, when the start is infeasible.
         spec.check_poses(self._nominal_poses())
 
@@ -138,7 +160,7 @@ class ScenarioConfig:
     @property
     def n_steps(self) -> int:
         """Physics steps per episode."""
-        return int(round(self.episode_seconds / self.dt))
+        return int(round(float(self.episode_seconds) / float(self.dt)))
 
     @classmethod
     def field_names(cls) -> set[str]:
@@ -154,9 +176,7 @@ class ScenarioConfig:
             poses[0] = lead
             return poses
         if self.initial_poses is not None:
-            poses = np.array(self.initial_poses, dtype=np.float64)
-            if poses.shape != (n + 1, 3):
-                raise ValueError(f"initial_poses must have shape {(n + 1, 3)}, got {poses.shape}")
+            poses = reals("initial_poses", self.initial_poses, (n + 1, 3)).copy()
             poses[0] = lead
             return poses
         headings = [lead[2] + h for h in _cycle(self.heading_offsets, n)]

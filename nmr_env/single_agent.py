@@ -40,7 +40,9 @@ class CentralizedFormationEnv(gym.Env):
         return self._stack(obs), {"agents": infos}
 
     def step(self, action):
-        a = np.asarray(action, dtype=np.float64)
+        a = np.asarray(action)
+        if a.dtype.kind not in "iuf":
+            raise ValueError(f"action must be real numbers of shape {(2 * self._n,)}, got dtype {a.dtype}: {action!r}")
         if a.shape != (2 * self._n,):
             raise ValueError(f"action must have shape {(2 * self._n,)}, got {a.shape}")
         acts = {ag: a[2 * i : 2 * i + 2] for i, ag in enumerate(self.par.possible_agents)}

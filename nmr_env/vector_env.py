@@ -26,6 +26,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 
 from . import engine as E
 from .env import STATUS_NAMES, EnvConfig, episode_reward_terms, episode_track, make_engine, merge_configs
+from .checks import integer
 from .layout import R
 from .metrics import summarize
 from .observation import bounds
@@ -49,8 +50,7 @@ class FormationVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int, scenario: ScenarioConfig | None = None,
                  config: EnvConfig | None = None, parallel: bool | str = "auto", **kwargs):
-        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        integer("num_envs", num_envs, 1)
         scenario, config = merge_configs(scenario, config, kwargs)
         if config.render_mode is not None:
             raise ValueError("FormationVectorEnv does not render; use FormationEnv for render_mode")
@@ -96,10 +96,16 @@ class FormationVectorEnv(VectorEnv):
         return self.engine.obs.copy(), {}
 
     def _parse_actions(self, actions) -> np.ndarray:
-        act = np.asarray(actions, dtype=np.float64)
+        try:
+            act = np.asarray(actions)
+        except (ValueError, TypeError):
+            act = np.empty(0, dtype=object)
         expected = (self.num_envs, self.n_followers, 2)
+        if act.dtype.kind not in "iuf":
+            raise ValueError(f"actions must be real numbers of shape {expected}, got dtype {act.dtype}")
         if act.shape != expected:
             raise ValueError(f"actions must have shape {expected} (teams, followers, 2), got {act.shape}")
+        act = act.astype(np.float64)
         if not np.isfinite(act).all():
             bad = np.argwhere(~np.isfinite(act))[:5].tolist()
             raise ValueError(f"non-finite actions at (team, follower, channel) {bad}")

@@ -118,7 +118,7 @@ def test_callable_leader_with_v_dot_and_via_make_leader():
 def test_callable_leader_rejects_bad_input():
     with pytest.raises(TypeError, match="needs a callable, got int"):
         CallableLeader(3)
-    with pytest.raises(ValueError, match=r"must return 5 or 6 arrays .* got 3"):
+    with pytest.raises(ValueError, match=r"must return 5 or 6 values .* got 3 values"):
         CallableLeader(lambda t: (t, t, t)).sample([0.0, 1.0])
     bad = CallableLeader(lambda t: (t, t, np.where(t > 1.5, np.nan, 0.0), 1.0, 0.0))
     with pytest.raises(ValueError, match=r"non-finite state at t=2 s"):
