@@ -25,8 +25,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from . import engine as E
-from .env import STATUS_NAMES, EnvConfig, episode_reward_terms, episode_track, make_engine, merge_configs
 from .checks import integer
+from .env import STATUS_NAMES, EnvConfig, episode_reward_terms, episode_track, make_engine, merge_configs
 from .layout import R
 from .metrics import summarize
 from .observation import bounds

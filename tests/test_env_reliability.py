@@ -126,7 +126,8 @@ def test_nothing_writable_runs_uncached_with_one_warning(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")
     # tempfile.tempdir replaces the system's temporary directory, which is always writable for root
-    out = _run_with({"HOME": str(blocker / "home")}, tmp_path, f"import tempfile\ntempfile.tempdir = {str(blocker)!r}\n")
+    prelude = f"import tempfile\ntempfile.tempdir = {str(blocker)!r}\n"
+    out = _run_with({"HOME": str(blocker / "home")}, tmp_path, prelude)
     assert "cache None" in out.stdout
     assert out.stderr.count("no writable directory for numba's cache") == 1
 
