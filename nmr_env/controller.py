@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import inspect
 import math
-from collections import namedtuple
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -52,7 +51,7 @@ from numba.core.dispatcher import Dispatcher
 from .dynamics import RobotParams, drift
 from .formation import virtual_controls
 from .jit import HOT, HOT_INLINE
-from .layout import LANES, quantity
+from .layout import LANES, named_constants, quantity
 from .layout import MEASUREMENT as _MEASUREMENT
 from .registry import register_controller
 
@@ -75,7 +74,7 @@ __all__ = [
 # These rows are the engine's own (nmr_env.layout.MEASUREMENT, consecutive there), so the kernel
 # reads them where the stages wrote them.
 MEASUREMENT = tuple((name, quantity(name).unit, quantity(name).doc) for name in _MEASUREMENT)
-MEAS = namedtuple("Meas", _MEASUREMENT)(*range(len(_MEASUREMENT)))
+MEAS = named_constants("nmr_env.controller.MEAS", {name: k for k, name in enumerate(_MEASUREMENT)})
 """Row of each measurement field: ``meas[MEAS.v, j]`` (a module-level constant in compiled code)."""
 MEAS_SIZE = len(MEASUREMENT)
 OUT_WV, OUT_WOMEGA = 0, 1

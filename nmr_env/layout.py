@@ -5,8 +5,9 @@ followers of a block are its lanes (:data:`~nmr_env.controller.LANES` of them), 
 lane ``r`` sits at ``sc[q * LANES + r]``. :data:`QUANTITIES` declares every row: its name, width,
 the stage that owns (writes) it, its kind and its unit. Everything else is derived from it:
 
-- the row constants stage code uses, :data:`R` (``sc[R.psi * L + r]``; ``R`` is a module-level
-  namedtuple, so numba folds ``R.psi`` to a constant and the loops over lanes stay vectorised);
+- the row constants stage code uses, :data:`R` (``sc[R.psi * L + r]``; ``R`` is a module object of
+  named constants, :func:`named_constants`, so numba reads ``R.psi`` as a compile-time constant and
+  the loops over lanes stay vectorised);
 - the per-team arrays between calls: the persistent kinds (``input``, ``state``, ``call``) take
   the first rows, in that order, and the same rows are the columns of the engine's
   ``(B, n, N_PERSISTENT)`` array, so copying a block in and out is one loop over column ranges
@@ -34,7 +35,8 @@ owns it (see ``docs/architecture.md``).
 
 from __future__ import annotations
 
-from collections import namedtuple
+import sys
+import types
 from dataclasses import dataclass
 
 __all__ = [
@@ -48,6 +50,7 @@ __all__ = [
     "MEAS_FIRST",
     "N_PERSISTENT",
     "N_ROWS",
+    "ROWS",
     "OUT_FIRST",
     "PARKED",
     "QUANTITIES",
@@ -55,6 +58,7 @@ __all__ = [
     "STAGES",
     "Quantity",
     "R",
+    "named_constants",
     "layout_table",
 ]
 
@@ -273,9 +277,25 @@ ORDERED, _ROWS, GROUPS, N_ROWS = _build(QUANTITIES)
 if [_ROWS[m] - _ROWS[MEASUREMENT[0]] for m in MEASUREMENT] != list(range(len(MEASUREMENT))):
     raise ValueError(f"the measurement rows {MEASUREMENT} must be declared consecutively, in that order")
 
-Rows = namedtuple("Rows", [q.name for q in ORDERED])
-R = Rows(*(_ROWS[q.name] for q in ORDERED))
-"""Row of every quantity (and column of the persistent ones)."""
+def named_constants(qualname: str, values: dict[str, int]) -> types.ModuleType:
+    """A module object whose attributes are the integer ``values``, with ``_fields`` (their names).
+
+    numba resolves an attribute of a module at compile time, as cheaply as a global int: a
+    namedtuple's attribute costs it several times more (a stage with a few hundred row accesses
+    compiled in 4.5 s instead of 1.4 s, measured). The module is registered as ``qualname``.
+    """
+    module = types.ModuleType(qualname, f"named constants: {', '.join(values)}")
+    for name, value in values.items():
+        setattr(module, name, value)
+    module._fields = tuple(values)
+    sys.modules[qualname] = module
+    return module
+
+
+ROWS = {q.name: _ROWS[q.name] for q in ORDERED}
+"""Row of every quantity (and column of the persistent ones), as a dict."""
+R = named_constants("nmr_env.layout.R", ROWS)
+"""The rows as named constants for compiled code: ``R.psi``."""
 
 
 def _kind_end(kind: str) -> int:

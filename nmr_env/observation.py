@@ -15,7 +15,6 @@ diverged state) reads 0.
 from __future__ import annotations
 
 import math
-from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,7 +22,7 @@ from numba import njit
 
 from .formation import virtual_controls
 from .jit import HOT
-from .layout import R
+from .layout import R, named_constants
 from .trigger import T_LAMBDA, T_LAMBDA2, threshold_of
 
 __all__ = ["O", "OBSERVATION", "OBSERVATION_FIELDS", "OBS_DIM", "ObservationEntry", "bounds",
@@ -65,7 +64,7 @@ OBSERVATION: tuple[ObservationEntry, ...] = (
     ObservationEntry("margin_omega", "margin_omega", -1.0, 1.0, "-",
                      "``tau_omega`` trigger margin (0 under ``every_sample``)"),
 )
-O = namedtuple("Obs", [e.key for e in OBSERVATION])(*range(len(OBSERVATION)))
+O = named_constants("nmr_env.observation.O", {e.key: k for k, e in enumerate(OBSERVATION)})
 """Index of every observation entry (a module-level constant in compiled code)."""
 OBS_DIM = len(OBSERVATION)
 OBSERVATION_FIELDS = tuple(e.label for e in OBSERVATION)

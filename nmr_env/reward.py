@@ -23,14 +23,13 @@ term is a field here, its function and its line in :func:`reward_team` (``docs/a
 from __future__ import annotations
 
 import math
-from collections import namedtuple
 from dataclasses import dataclass, fields
 
 import numpy as np
 from numba import njit
 
 from .jit import HOT
-from .layout import R
+from .layout import R, named_constants
 
 __all__ = ["REWARD_TERMS", "RT", "RewardWeights", "reward_team"]
 
@@ -71,7 +70,7 @@ class RewardWeights:
 
 
 REWARD_TERMS = tuple(f.name for f in fields(RewardWeights))
-RT = namedtuple("RewardTerms", REWARD_TERMS)(*range(len(REWARD_TERMS)))
+RT = named_constants("nmr_env.reward.RT", {name: k for k, name in enumerate(REWARD_TERMS)})
 """Index of every term (a module-level constant in compiled code)."""
 N_TERMS = len(REWARD_TERMS)
 

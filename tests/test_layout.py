@@ -22,7 +22,7 @@ def test_rows_have_no_overlaps_and_no_gaps():
     owner = {}
     for q in layout.ORDERED:
         for k in range(q.width):
-            row = layout.R._asdict()[q.name] + k
+            row = layout.ROWS[q.name] + k
             assert row not in owner, f"row {row} is both {owner[row]} and {q.name}"
             owner[row] = q.name
     assert sorted(owner) == list(range(layout.N_ROWS))
@@ -36,16 +36,16 @@ def test_persistent_rows_come_first_in_kind_order():
     assert sum(q.width for q in persistent) == layout.N_PERSISTENT
     assert all(q.kind == "input" for q in layout.ORDERED[:1])
     # what is copied into a block (inputs, state) and out of it (state, call sums)
-    first_state = min(layout.R._asdict()[q.name] for q in layout.ORDERED if q.kind == "state")
+    first_state = min(layout.ROWS[q.name] for q in layout.ORDERED if q.kind == "state")
     assert first_state == layout.OUT_FIRST
-    assert all(q.kind in ("input", "state") for q in layout.ORDERED if layout.R._asdict()[q.name] < layout.IN_ROWS)
+    assert all(q.kind in ("input", "state") for q in layout.ORDERED if layout.ROWS[q.name] < layout.IN_ROWS)
 
 
 def test_groups_are_contiguous_views_and_name_their_fields():
     for group, (start, width) in layout.GROUPS.items():
         names = layout.group_fields(group)
         assert len(names) == width
-        assert [layout.R._asdict()[n] for n in names] == list(range(start, start + width))
+        assert [layout.ROWS[n] for n in names] == list(range(start, start + width))
     assert layout.group_fields("plant") == ("r", "b", "m11", "m12", "c", "d11", "d22")  # RobotParams.as_array
     assert layout.group_fields("plant_state") == ("x", "y", "psi", "w1", "w2")
 
@@ -54,12 +54,12 @@ def test_the_controllers_measurement_is_a_consecutive_span_of_engine_rows():
     first = layout.R.kb_d
     assert len(layout.MEASUREMENT) == MEAS_SIZE
     for name in MEAS._fields:
-        assert layout.R._asdict()[name] == first + getattr(MEAS, name)
+        assert layout.ROWS[name] == first + getattr(MEAS, name)
 
 
 def test_parked_rows_are_the_measured_ones_and_fit():
     assert layout.quantity("parked").width == len(layout.PARKED)
-    by_row = {layout.R._asdict()[q.name]: q for q in layout.ORDERED}
+    by_row = {layout.ROWS[q.name]: q for q in layout.ORDERED}
     assert {by_row[row].stage for row in layout.PARKED} == {"sense", "communicate"}
     assert all(by_row[row].kind == "state" for row in layout.PARKED)
 

@@ -155,7 +155,7 @@ def test_control_calls_the_kernel_on_the_measurement_rows_and_spares_stopped_lan
     dead = _lane(1, 2)
     sc[R.mask * L + dead] = 0.0
     me = measurement(sc)
-    assert me.shape == (len(MEAS), L) and me[MEAS.d, 4] == sc[R.d * L + 4]  # a view of the rows
+    assert me.shape == (len(MEAS._fields), L) and me[MEAS.d, 4] == sc[R.d * L + 4]  # a view of the rows
     ctl = np.full((1, L), 7.0)
     saved, out = np.zeros((1, L)), np.zeros((2, L))
     control(kernel_handle(ECHO), np.array([10.0]), sc, me, ctl, saved, out, NL, True)
