@@ -17,6 +17,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --upgrade pip
 	$(BIN)/pip install torch==2.13.0
 	$(BIN)/pip install -e ".[train,dev]"
+	$(BIN)/python -m nmr_env warmup
 	touch $(STAMP)
 
 $(RAY_STAMP): pyproject.toml

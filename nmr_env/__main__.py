@@ -2,6 +2,7 @@
 
     python -m nmr_env layout [FILE]      the engine's layout (into FILE between its markers)
     python -m nmr_env observation        the observation table of the env's docstring
+    python -m nmr_env warmup             compile (or load) the kernels a first user touches
 """
 
 from __future__ import annotations
@@ -13,9 +14,13 @@ from .observation import observation_table
 
 
 def main(argv: list[str]) -> None:
-    if not argv or argv[0] not in ("layout", "observation"):
+    if not argv or argv[0] not in ("layout", "observation", "warmup"):
         raise SystemExit(__doc__)
-    if argv[0] == "observation":
+    if argv[0] == "warmup":
+        from .warmup import warm_up
+
+        warm_up()
+    elif argv[0] == "observation":
         print(observation_table())
     elif len(argv) > 1:
         write_layout_table(argv[1])
