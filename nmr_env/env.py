@@ -362,7 +362,7 @@ class FormationEnv(ParallelEnv):
             act = np.asarray(raw)
         except (ValueError, TypeError):  # ragged
             act = None
-        if act is None or act.dtype.kind not in "iuf" or act.shape != (len(agents), 2):
+        if act is None or act.dtype.kind not in "biuf" or act.shape != (len(agents), 2):
             self._reject(raw)
         act = act.astype(np.float64)
         if not np.isfinite(act).all():
@@ -378,7 +378,7 @@ class FormationEnv(ParallelEnv):
                 row = np.asarray(value)
             except (ValueError, TypeError):
                 row = None
-            if row is None or row.dtype.kind not in "iuf":
+            if row is None or row.dtype.kind not in "biuf":
                 raise ValueError(f"each action must be a sequence of 2 numbers; {a} got {value!r}")
             if row.shape != (2,):
                 shapes[a] = row.shape

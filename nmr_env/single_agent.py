@@ -41,7 +41,7 @@ class CentralizedFormationEnv(gym.Env):
 
     def step(self, action):
         a = np.asarray(action)
-        if a.dtype.kind not in "iuf":
+        if a.dtype.kind not in "biuf":
             raise ValueError(f"action must be real numbers of shape {(2 * self._n,)}, got dtype {a.dtype}: {action!r}")
         if a.shape != (2 * self._n,):
             raise ValueError(f"action must have shape {(2 * self._n,)}, got {a.shape}")

@@ -101,7 +101,7 @@ class FormationVectorEnv(VectorEnv):
         except (ValueError, TypeError):
             act = np.empty(0, dtype=object)
         expected = (self.num_envs, self.n_followers, 2)
-        if act.dtype.kind not in "iuf":
+        if act.dtype.kind not in "biuf":
             raise ValueError(f"actions must be real numbers of shape {expected}, got dtype {act.dtype}")
         if act.shape != expected:
             raise ValueError(f"actions must have shape {expected} (teams, followers, 2), got {act.shape}")

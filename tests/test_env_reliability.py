@@ -166,7 +166,7 @@ def test_bad_calls_name_the_cause():
     with pytest.raises(RuntimeError, match=r"render\(\) called before reset\(\)"):
         env.render()
     env.reset(seed=0)
-    for bad in (["1.0", "2"], np.array([1 + 1j, 0]), "ab", np.array([True, False])):
+    for bad in (["1.0", "2"], np.array([1 + 1j, 0]), "ab", [None, 1.0]):
         with pytest.raises(ValueError, match=r"each action must be a sequence of 2 numbers; follower_1"):
             env.step({a: bad for a in env.agents})
     vec = FormationVectorEnv(2, base_controller="computed_torque")
@@ -235,8 +235,8 @@ def test_actions_are_two_finite_real_numbers_or_rejected(action):
     env.reset(seed=0)
     t0 = env.time
     arr = np.asarray(action, dtype=object)
-    valid = (len(action) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-                                      for x in action))
+    # bools are numbers, as for Gymnasium's Box (numpy casts them to float); strings and complex are not
+    valid = len(action) == 2 and all(isinstance(x, (int, float)) and math.isfinite(x) for x in action)
     acts = {a: action for a in env.agents}
     if valid:
         obs, *_ = env.step(acts)

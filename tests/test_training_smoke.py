@@ -3,7 +3,6 @@ the zero-initialised residual is the expert; config validation."""
 
 from __future__ import annotations
 
-import pickle
 from dataclasses import replace
 from pathlib import Path
 
@@ -19,6 +18,7 @@ from nmr_env import ScenarioConfig, simulate  # noqa: E402
 from nmr_env.env import resolve_controller  # noqa: E402
 from training import config as C  # noqa: E402
 from training.evaluate import load_model, run_episodes, sb3_act  # noqa: E402
+from training.run_files import NormStats  # noqa: E402
 from training.train import build_model, make_vec_env, train, wrap  # noqa: E402
 
 # 0.5 s episodes (25 agent steps: they end within the run), 2 copies x 4 followers = 8 slots, 2 PPO updates.
@@ -48,11 +48,11 @@ def run_dir(tmp_path_factory) -> Path:
 
 
 def test_run_directory_holds_everything(run_dir):
-    for name in ("model.zip", "vecnormalize.pkl", "config.yaml", "train_info.json", "monitor.csv",
-                 "evaluations.csv", "best/model.zip", "best/vecnormalize.pkl"):
+    for name in ("model.zip", "vecnormalize.npz", "config.yaml", "train_info.json", "monitor.csv",
+                 "evaluations.csv", "best/model.zip", "best/vecnormalize.npz", "best/best.json"):
         assert (run_dir / name).exists(), name
     assert list((run_dir / "checkpoints").glob("rl_model_*_steps.zip"))
-    assert list((run_dir / "checkpoints").glob("rl_model_vecnormalize_*_steps.pkl"))
+    assert list((run_dir / "checkpoints").glob("rl_model_vecnormalize_*_steps.npz"))
     assert list(run_dir.glob("logs/segment_0/events.out.tfevents.*"))
     progress = (run_dir / "logs/segment_0/progress.csv").read_text()
     assert progress.count("\n") >= 2
@@ -65,9 +65,10 @@ def test_run_directory_holds_everything(run_dir):
 
 def test_reload_gives_same_actions_and_results(run_dir):
     cfg, model, vecnorm = load_model(run_dir)
-    with open(run_dir / "vecnormalize.pkl", "rb") as f:
-        saved = pickle.load(f)
-    np.testing.assert_array_equal(vecnorm.obs_rms.mean, saved.obs_rms.mean)
+    saved = NormStats.load(run_dir / "vecnormalize.npz")
+    np.testing.assert_array_equal(vecnorm.obs_rms.mean, saved.obs_mean)
+    np.testing.assert_array_equal(vecnorm.obs_rms.var, saved.obs_var)
+    assert not vecnorm.training
     obs = np.random.default_rng(0).normal(size=(32, 16)).astype(np.float32)
     _, model2, vecnorm2 = load_model(run_dir)
     a1, a2 = sb3_act(model, vecnorm)(obs), sb3_act(model2, vecnorm2)(obs)

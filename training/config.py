@@ -18,6 +18,7 @@ import dataclasses
 import inspect
 import itertools
 import math
+import re
 import types
 import typing
 from collections.abc import Mapping
@@ -26,6 +27,8 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+
+from .run_files import write_atomic
 
 __all__ = [
     "ConfigError",
@@ -40,6 +43,12 @@ __all__ = [
     "save_config",
     "to_dict",
 ]
+
+
+# numpy's seed limit (2**32 - 1).
+MAX_SEED = 2**32 - 1
+# torch devices a run may name; whether one is present is checked when training starts.
+DEVICE = re.compile(r"cpu|cuda(:\d+)?|mps|auto")
 
 
 class ConfigError(ValueError):
@@ -142,6 +151,8 @@ class EvalConfig:
     def __post_init__(self):
         _check(self.freq >= 0, "eval.freq", self.freq, ">= 0")
         _check(self.n_seeds >= 1, "eval.n_seeds", self.n_seeds, ">= 1")
+        _check(0 <= self.first_seed <= MAX_SEED + 1 - self.n_seeds, "eval.first_seed", self.first_seed,
+               f"0 .. {MAX_SEED + 1} - eval.n_seeds")
 
 
 @dataclass(frozen=True)
@@ -174,18 +185,21 @@ class TrainConfig:
     torch_threads: int = 1
     """torch intra-op threads (1 is 3-10x faster than 2 for these small MLPs)."""
     device: str = "cpu"
-    """torch device."""
+    """torch device: cpu, cuda, cuda:N, mps or auto (training checks that it is available)."""
     progress_bar: bool = True
     """Show SB3's progress bar (tqdm + rich)."""
 
     def __post_init__(self):
         _check(bool(self.name) and "/" not in self.name, "name", self.name, "a non-empty name without '/'")
+        # Env copy c is seeded with seed + c and a resumed run with seed + timesteps (numpy: < 2**32).
+        _check(0 <= self.seed <= MAX_SEED // 2, "seed", self.seed, f"0 .. {MAX_SEED // 2}")
         _check(self.total_timesteps >= 1, "total_timesteps", self.total_timesteps, ">= 1")
         _check(self.n_envs >= 1, "n_envs", self.n_envs, ">= 1")
         _check(len(self.train_scenarios) >= 1, "train_scenarios", self.train_scenarios,
                "a non-empty list (use [{}] for none)")
         _check(self.checkpoint_freq >= 0, "checkpoint_freq", self.checkpoint_freq, ">= 0")
         _check(self.torch_threads >= 1, "torch_threads", self.torch_threads, ">= 1")
+        _check(DEVICE.fullmatch(self.device) is not None, "device", self.device, "cpu, cuda, cuda:N, mps or auto")
         validate_env_kwargs(self.env, "env")
         for i, over in enumerate(self.train_scenarios):
             validate_env_kwargs({**self.env, **over}, f"train_scenarios[{i}]")
@@ -335,7 +349,8 @@ def load_config(path: str | Path, **overrides: Any) -> TrainConfig:
 
 
 def save_config(cfg: TrainConfig, path: str | Path) -> None:
-    Path(path).write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    """Write ``cfg`` as YAML (atomically: a killed run never leaves half a config)."""
+    write_atomic(Path(path), yaml.safe_dump(to_dict(cfg), sort_keys=False).encode())
 
 
 def field_docs(cls: type) -> dict[str, str]:

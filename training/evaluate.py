@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import pickle
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -40,7 +39,7 @@ import numpy as np
 from nmr_env.env import EnvConfig
 from nmr_env.formation_v0 import parallel_env
 
-from .config import TrainConfig, env_kwargs, from_dict, load_config
+from .config import MAX_SEED, TrainConfig, env_kwargs, from_dict, load_config
 
 __all__ = [
     "AGENT_INTERFACE_KEYS",
@@ -110,20 +109,36 @@ class EpisodeResult:
 
 
 def load_model(model_dir: str | Path):
-    """``(config, PPO model, VecNormalize or None)`` of a directory written by training.train."""
-    from stable_baselines3 import PPO
+    """``(config, PPO model, VecNormalize or None)`` of a directory written by training.train.
+
+    Nothing is unpickled (see :func:`training.train.load_ppo` and :mod:`training.run_files`); the
+    statistics must be there when the config normalises observations.
+    """
+    from .run_files import MODEL_FILE, read_stats_of
+    from .train import load_ppo
 
     model_dir = Path(model_dir)
-    if not (model_dir / "model.zip").exists():
-        raise FileNotFoundError(f"{model_dir}: no model.zip (train one with python -m training.train)")
+    if not (model_dir / MODEL_FILE).exists():
+        raise FileNotFoundError(f"{model_dir}: no {MODEL_FILE} (train one with python -m training.train)")
+    if not (model_dir / "config.yaml").exists():
+        raise FileNotFoundError(f"{model_dir}: no config.yaml beside {MODEL_FILE}")
     cfg = load_config(model_dir / "config.yaml")
-    model = PPO.load(model_dir / "model.zip", device="cpu")
-    vecnorm = None
-    if (model_dir / "vecnormalize.pkl").exists():
-        with open(model_dir / "vecnormalize.pkl", "rb") as f:
-            vecnorm = pickle.load(f)
-        vecnorm.training = False
-    return cfg, model, vecnorm
+    env = parallel_env(**env_kwargs(cfg))
+    agent = env.possible_agents[0]
+    spaces = env.observation_space(agent), env.action_space(agent)
+    env.close()
+    model = load_ppo(model_dir / MODEL_FILE, cfg, *spaces, device="cpu")
+    stats = read_stats_of(model_dir / MODEL_FILE, required=cfg.normalize.obs,
+                          why="its config.yaml has normalize.obs: true, so the policy expects normalised "
+                              "observations")
+    if stats is None:
+        return cfg, model, None
+    stats.check_settings({"norm_obs": cfg.normalize.obs, "clip_obs": cfg.normalize.clip_obs},
+                         str(model_dir / "config.yaml"))
+    if stats.obs_mean.shape != spaces[0].shape:
+        raise ValueError(f"{model_dir}: statistics of {stats.obs_mean.shape[0]} observation entries, the "
+                         f"config's env observes {spaces[0].shape[0]}")
+    return cfg, model, stats.vecnormalize()
 
 
 def sb3_act(model, vecnorm=None) -> Act:
@@ -393,12 +408,16 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
 
     from .report import write_report
 
-    torch.set_num_threads(1)  # small MLPs: one thread is several times faster than two
-    pols = [make_policy(p, model) for p in policies]
+    _check_count("n_seeds", n_seeds, 1, MAX_SEED)
+    _check_count("first_seed", first_seed, 0, MAX_SEED + 1 - n_seeds)  # every seed <= MAX_SEED
+    if not policies:
+        raise ValueError("policies is empty; name at least one (e.g. expert)")
     names = list(SCENARIOS) if not scenarios else list(scenarios)
     unknown = [s for s in names if s not in SCENARIOS]
     if unknown:
         raise ValueError(f"unknown scenario(s) {unknown}; known: {list(SCENARIOS)}")
+    torch.set_num_threads(1)  # small MLPs: one thread is several times faster than two
+    pols = [make_policy(p, model) for p in policies]
     ref = reference_config(config, pols)
     seeds = list(range(first_seed, first_seed + n_seeds))
     print(f"evaluating {[p.name for p in pols]} on {names}, seeds {first_seed}..{seeds[-1]}", flush=True)
@@ -417,6 +436,27 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
     return doc
 
 
+def _check_count(name: str, value: int, low: int, high: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ValueError(f"{name} = {value!r} is invalid; allowed: an integer in {low} .. {high}")
+
+
+def int_in(low: int, high: int | None = None) -> Callable[[str], int]:
+    """argparse type: an integer in ``low .. high`` (no upper bound when ``high`` is None)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < low or (high is not None and value > high):
+            allowed = f">= {low}" if high is None else f"{low} .. {high}"
+            raise argparse.ArgumentTypeError(f"{value} is invalid; allowed: {allowed}")
+        return value
+
+    return parse
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -424,8 +464,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                    help="comma-separated NAME or NAME=MODEL_DIR")
     p.add_argument("--model", default=None, help="model directory of ppo_residual")
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--n-seeds", type=int, default=20, help="episodes per scenario (>= 20 for the report)")
-    p.add_argument("--first-seed", type=int, default=100_000, help="first evaluation seed (held out)")
+    p.add_argument("--n-seeds", type=int_in(1), default=20, help="episodes per scenario (>= 20 for the report)")
+    p.add_argument("--first-seed", type=int_in(0, MAX_SEED), default=100_000, help="first evaluation seed (held out)")
     p.add_argument("--scenarios", default=None, help=f"comma-separated subset of {list(SCENARIOS)}")
     p.add_argument("--config", default=None, help="config whose reward weights score every policy")
     p.add_argument("--no-plots", action="store_true", help="skip the matplotlib figures")

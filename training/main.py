@@ -3,7 +3,9 @@
 ``python -m training.main --out runs/report`` (what ``make report`` runs; under 10 minutes on
 2 cores: training, then the evaluation suite).
 
-1. train ``configs/ppo_residual.yaml`` for ``--total-timesteps`` agent steps into ``OUT/train``;
+1. train ``configs/ppo_residual.yaml`` for ``--total-timesteps`` agent steps into ``OUT/train``
+   (an earlier job's ``OUT`` is first moved aside to ``OUT-<its time>``, so a second ``make
+   report`` loses nothing; ``--force`` replaces it instead);
 2. evaluate ``expert``, ``expert_continuous``, ``computed_torque``, the policy just trained
    (``ppo_residual``) and, when it exists, the shipped larger-budget policy
    (``ppo_residual_shipped``, ``--shipped DIR``) on the scenario suite with ``--n-seeds`` seeds;
@@ -19,7 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .config import load_config
-from .evaluate import evaluate_main
+from .evaluate import evaluate_main, int_in
 from .train import train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,11 +35,12 @@ def main(argv: Sequence[str] | None = None) -> Path:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", default="runs/report", help="output directory")
     p.add_argument("--config", default=str(DEFAULT_CONFIG), help="training config")
-    p.add_argument("--total-timesteps", type=int, default=DEFAULT_BUDGET,
+    p.add_argument("--total-timesteps", type=int_in(1), default=DEFAULT_BUDGET,
                    help="training budget in agent steps")
-    p.add_argument("--n-seeds", type=int, default=20, help="evaluation seeds per scenario")
+    p.add_argument("--n-seeds", type=int_in(1), default=20, help="evaluation seeds per scenario")
     p.add_argument("--shipped", default=str(DEFAULT_SHIPPED),
                    help="larger-budget model directory, also evaluated when it exists")
+    p.add_argument("--force", action="store_true", help="overwrite the training run of an earlier job in OUT/train")
     p.add_argument("--no-progress-bar", action="store_true", help="disable the progress bar")
     a = p.parse_args(argv)
     out = Path(a.out)
@@ -45,7 +48,9 @@ def main(argv: Sequence[str] | None = None) -> Path:
 
     cfg = load_config(a.config, total_timesteps=a.total_timesteps,
                       progress_bar=False if a.no_progress_bar else None)
-    run = train(cfg, out / "train")
+    if not a.force:
+        keep_earlier_job(out)
+    run = train(cfg, out / "train", force=a.force)
     info = json.loads((run / "train_info.json").read_text())
 
     policies = ["expert", "expert_continuous", "computed_torque", f"ppo_residual={run}"]
@@ -61,6 +66,22 @@ def main(argv: Sequence[str] | None = None) -> Path:
     evaluate_main(policies, out, n_seeds=a.n_seeds, config=a.config, training_runs=runs, extra=extra)
     print(f"main job done in {time.perf_counter() - t0:.0f} s: {out / 'report.md'}", flush=True)
     return out
+
+
+def keep_earlier_job(out: Path) -> Path | None:
+    """Move an earlier job's non-empty ``out`` aside to ``out-<YYYYmmdd-HHMMSS of its report>``."""
+    if not out.is_dir() or not any(out.iterdir()):
+        return None
+    marker = out / "report.md" if (out / "report.md").exists() else out
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(marker.stat().st_mtime))
+    target = out.with_name(f"{out.name}-{stamp}")
+    k = 1
+    while target.exists():
+        target = out.with_name(f"{out.name}-{stamp}-{k}")
+        k += 1
+    out.rename(target)
+    print(f"an earlier job's {out} is kept as {target}", flush=True)
+    return target
 
 
 if __name__ == "__main__":
