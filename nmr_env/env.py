@@ -21,6 +21,7 @@ from .observation import OBSERVATION_FIELDS, bounds
 from .registry import CONTROLLERS, make_trigger
 from .reward import REWARD_TERMS, RewardWeights
 from .scenario import ScenarioConfig
+from .state import state_space, team_state
 from .trigger import TriggerConfig
 
 __all__ = ["OBSERVATION_FIELDS", "EnvConfig", "FormationEnv", "RewardWeights", "resolve_controller"]
@@ -245,6 +246,32 @@ class FormationEnv(ParallelEnv):
     | 14  | ``tau_v`` trigger margin ``1 - abs(w + res - u) / (lam abs(u) + lam2)`` | -1   | 1   | -    |
     | 15  | ``tau_omega`` trigger margin (0 under ``every_sample``)                 | -1   | 1   | -    |
 
+    ## State
+
+    ``state()`` is the global state for a centralised critic (PettingZoo's convention),
+    ``Box(low, high, (5 + 10 n,), float32)`` (``state_space``; :mod:`nmr_env.state`): the elapsed
+    fraction of the episode and the leader's speed, angular velocity and heading, then for each
+    follower its position relative to the leader [m], heading (cos, sin), own velocities, the
+    normalised errors ``z_d / kb_d``, ``z_phi / kb_phi`` and the held torques:
+
+    | Num | State | Unit |
+    |-----|-------|------|
+    | 0 | elapsed time / episode_seconds | - |
+    | 1 | leader's signed speed / v_scale | - |
+    | 2 | leader's angular velocity / omega_scale | - |
+    | 3 | cos of the leader's heading | - |
+    | 4 | sin of the leader's heading | - |
+    | 5 + 10 i + 0 | follower i (0-based): x - x_leader | m |
+    | 5 + 10 i + 1 | follower i (0-based): y - y_leader | m |
+    | 5 + 10 i + 2 | follower i (0-based): cos of the heading | - |
+    | 5 + 10 i + 3 | follower i (0-based): sin of the heading | - |
+    | 5 + 10 i + 4 | follower i (0-based): v / v_scale | - |
+    | 5 + 10 i + 5 | follower i (0-based): omega / omega_scale | - |
+    | 5 + 10 i + 6 | follower i (0-based): z_d / kb_d (clipped) | - |
+    | 5 + 10 i + 7 | follower i (0-based): z_phi / kb_phi (clipped) | - |
+    | 5 + 10 i + 8 | follower i (0-based): held torque u_v / tau_scale | - |
+    | 5 + 10 i + 9 | follower i (0-based): held torque u_omega / tau_scale | - |
+
     ## Rewards
 
     Per agent and control period (means over its physics samples), named terms
@@ -314,6 +341,7 @@ class FormationEnv(ParallelEnv):
         # The leader is sampled once for the whole episode (plus the tail of the last period).
         self._track, self._n_agent_steps = episode_track(scenario, self._decimation)
         self._obs_space = spaces.Box(*bounds(), dtype=np.float32)
+        self.state_space = state_space(n)
         self._act_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self._rng = np.random.default_rng()
         self._agent_step = 0
@@ -420,6 +448,17 @@ class FormationEnv(ParallelEnv):
             if self.render_mode == "human":
                 self.render()
         return observations, rewards, terms, truncs, infos
+
+    def state(self) -> np.ndarray:
+        """The global state (``state_space``, see State): the leader and every follower, for a
+        centralised critic."""
+        if not self._trail:
+            raise RuntimeError("state() called before reset(); call reset() first")
+        eng = self.engine
+        row = min(int(eng.step_count[0]), len(self._track) - 1)
+        c = self.config
+        return team_state(eng.lanes[:1], self._track[row][None], np.array([self.time / self.scenario.episode_seconds]),
+                          (c.v_scale, c.omega_scale, c.tau_scale))[0]
 
     def episode_metrics(self) -> tuple[list[dict[str, float]], dict[str, float]]:
         """SPEC section 6 metrics of the episode so far: per follower, and team totals."""

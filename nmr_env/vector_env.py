@@ -30,6 +30,7 @@ from .env import STATUS_NAMES, EnvConfig, episode_reward_terms, episode_track, m
 from .layout import R
 from .metrics import summarize
 from .observation import bounds
+from .state import state_space, team_state
 from .scenario import ScenarioConfig
 
 __all__ = ["FormationVectorEnv"]
@@ -69,6 +70,9 @@ class FormationVectorEnv(VectorEnv):
         self.single_observation_space = spaces.Box(np.tile(low, (n, 1)), np.tile(high, (n, 1)),
                                                    dtype=np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, (n, 2), dtype=np.float32)
+        self.single_state_space = state_space(n)
+        self.state_space = spaces.Box(np.tile(self.single_state_space.low, (self.num_envs, 1)),
+                                      np.tile(self.single_state_space.high, (self.num_envs, 1)), dtype=np.float32)
         self.observation_space = spaces.Box(np.tile(low, (self.num_envs, n, 1)),
                                             np.tile(high, (self.num_envs, n, 1)), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (self.num_envs, n, 2), dtype=np.float32)
@@ -141,6 +145,17 @@ class FormationVectorEnv(VectorEnv):
             eng.measure(self._track, active=ended)
             obs = eng.obs.copy()
         return obs, agent_rewards.sum(axis=1), terminated, truncated, infos
+
+    def state(self) -> np.ndarray:
+        """``(B, state_dim)`` global states of the teams (:mod:`nmr_env.state`), after the last step's
+        autoresets (the state matching the returned observation)."""
+        if not self._started:
+            raise RuntimeError("state() called before reset()")
+        eng = self.engine
+        rows = np.minimum(eng.step_count, len(self._track) - 1)
+        c = self.config
+        return team_state(eng.lanes, self._track[rows], eng.time / self.scenario.episode_seconds,
+                          (c.v_scale, c.omega_scale, c.tau_scale))
 
     def close_extras(self, **kwargs):
         self._started = False

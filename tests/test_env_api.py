@@ -512,3 +512,33 @@ def test_reward_terms_of_a_violation(make_env):
     _, rew, _, _, infos = env.step({a: np.zeros(2) for a in env.agents})
     assert infos["follower_1"]["reward_terms"]["violation"] == -200.0 and rew["follower_1"] <= -200.0
     assert infos["follower_2"]["reward_terms"]["violation"] == 0.0
+
+
+def test_state_is_in_its_space_and_matches_the_vector_env(make_env):
+    from nmr_env.state import state_size, state_table
+    from nmr_env.vector_env import FormationVectorEnv
+
+    assert state_table() in "\n".join(line.strip() for line in FormationEnv.__doc__.splitlines())
+    kw = {"position_noise": 0.2, "param_spread": 0.2, "episode_seconds": 1.0}
+    env = make_env(**kw)
+    vec = FormationVectorEnv(3, base_controller="computed_torque", parallel=False, **kw)
+    vec.reset(seed=7)
+    env.reset(seed=7)
+    assert env.state_space.shape == (state_size(4),) and vec.state().shape == (3, state_size(4))
+    rng = np.random.default_rng(0)
+    for _ in range(60):  # past the end of an episode (autoreset in the vector env)
+        act = rng.uniform(-1, 1, (3, 4, 2)).astype(np.float32)
+        assert env.state_space.contains(env.state())  # also the terminal state
+        if not env.agents:
+            env.reset()  # the vector env reset the team already (autoreset)
+        np.testing.assert_array_equal(env.state(), vec.state()[0])
+        assert vec.state_space.contains(vec.state())
+        env.step({a: act[0, i] for i, a in enumerate(env.agents)})
+        vec.step(act)
+    with pytest.raises(RuntimeError, match=r"state\(\) called before reset"):
+        make_env().state()
+
+
+def test_the_state_of_a_diverged_team_stays_in_its_space(make_env):
+    env, *_ = _force_divergence(make_env)
+    assert env.state_space.contains(env.state())
