@@ -30,8 +30,8 @@ from .env import STATUS_NAMES, EnvConfig, episode_reward_terms, episode_track, m
 from .layout import R
 from .metrics import summarize
 from .observation import bounds
-from .state import state_space, team_state
 from .scenario import ScenarioConfig
+from .state import state_space, team_state
 
 __all__ = ["FormationVectorEnv"]
 
