@@ -147,9 +147,14 @@ class EvalConfig:
     """First seed; kept apart from training seeds and from the final evaluation's."""
     scenario: Mapping[str, Any] = field(default_factory=dict)
     """Scenario overrides of the evaluation episodes (e.g. {param_spread: 0.2})."""
+    video_every: int = 0
+    """Log the first seed's episode to TensorBoard (eval/video, an animated GIF at the env's render_fps)
+    every this many evaluations (0 = never); rendering costs about 50 ms per frame, 25 frames per
+    episode second."""
 
     def __post_init__(self):
         _check(self.freq >= 0, "eval.freq", self.freq, ">= 0")
+        _check(self.video_every >= 0, "eval.video_every", self.video_every, ">= 0")
         _check(self.n_seeds >= 1, "eval.n_seeds", self.n_seeds, ">= 1")
         _check(0 <= self.first_seed <= MAX_SEED + 1 - self.n_seeds, "eval.first_seed", self.first_seed,
                f"0 .. {MAX_SEED + 1} - eval.n_seeds")

@@ -1,6 +1,6 @@
 """Evaluation: every policy on identical seeded scenarios, SPEC section 6 metrics, mean +- 95% CI.
 
-``python -m training.evaluate --policies expert,expert_continuous,ppo_residual --model DIR --out DIR``
+``python -m training.evaluate --policies expert,expert_continuous,ppo_residual --model DIR --out DIR [--video]``
 
 Policies by name (``NAME=DIR`` is the model trained into DIR, under any name):
 
@@ -21,22 +21,29 @@ interface (expert, trigger, residual limit, decimation) comes from each policy.
 The suite (:data:`SCENARIOS`): the paper scenario, two other leaders, +-20% plant parameters,
 wheel disturbances and randomised initial poses. Episodes of one (policy, scenario) pair run
 in lockstep, so a learned policy is queried once per agent step for all seeds.
+
+With ``--video`` the first seed's episode of each (policy, scenario) is also rendered headless
+(matplotlib Agg) at the env's ``render_fps`` into ``OUT/videos/<policy>__<scenario>.mp4``
+(:func:`write_video`, H.264 through imageio-ffmpeg of the ``train`` extra).
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import math
+import re
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from nmr_env.env import EnvConfig
+from nmr_env.env import EnvConfig, FormationEnv
+from nmr_env.formation import FormationSpec
 from nmr_env.formation_v0 import parallel_env
 
 from .config import MAX_SEED, TrainConfig, env_kwargs, from_dict, load_config
@@ -44,14 +51,20 @@ from .config import MAX_SEED, TrainConfig, env_kwargs, from_dict, load_config
 __all__ = [
     "AGENT_INTERFACE_KEYS",
     "SCENARIOS",
+    "EpisodeRecording",
     "EpisodeResult",
     "Policy",
     "evaluate_suite",
+    "frame_steps",
+    "gif_bytes",
     "load_model",
     "make_policy",
     "mean_ci95",
     "run_episodes",
     "summarize",
+    "video_frames",
+    "video_name",
+    "write_video",
 ]
 
 # The evaluation suite: name -> scenario overrides (ScenarioConfig fields).
@@ -198,16 +211,20 @@ def make_policy(spec: str, model_dir: str | Path | None = None) -> Policy:
 
 
 def run_episodes(kwargs: Mapping[str, Any], act: Act | None, seeds: Sequence[int],
-                 trace_first: bool = False) -> list[tuple[dict, list[dict], dict | None]]:
+                 trace_first: bool = False,
+                 record: EpisodeRecording | None = None) -> list[tuple[dict, list[dict], dict | None]]:
     """One episode per seed of ``parallel_env(**kwargs)``, all stepped in lockstep.
 
     Returns, per seed, ``(team metrics + return/length, follower metrics, trace or None)``;
     the trace (first seed only) holds per-agent-step time, errors, events, torques and poses.
+    ``record`` captures the first seed's episode for a video (:func:`write_video`).
     """
     envs = [parallel_env(**kwargs) for _ in seeds]
     agents = envs[0].possible_agents
     n = len(agents)
     obs = [env.reset(seed=int(s))[0] for env, s in zip(envs, seeds, strict=True)]
+    if record is not None:
+        record.capture(envs[0])
     returns = np.zeros((len(seeds), n))
     lengths = np.zeros(len(seeds), dtype=int)
     live = list(range(len(seeds)))
@@ -228,6 +245,8 @@ def run_episodes(kwargs: Mapping[str, Any], act: Act | None, seeds: Sequence[int
             lengths[k] += 1
             if trace is not None and k == 0:
                 _append_trace(trace, env, infos, agents, a_k)
+            if record is not None and k == 0:
+                record.capture(env)
             if any(term.values()) or any(trunc.values()):
                 continue
             obs[k] = o
@@ -274,8 +293,10 @@ def evaluate_suite(
     seeds: Sequence[int],
     reference_env: Mapping[str, Any],
     progress: bool = True,
+    video_dir: Path | None = None,
 ) -> list[EpisodeResult]:
-    """Every policy on every scenario with the same seeds; the first seed's episode is traced."""
+    """Every policy on every scenario with the same seeds; the first seed's episode is traced
+    and, with ``video_dir``, written to ``video_dir/<policy>__<scenario>.mp4`` (:func:`video_name`)."""
     reward_keys = {k: v for k, v in reference_env.items()
                    if k in EnvConfig.__dataclass_fields__ and k not in AGENT_INTERFACE_KEYS}
     results = []
@@ -283,8 +304,9 @@ def evaluate_suite(
         for sname, scen in scenarios.items():
             t0 = time.perf_counter()
             kwargs = {**reward_keys, **dict(scen), **policy.env}
-            for seed, (team, per, trace) in zip(seeds, run_episodes(kwargs, policy.act, seeds,
-                                                                      trace_first=True), strict=True):
+            rec = EpisodeRecording() if video_dir is not None else None
+            for seed, (team, per, trace) in zip(seeds, run_episodes(kwargs, policy.act, seeds, trace_first=True,
+                                                                      record=rec), strict=True):
                 results.append(EpisodeResult(policy.name, sname, int(seed), team, per, trace))
             if progress:
                 mine = [r.team for r in results if r.policy == policy.name and r.scenario == sname]
@@ -292,7 +314,140 @@ def evaluate_suite(
                       f"events {np.mean([m['events'] for m in mine]):8.0f}  "
                       f"return {np.mean([m['return'] for m in mine]):8.2f}  "
                       f"({time.perf_counter() - t0:.1f} s)", flush=True)
+            if rec is not None:
+                t1 = time.perf_counter()
+                path = video_dir / video_name(policy.name, sname)
+                n_frames = write_video(rec, path, FormationEnv.metadata["render_fps"],
+                                       title=f"{policy.name} on {sname}, seed {seeds[0]}")
+                if progress:
+                    print(f"  {'':>18s} video {path} ({n_frames} frames, {time.perf_counter() - t1:.1f} s)",
+                          flush=True)
     return results
+
+
+# ---------------------------------------------------------------------------
+# videos
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class EpisodeRecording:
+    """One episode as its video shows it, one capture after ``reset`` and after every agent
+    step: poses, time and trigger events so far (filled by ``run_episodes(record=...)``)."""
+
+    spec: FormationSpec | None = None
+    """Topology and constraints of the formation, taken from the env at the first capture."""
+    agent_dt: float = math.nan
+    """Seconds per agent step, ``decimation * dt`` of the env."""
+    poses: list[np.ndarray] = field(default_factory=list)
+    """Per capture, the ``(n + 1, 3)`` poses ``(x, y, psi)``, leader first."""
+    times: list[float] = field(default_factory=list)
+    """Per capture, the env time [s]."""
+    events: list[np.ndarray] = field(default_factory=list)
+    """Per capture, each follower's ``(n_v, n_omega)`` trigger events so far, ``(n, 2)``."""
+
+    def capture(self, env: FormationEnv) -> None:
+        """Append the env's current state (only its public API: the env is not changed)."""
+        if self.spec is None:
+            self.spec = env.scenario.spec
+            self.agent_dt = env.config.decimation * env.scenario.dt
+        eng = env.engine
+        lead = env.scenario.leader_trajectory.sample(env.time)[0, :3]
+        self.poses.append(np.vstack([lead, eng.states[0, :, :3]]))
+        self.times.append(env.time)
+        self.events.append(np.stack([eng.view("n_ev_v")[0], eng.view("n_ev_omega")[0]], axis=1))
+
+
+def frame_steps(n_captures: int, agent_dt: float, fps: float) -> np.ndarray:
+    """The capture each video frame shows: frame ``k`` is the episode at ``k / fps`` s, the
+    last agent step at or before then, so the video plays in real time at any decimation (at
+    25 fps and 20 ms agent steps: every second step). ``n_captures`` spans ``(n_captures - 1)
+    * agent_dt`` s, hence ``floor(duration * fps) + 1`` frames."""
+    if n_captures < 1:
+        raise ValueError(f"n_captures = {n_captures} is invalid; allowed: >= 1 (reset is captured)")
+    if not (agent_dt > 0 and fps > 0):
+        raise ValueError(f"agent_dt = {agent_dt!r} and fps = {fps!r} must both be > 0")
+    # The tolerance keeps float round-off (0.02 s * 25 fps) from dropping a frame that is due.
+    n_frames = math.floor((n_captures - 1) * agent_dt * fps + 1e-6) + 1
+    steps = np.floor(np.arange(n_frames) / (fps * agent_dt) + 1e-6).astype(int)
+    return np.minimum(steps, n_captures - 1)
+
+
+def video_frames(rec: EpisodeRecording, fps: float, title: str = "", dpi: int = 80) -> Iterator[np.ndarray]:
+    """The ``(H, W, 3)`` uint8 frames of ``rec`` at ``fps`` (:func:`frame_steps`), drawn headless on
+    a matplotlib Agg canvas (6 x 6 in at ``dpi``) by :func:`nmr_env.render.draw_frame`: each
+    robot's trail so far, the constraint annulus ``d_col < d < d_con`` around each parent, the
+    bearing cones ``|phi| < phi_con``, the time and each follower's trigger events so far."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from nmr_env.render import draw_frame
+
+    if not rec.poses:
+        raise ValueError("the recording is empty; fill it with run_episodes(..., record=recording)")
+    # A bare Figure on an Agg canvas: no pyplot window or backend, whatever MPLBACKEND says.
+    fig = Figure(figsize=(6, 6), dpi=dpi)
+    FigureCanvasAgg(fig)
+    poses = np.asarray(rec.poses)
+    for k in frame_steps(len(rec.poses), rec.agent_dt, fps):
+        yield draw_frame(fig, poses[:k + 1], rec.spec, rec.times[k], "rgb_array", events=rec.events[k],
+                         title=title)[1]
+
+
+def video_name(policy: str, scenario: str) -> str:
+    """``<policy>__<scenario>.mp4``, characters other than letters, digits, ``.``, ``_``, ``-`` as ``_``."""
+    return f"{_file_safe(policy)}__{_file_safe(scenario)}.mp4"
+
+
+def _file_safe(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]", "_", name)
+
+
+def write_video(rec: EpisodeRecording, path: str | Path, fps: float, title: str = "") -> int:
+    """Write ``rec`` as an H.264 MP4 at ``fps`` (imageio with imageio-ffmpeg); returns its frame count.
+
+    Frames are rendered and encoded one at a time; the file appears complete or not at all.
+    """
+    try:
+        import imageio.v2 as imageio
+    except ImportError:
+        raise ImportError("videos need imageio and imageio-ffmpeg: pip install -e '.[train]'") from None
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    part = path.with_name(path.stem + ".part" + path.suffix)  # ffmpeg picks the container by suffix
+    n = 0
+    try:
+        with imageio.get_writer(part, format="FFMPEG", mode="I", fps=fps, codec="libx264", pixelformat="yuv420p",
+                                macro_block_size=16, ffmpeg_log_level="error") as writer:
+            for frame in video_frames(rec, fps, title):
+                writer.append_data(frame)
+                n += 1
+    except BaseException:
+        part.unlink(missing_ok=True)
+        raise
+    part.replace(path)
+    return n
+
+
+def gif_bytes(frames: Iterable[np.ndarray], fps: float) -> tuple[bytes, tuple[int, int]]:
+    """``(animated GIF, (height, width))`` of ``frames`` at ``fps``, looping (Pillow, a matplotlib
+    dependency): the encoding TensorBoard shows as a video (see ``FixedSeedEvalCallback``)."""
+    from PIL import Image
+
+    images: list[Image.Image] = []
+    palette = None
+    for frame in frames:
+        image = Image.fromarray(frame)
+        # One palette for the whole video, from the first frame (a plot draws every colour it will
+        # ever use at once), undithered: 2x smaller and ~8x faster than a palette per frame.
+        if palette is None:
+            palette = image.quantize(128, dither=Image.Dither.NONE)
+        images.append(image.quantize(palette=palette, dither=Image.Dither.NONE))
+    if not images:
+        raise ValueError("no frames to encode")
+    buf = io.BytesIO()
+    images[0].save(buf, format="GIF", save_all=True, append_images=images[1:], duration=1000.0 / fps, loop=0)
+    return buf.getvalue(), (images[0].height, images[0].width)
 
 
 # ---------------------------------------------------------------------------
@@ -402,8 +557,9 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
                   n_seeds: int = 20, first_seed: int = 100_000,
                   scenarios: Sequence[str] | None = None, config: str | None = None,
                   plots: bool = True, training_runs: Mapping[str, Path] | None = None,
-                  extra: str = "") -> dict:
-    """Evaluate, write results under ``out`` and the markdown report (used by training.main)."""
+                  extra: str = "", video: bool = False) -> dict:
+    """Evaluate, write results under ``out`` and the markdown report (used by training.main);
+    with ``video``, also ``out/videos/<policy>__<scenario>.mp4`` of each first seed's episode."""
     import torch
 
     from .report import write_report
@@ -422,12 +578,13 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
     seeds = list(range(first_seed, first_seed + n_seeds))
     print(f"evaluating {[p.name for p in pols]} on {names}, seeds {first_seed}..{seeds[-1]}", flush=True)
     t0 = time.perf_counter()
-    results = evaluate_suite(pols, {s: SCENARIOS[s] for s in names}, seeds, env_kwargs(ref))
+    out = Path(out)
+    results = evaluate_suite(pols, {s: SCENARIOS[s] for s in names}, seeds, env_kwargs(ref),
+                             video_dir=out / "videos" if video else None)
     meta = {"policies": [p.name for p in pols], "scenarios": {s: SCENARIOS[s] for s in names},
             "seeds": seeds, "reward": _reward_weights(env_kwargs(ref)),
             "models": {p.name: str(p.model_dir) for p in pols if p.model_dir is not None},
             "wall_s": time.perf_counter() - t0}
-    out = Path(out)
     doc = write_results(results, out, meta)
     runs = dict(training_runs or {})
     runs.update({p.name: p.model_dir for p in pols if p.model_dir is not None and p.name not in runs})
@@ -469,9 +626,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--scenarios", default=None, help=f"comma-separated subset of {list(SCENARIOS)}")
     p.add_argument("--config", default=None, help="config whose reward weights score every policy")
     p.add_argument("--no-plots", action="store_true", help="skip the matplotlib figures")
+    p.add_argument("--video", action="store_true",
+                   help="also write OUT/videos/<policy>__<scenario>.mp4 of each first seed's episode")
     a = p.parse_args(argv)
     evaluate_main([s for s in a.policies.split(",") if s], a.out, a.model, a.n_seeds, a.first_seed,
-                  a.scenarios.split(",") if a.scenarios else None, a.config, not a.no_plots)
+                  a.scenarios.split(",") if a.scenarios else None, a.config, not a.no_plots, video=a.video)
 
 
 if __name__ == "__main__":

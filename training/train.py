@@ -33,7 +33,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -42,6 +42,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
+from nmr_env.env import FormationEnv
 from nmr_env.formation_v0 import parallel_env
 from nmr_env.vector_env import FormationVectorEnv
 
@@ -61,6 +62,9 @@ from .run_files import (
     write_atomic,
 )
 from .vec_adapter import PettingZooVecEnv
+
+if TYPE_CHECKING:
+    from .evaluate import EpisodeRecording
 
 __all__ = ["EpisodeMetricsCallback", "FixedSeedEvalCallback", "check_device", "load_ppo", "make_vec_env",
            "train"]
@@ -162,7 +166,9 @@ class FixedSeedEvalCallback(BaseCallback):
     of ``freq`` agent steps; once at the start the callback also runs the zero action on the
     same seeds (``expert_*``: the expert alone, or zero torque when training from scratch). It
     logs ``eval/*`` to TensorBoard, appends a row to ``evaluations.csv`` and keeps the best
-    model by mean return in ``best/`` (that evaluation in ``best/best.json``).
+    model by mean return in ``best/`` (that evaluation in ``best/best.json``). Every
+    ``eval.video_every``-th evaluation (counted over the rows of ``evaluations.csv``) also logs
+    the first seed's episode as ``eval/video`` (:meth:`log_video`).
 
     ``resumed`` at step N, it continues the history in ``out``: rows past N (evaluations of a
     continuation that was abandoned) leave ``evaluations.csv``, the best score is that of
@@ -182,16 +188,17 @@ class FixedSeedEvalCallback(BaseCallback):
         self.best = -np.inf
         self.next_eval = 0
         self.last_eval: int | None = None
+        self.n_evals = 0
         self.expert: dict[str, float] = {}
 
     @property
     def header(self) -> list[str]:
         return [*self.FIELDS, *(f"expert_{k}" for k in self.FIELDS[1:])]
 
-    def _summary(self, act) -> dict[str, float]:
+    def _summary(self, act, record: EpisodeRecording | None = None) -> dict[str, float]:
         from .evaluate import run_episodes
 
-        teams = [t for t, _, _ in run_episodes(self.kwargs, act, self.seeds)]
+        teams = [t for t, _, _ in run_episodes(self.kwargs, act, self.seeds, record=record)]
         return {k: float(np.mean([t[k] for t in teams])) for k in self.FIELDS[1:]}
 
     def _due_after(self, timesteps: int) -> int:
@@ -208,6 +215,7 @@ class FixedSeedEvalCallback(BaseCallback):
             _recover_best(self.out)
             self.best = _best_score(self.out / "best", rows)
         self.last_eval = int(kept[-1][0]) if kept else None
+        self.n_evals = len(kept)
         self.next_eval = start if self.last_eval is None else self._due_after(self.last_eval)
         if self.next_eval <= start:
             # The starting point of the curves (the expert itself for a zero-initialised residual),
@@ -220,11 +228,16 @@ class FixedSeedEvalCallback(BaseCallback):
         return True
 
     def evaluate(self) -> dict[str, float]:
-        from .evaluate import sb3_act
+        from .evaluate import EpisodeRecording, sb3_act
 
         steps = int(self.model.num_timesteps)
         vecnorm = self.model.get_vec_normalize_env()
-        res = self._summary(sb3_act(self.model, vecnorm))
+        self.n_evals += 1
+        every = self.cfg.eval.video_every
+        record = EpisodeRecording() if every and self.n_evals % every == 0 else None
+        res = self._summary(sb3_act(self.model, vecnorm), record)
+        if record is not None:
+            self.log_video(record, steps)
         for k, v in res.items():
             self.logger.record(f"eval/{k}", v)
             self.logger.record(f"eval/expert_{k}", self.expert[k])
@@ -241,6 +254,32 @@ class FixedSeedEvalCallback(BaseCallback):
                    f"(expert {self.expert['rms_zd']:.4f})  events {res['events']:.0f} "
                    f"(expert {self.expert['events']:.0f})  violations {res['violations']:.1f}")
         return res
+
+    def log_video(self, record: EpisodeRecording, steps: int) -> None:
+        """``eval/video`` at ``steps``: the recorded episode as an animated GIF image summary.
+
+        SB3's ``logger.Video`` goes through torch's ``SummaryWriter.add_video``, which needs
+        moviepy < 2 (it imports ``moviepy.editor``, gone in moviepy 2) and without it prints a
+        warning and logs nothing. The summary here is the one ``add_video`` writes (a GIF in an
+        image summary, under TensorBoard's Images tab), encoded by Pillow and handed to the
+        run's TensorBoard writer directly, so it is written at once, not at the next dump.
+        """
+        from stable_baselines3.common.logger import TensorBoardOutputFormat
+        from tensorboard.compat.proto.summary_pb2 import Summary
+
+        from .evaluate import gif_bytes, video_frames
+
+        writers = [f.writer for f in self.logger.output_formats if isinstance(f, TensorBoardOutputFormat)]
+        if not writers:
+            tqdm_write("eval.video_every is set but the logger writes no TensorBoard events; no video logged")
+            return
+        fps = FormationEnv.metadata["render_fps"]
+        gif, (height, width) = gif_bytes(video_frames(record, fps, f"{self.cfg.name} @ {steps} steps"), fps)
+        image = Summary.Image(height=height, width=width, colorspace=3, encoded_image_string=gif)
+        summary = Summary(value=[Summary.Value(tag="eval/video", image=image)])
+        for writer in writers:
+            writer.file_writer.add_summary(summary, steps)
+            writer.flush()
 
 
 def _csv_lines(rows: Sequence[Sequence[Any]]) -> bytes:
