@@ -9,8 +9,9 @@ STAMP := $(VENV)/.installed
 RAY_VENV := .venv-ray
 RAY_BIN := $(RAY_VENV)/bin
 RAY_STAMP := $(RAY_VENV)/.installed
+DOCS_STAMP := $(VENV)/.installed-docs
 
-.PHONY: setup report test lint bench sweep clean
+.PHONY: setup report test lint bench sweep docs clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -27,12 +28,16 @@ $(RAY_STAMP): pyproject.toml
 	$(RAY_BIN)/pip install -e ".[train,dev,ray]"
 	touch $(RAY_STAMP)
 
+$(DOCS_STAMP): $(STAMP)
+	$(BIN)/pip install -e ".[docs]"
+	touch $(DOCS_STAMP)
+
 setup: $(STAMP)
 
 report: $(STAMP)
 	$(BIN)/python -m training.main --out runs/report
 
-test: $(STAMP) $(RAY_STAMP)
+test: $(STAMP) $(RAY_STAMP) $(DOCS_STAMP)
 	$(BIN)/python -m pytest -q
 	$(RAY_BIN)/python -m pytest -q tests/test_ray.py tests/test_env_api.py
 
@@ -47,5 +52,9 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks.bench_env
 	$(BIN)/python -m benchmarks.bench_scale --out docs/benchmarks
 
+# the site (README, env docstring, docs/ pages, API reference) into site/; a warning fails it
+docs: $(DOCS_STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
+
 clean:
-	rm -rf $(VENV) $(RAY_VENV) runs
+	rm -rf $(VENV) $(RAY_VENV) runs site
