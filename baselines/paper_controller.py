@@ -8,12 +8,17 @@ Inputs      each follower's measurements, one column (lane) per follower of a bl
             and ``omega`` [rad/s], parent's signed ``v_j`` [m/s], ``z_d`` [m], ``z_phi`` [rad],
             barrier bounds ``kb_d`` [m], ``kb_phi`` [rad], sample period ``dt`` [s] and the
             first-sample flag.
-State       per follower (a column of ``state``), ``STATE_SIZE = 12`` floats (zeros at reset)::
+State       per follower (a column of ``state``), ``STATE_SIZE = 16`` floats::
 
                 [0]     h1     filter output for alpha_v (10)            [m/s]
                 [1]     h2     filter output for alpha_omega (11)        [rad/s]
                 [2:7]   G1     fuzzy weights of f_v (21), (36)           [m/s^2]
                 [7:12]  G2     fuzzy weights of f_omega (22), (37)       [rad/s^2]
+                [12:16] this follower's gains k_d, k_phi, c_v, c_omega minus the shared ones
+                        (``per_follower``; 0 = the shared gains)         [1/s]
+
+            ``h`` and ``G`` start at the first sample whatever the state holds; the gain offsets
+            are configuration, set at reset from :meth:`PaperController.initial_state`.
 
 Outputs     the event-triggered commands ``(w_v, w_omega)`` [N m] of (32)-(33). The trigger
             rule (28)-(29) that samples and holds them runs in the engine (:mod:`nmr_env.trigger`),
@@ -33,6 +38,7 @@ so that each loop vectorises.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -47,7 +53,9 @@ from nmr_env.controller import (
     Controller,
     compile_kernel,
     controller_at,
+    gain_offsets,
     kernel_handle,
+    per_follower_gains,
 )
 from nmr_env.formation import virtual_controls
 from nmr_env.jit import CACHED
@@ -67,11 +75,14 @@ from .fuzzy import (
     fuzzy_estimate,
 )
 
-__all__ = ["PARAM_NAMES", "STATE_SIZE", "PaperController", "evaluate"]
+__all__ = ["PARAM_NAMES", "PER_FOLLOWER_GAINS", "STATE_SIZE", "PaperController", "evaluate"]
 
 # Controller state layout (per follower).
 S_H1, S_H2, S_G1, S_G2 = 0, 1, 2, 2 + N_RULES
-STATE_SIZE = 2 + 2 * N_RULES
+S_DKD, S_DKPHI, S_DCV, S_DCOMEGA = range(2 + 2 * N_RULES, 6 + 2 * N_RULES)
+STATE_SIZE = 6 + 2 * N_RULES
+PER_FOLLOWER_GAINS = ("k_d", "k_phi", "c_v", "c_omega")
+"""Gains a follower may have of its own (``PaperController(per_follower=...)``), in state order."""
 
 # Parameter vector layout (shared by all followers).
 PARAM_NAMES = (
@@ -111,7 +122,7 @@ def _paper_kernel(meas, params, state, out, n):
         alpha_v, alpha_omega = virtual_controls(
             m[MEAS.d * L + j], m[MEAS.cos_phi * L + j], m[MEAS.sin_phi * L + j], m[MEAS.cos_gamma * L + j],
             m[MEAS.sin_gamma * L + j], m[MEAS.v * L + j], m[MEAS.v_j * L + j], m[MEAS.z_d * L + j],
-            m[MEAS.z_phi * L + j], params[P_KD], params[P_KPHI],
+            m[MEAS.z_phi * L + j], params[P_KD] + st[S_DKD * L + j], params[P_KPHI] + st[S_DKPHI * L + j],
         )
         h1 = alpha_v if first else st[S_H1 * L + j]
         h2 = alpha_omega if first else st[S_H2 * L + j]
@@ -157,9 +168,10 @@ def _paper_kernel(meas, params, state, out, n):
         z_v = m[MEAS.v * L + j] - h1
         z_omega = m[MEAS.omega * L + j] - h2
         r_v = rho_v(z_v, fuzzy_estimate(g1, phi1), x[X_HD1 * L + j], m[MEAS.z_d * L + j], m[MEAS.cos_phi * L + j],
-                    m[MEAS.kb_d * L + j], params[P_CV], params[P_QV], params[P_M1BAR], barrier)
+                    m[MEAS.kb_d * L + j], params[P_CV] + st[S_DCV * L + j], params[P_QV], params[P_M1BAR], barrier)
         r_omega = rho_omega(z_omega, fuzzy_estimate(g2, phi2), x[X_HD2 * L + j], m[MEAS.z_phi * L + j],
-                            m[MEAS.kb_phi * L + j], params[P_COMEGA], params[P_QOMEGA], params[P_M2BAR], barrier)
+                            m[MEAS.kb_phi * L + j], params[P_COMEGA] + st[S_DCOMEGA * L + j], params[P_QOMEGA],
+                            params[P_M2BAR], barrier)
         x[X_T1 * L + j], x[X_T2 * L + j] = et_arguments(r_v, z_v, lambar, eps)
         x[X_T3 * L + j], x[X_T4 * L + j] = et_arguments(r_omega, z_omega, lambar, eps)
         decay = x[X_DECAY * L + j]
@@ -207,11 +219,15 @@ class PaperController:
         config: design constants and nominal plant parameters.
         name: identifier used in reports.
         trigger: the actuator's rule (``None``: ``config.trigger()``).
+        per_follower: one mapping per follower of the gains it has of its own
+            (:data:`PER_FOLLOWER_GAINS`: ``k_d``, ``k_phi``, ``c_v``, ``c_omega``), e.g.
+            ``[{}, {"c_v": 40.0}, {}, {}]``; ``None``: every follower has ``config``'s.
     """
 
     config: PaperControllerConfig = field(default_factory=PaperControllerConfig)
     name: str = "paper"
     trigger: TriggerConfig | None = None
+    per_follower: Any = None
     state_size: int = field(default=STATE_SIZE, init=False)
 
     def __post_init__(self) -> None:
@@ -224,6 +240,17 @@ class PaperController:
             object.__setattr__(self, "trigger", self.config.trigger())
         elif not isinstance(self.trigger, TriggerConfig):
             raise ValueError(f"PaperController.trigger must be a TriggerConfig, got {self.trigger!r}")
+        if self.per_follower is not None:
+            shared = {g: getattr(self.config, g) for g in PER_FOLLOWER_GAINS}
+            object.__setattr__(self, "per_follower", per_follower_gains(self.per_follower, shared, "PaperController"))
+
+    def initial_state(self, n_followers: int) -> np.ndarray:
+        """``(n_followers, STATE_SIZE)``: zeros, and each follower's gain offsets (``per_follower``)."""
+        state = np.zeros((n_followers, STATE_SIZE))
+        state[:, S_DKD:S_DCOMEGA + 1] = gain_offsets(self.per_follower, n_followers, PER_FOLLOWER_GAINS,
+                                                      {g: getattr(self.config, g) for g in PER_FOLLOWER_GAINS},
+                                                      "PaperController")
+        return state
 
     @property
     def kernel(self):

@@ -23,6 +23,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from nmr_env.env import split_kwargs
+from nmr_env.scenario import ScenarioConfig
 from nmr_env.vector_env import FormationVectorEnv
 
 LEADERS = ("paper", "circle", "figure_eight", "straight")
@@ -32,7 +34,20 @@ TRIGGERS = ({"mode": "relative"}, {"mode": "absolute", "lam2": 0.2}, {"mode": "e
 
 
 def random_world(rng: np.random.Generator) -> dict:
-    """Keyword arguments of one random, feasible configuration."""
+    """Keyword arguments of one random, feasible configuration: drawn again while two desired
+    positions of a random tree (siblings at one bearing) would touch."""
+    while True:
+        kw = _draw_world(rng)
+        try:
+            ScenarioConfig(**split_kwargs(kw)[0])
+        except ValueError as e:
+            if "desired positions" in str(e):
+                continue
+            raise
+        return kw
+
+
+def _draw_world(rng: np.random.Generator) -> dict:
     n = int(rng.integers(1, 9))
     parents = tuple(int(rng.integers(0, i)) if i > 1 and rng.random() < 0.5 else i - 1 for i in range(1, n + 1))
     d_des = float(rng.uniform(2.0, 5.0))

@@ -68,6 +68,9 @@ __all__ = [
     "Controller",
     "check_controller",
     "compile_kernel",
+    "gain_offsets",
+    "initial_state",
+    "per_follower_gains",
 ]
 
 # What a follower knows at a sample, in the order of the rows of ``meas``: (name, unit, meaning).
@@ -259,16 +262,70 @@ class Controller(Protocol):
         name: short identifier used in reports.
         kernel: a :class:`Kernel` (made by :func:`compile_kernel`).
         params: 1-D float64 constants passed to every kernel call.
-        state_size: length of each follower's state vector (>= 1), zero at reset.
+        state_size: length of each follower's state vector (>= 1), zero at reset unless the
+            controller has ``initial_state``.
 
     An optional ``trigger`` attribute (a :class:`nmr_env.trigger.TriggerConfig`) is the rule the
-    controller is designed for; the env uses it unless its config names another.
+    controller is designed for; the env uses it unless its config names another. An optional
+    ``initial_state(n_followers)`` method gives the ``(n_followers, state_size)`` state a team
+    starts an episode with (default zeros): how a controller carries per-follower constants, such
+    as the per-follower gains of :class:`ComputedTorqueController` and the paper's controller.
     """
 
     name: str
     kernel: Any
     params: np.ndarray
     state_size: int
+
+
+def initial_state(controller: Any, n_followers: int) -> np.ndarray:
+    """The ``(n_followers, state_size)`` state a team of ``controller`` starts an episode with:
+    its ``initial_state(n_followers)``, checked, or zeros."""
+    size = max(int(controller.state_size), 1)
+    make = getattr(controller, "initial_state", None)
+    if make is None:
+        return np.zeros((n_followers, size))
+    state = np.asarray(make(n_followers), dtype=np.float64)
+    if state.shape != (n_followers, size) or not np.isfinite(state).all():
+        raise ValueError(f"controller {controller.name!r}: initial_state({n_followers}) must be a finite array of "
+                         f"shape {(n_followers, size)}, got shape {state.shape}")
+    return state
+
+
+def per_follower_gains(values: Any, shared: dict[str, float], owner: str) -> tuple[dict[str, float], ...]:
+    """``values`` (one mapping per follower of gain name -> value) checked against the gains
+    ``shared`` names: known names, finite values > 0. Returns them as a tuple of dicts."""
+    if isinstance(values, (str, bytes)) or not isinstance(values, (list, tuple)):
+        raise ValueError(f"{owner}.per_follower must be a list of one mapping of gains per follower, got {values!r}")
+    out = []
+    for i, gains in enumerate(values):
+        if not isinstance(gains, dict):
+            raise ValueError(f"{owner}.per_follower[{i}] must be a mapping of gain names to values, got {gains!r}")
+        unknown = sorted(set(gains) - set(shared))
+        if unknown:
+            raise ValueError(f"{owner}.per_follower[{i}]: unknown gain(s) {unknown}; per-follower gains: "
+                             f"{sorted(shared)}")
+        for name, value in gains.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value)
+                                                                                    and value > 0):
+                raise ValueError(f"{owner}.per_follower[{i}][{name!r}] must be a finite number > 0, got {value!r}")
+        out.append({k: float(v) for k, v in gains.items()})
+    return tuple(out)
+
+
+def gain_offsets(values: tuple[dict[str, float], ...] | None, n_followers: int, names: tuple[str, ...],
+                 shared: dict[str, float], owner: str) -> np.ndarray:
+    """``(n_followers, len(names))``: each follower's gain minus the shared one (0 without ``values``),
+    the state a kernel adds to its shared parameter (so a zero state is the shared gains exactly)."""
+    out = np.zeros((n_followers, len(names)))
+    if values is None:
+        return out
+    if len(values) != n_followers:
+        raise ValueError(f"{owner}.per_follower has {len(values)} entries; the team has {n_followers} followers")
+    for i, gains in enumerate(values):
+        for k, name in enumerate(names):
+            out[i, k] = gains.get(name, shared[name]) - shared[name]
+    return out
 
 
 # ---------------------------------------------------------------------------
@@ -280,19 +337,25 @@ class Controller(Protocol):
 ) = range(12)
 
 
+CT_GAINS = ("k_d", "k_phi", "k_v", "k_omega")
+"""Gains a follower may have of its own; its state holds them minus the shared ones, in this order."""
+
+
 def _computed_torque(meas, params, state, out, n):
     for j in range(n):
         alpha_v, alpha_omega = virtual_controls(
             meas[MEAS.d, j], meas[MEAS.cos_phi, j], meas[MEAS.sin_phi, j], meas[MEAS.cos_gamma, j],
             meas[MEAS.sin_gamma, j], meas[MEAS.v, j], meas[MEAS.v_j, j], meas[MEAS.z_d, j], meas[MEAS.z_phi, j],
-            params[CT_KD], params[CT_KPHI],
+            params[CT_KD] + state[0, j], params[CT_KPHI] + state[1, j],
         )
         f_v, f_omega = drift(
             meas[MEAS.v, j], meas[MEAS.omega, j], params[CT_B], params[CT_M11], params[CT_M12], params[CT_C],
             params[CT_D11], params[CT_D22],
         )
-        out[OUT_WV, j] = (params[CT_KV] * (alpha_v - meas[MEAS.v, j]) - f_v) / params[CT_M1BAR]
-        out[OUT_WOMEGA, j] = (params[CT_KOMEGA] * (alpha_omega - meas[MEAS.omega, j]) - f_omega) / params[CT_M2BAR]
+        k_v = params[CT_KV] + state[2, j]
+        k_omega = params[CT_KOMEGA] + state[3, j]
+        out[OUT_WV, j] = (k_v * (alpha_v - meas[MEAS.v, j]) - f_v) / params[CT_M1BAR]
+        out[OUT_WOMEGA, j] = (k_omega * (alpha_omega - meas[MEAS.omega, j]) - f_omega) / params[CT_M2BAR]
 
 
 _computed_torque_kernel = compile_kernel(_computed_torque)
@@ -304,7 +367,8 @@ class ComputedTorqueController:
 
     ``tau_v = (k_v (alpha_v - v) - f_v) / m1bar``, ``tau_omega = (k_omega (alpha_omega - omega)
     - f_omega) / m2bar`` with the virtual controls (16)-(17) and the drift of eq. 2 computed
-    from the nominal parameters. No barrier term, no adaptation, no filter.
+    from the nominal parameters. No barrier term, no adaptation, no filter. ``per_follower``
+    (one mapping per follower of :data:`CT_GAINS`) gives followers gains of their own.
     """
 
     k_d: float = 9.0
@@ -313,7 +377,8 @@ class ComputedTorqueController:
     k_omega: float = 20.0
     nominal: RobotParams = RobotParams()
     name: str = "computed_torque"
-    state_size: int = 1
+    per_follower: Any = None
+    state_size: int = 4
 
     def __post_init__(self):
         for name in ("k_d", "k_phi", "k_v", "k_omega"):
@@ -323,6 +388,16 @@ class ComputedTorqueController:
                 raise ValueError(f"ComputedTorqueController.{name} must be > 0, got {value!r}")
         if not isinstance(self.nominal, RobotParams):
             raise TypeError(f"ComputedTorqueController.nominal must be a RobotParams, got {self.nominal!r}")
+        if self.per_follower is not None:
+            object.__setattr__(self, "per_follower", per_follower_gains(self.per_follower, self._shared(),
+                                                                        "ComputedTorqueController"))
+
+    def _shared(self) -> dict[str, float]:
+        return {g: float(getattr(self, g)) for g in CT_GAINS}
+
+    def initial_state(self, n_followers: int) -> np.ndarray:
+        """Each follower's gain offsets (``per_follower``), zeros without."""
+        return gain_offsets(self.per_follower, n_followers, CT_GAINS, self._shared(), "ComputedTorqueController")
 
     @property
     def kernel(self):

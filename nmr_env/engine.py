@@ -14,8 +14,9 @@ Outputs     observations and rewards (:mod:`nmr_env.observation`, :mod:`nmr_env.
 Per sample  the stages of :mod:`nmr_env.stages`, in order: sense, communicate, control, actuate,
             account, integrate (SPEC section 1, a sampled-data system at the physics rate
             ``dt``). A follower outside (7)-(8), outside the barrier set or not finite stops its
-            team (:func:`_stop`). After the K samples the followers sense and communicate once
-            more, at ``t_K``, for the observation.
+            team, and so does contact between two robots when the task says so (:func:`_stop`).
+            After the K samples the followers sense and communicate once more, at ``t_K``, for
+            the observation.
 
 Teams are simulated a block at a time (:func:`advance_block`; blocks of whole teams, at most
 ``LANES`` followers, fixed by B and n by :func:`team_blocks`): the followers of a block are the
@@ -33,29 +34,35 @@ The arrays travel as four bundles (named tuples): :class:`World` (fixed at const
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numba
 import numpy as np
 from numba import config, njit, prange
 
-from .controller import OUT_SIZE, ZERO_KERNEL, check_controller, kernel_handle
+from .channel import MSG_FIELDS, ChannelConfig
+from .controller import OUT_SIZE, ZERO_KERNEL, check_controller, initial_state, kernel_handle
+from .cost import cost_team
 from .dynamics import plant_constants
 from .jit import CACHED, HOT, HOT_INLINE
 from .layout import GROUPS, IN_ROWS, LANES, N_PERSISTENT, N_ROWS, OUT_FIRST, PARKED, L, R
 from .observation import N_PARAMS as N_OBS_PARAMS
-from .observation import OBS_DIM, observe
+from .observation import OBS_DIM, OBS_DIM_CHANNEL, observe
 from .reward import N_TERMS, RewardWeights, reward_team
+from .sensing import SensingConfig
 from .stages import communicate as _communicate
+from .stages import sense as _sense
 from .stages.account import account
 from .stages.actuate import actuate
 from .stages.communicate import communicate
 from .stages.control import control, measure_fixed, measurement
 from .stages.integrate import integrate, shaking
-from .stages.sense import BARRIER_EXIT, DIVERGED, RUNNING, VIOLATED, sense
+from .stages.sense import BARRIER_EXIT, COLLIDED, DIVERGED, RUNNING, VIOLATED, proximity, sense
 from .vecmath import COS, SIN, map_unary
 
-__all__ = ["BARRIER_EXIT", "DIVERGED", "LOG_FIELDS", "RUNNING", "VIOLATED", "Engine", "team_blocks"]
+__all__ = ["BARRIER_EXIT", "COLLIDED", "DIVERGED", "LOG_FIELDS", "RUNNING", "VIOLATED", "Engine", "TaskOptions",
+           "team_blocks"]
 
 # The per-sample log (only written when a log array is passed): field name -> layout row.
 _LOG = (("x", "x"), ("y", "y"), ("psi", "psi"), ("v", "v"), ("omega", "omega"), ("d", "d"), ("phi", "phi"),
@@ -75,9 +82,15 @@ class World(NamedTuple):
     ctrl_params: np.ndarray  # the controller's params
     trigger_code: int  # rule of nmr_env.trigger
     trigger_params: np.ndarray  # TriggerConfig.params(dt)
+    sense: int  # variant of nmr_env.stages.sense
+    sense_params: np.ndarray  # SensingConfig.params()
     communicate: int  # variant of nmr_env.stages.communicate
+    channel_params: np.ndarray  # ChannelConfig.params(dt)
     dt: float  # physics step [s]
-    tau_max: float  # wheel torque saturation [N m]
+    contact: float  # two robots closer than this are in contact [m] (two body radii; 0: never)
+    stop_violation: bool  # a violation of (7)-(8) or a barrier exit ends the episode
+    stop_contact: bool  # contact ends the episode
+    scaled_trigger: bool  # the agent scales each channel's trigger threshold (th_scale_* rows)
 
 
 class Teams(NamedTuple):
@@ -88,19 +101,21 @@ class Teams(NamedTuple):
     step: np.ndarray  # (B,) int64: samples done in the episode (the leader track's row)
     status: np.ndarray  # (B,) int64: RUNNING or why the team stopped
     t0: np.ndarray  # (B,) float64: time of the episode's first sample [s]
+    channel: np.ndarray  # (slots, B, n, MSG_FIELDS): each link's messages in flight (nmr_env.channel)
 
 
 class Task(NamedTuple):
     """The RL task around the physics: what the agents observe and are rewarded."""
 
     obs_params: np.ndarray  # nmr_env.observation P_*: the virtual controls' gains and the scales
-    obs: np.ndarray  # (B, n, OBS_DIM) float32
+    obs: np.ndarray  # (B, n, OBS_DIM or OBS_DIM_CHANNEL) float32
     weights: np.ndarray  # (N_TERMS,) reward weights in REWARD_TERMS order
     action_scale: np.ndarray  # (2,) the residual limits [N m]
     prev_residual: np.ndarray  # (B, n, 2) the residual of the previous call [N m]
     terms: np.ndarray  # (B, n, N_TERMS) each term's contribution to the last reward
     episode_terms: np.ndarray  # (B, n, N_TERMS) their sums over the episode
     reward: np.ndarray  # (B, n)
+    cost: np.ndarray  # (B, n): the safety cost of the last call (nmr_env.cost)
 
 
 class Scratch(NamedTuple):
@@ -181,6 +196,7 @@ def _start_sample(b0, nb, n, done, final, step, t0, track, dt, sc):
             r = i * nb + t
             sc[R.mask * L + r] = 1.0 if alive else 0.0
             sc[R.time * L + r] = t0[b] + step[b] * dt
+            sc[R.sample * L + r] = step[b]
             sc[R.first * L + r] = 1.0 if step[b] == 0 else 0.0
     return any_alive, any_dead
 
@@ -199,26 +215,53 @@ def _park(sc, nl, restore):
 
 
 @njit(**HOT)
-def _stop(b0, nb, n, done, status, sc):
-    """A follower outside (7)-(8), outside the barrier set or not finite stops its team (the record
-    of all its followers then holds this sample's measurement). Returns whether one did."""
+def _stop(b0, nb, n, done, status, sc, final, world):
+    """Count what the sample costs and stop the teams that end here. Returns whether one did.
+
+    A team ends when a follower is not finite, or is outside (7)-(8) or the barrier set (unless
+    ``world.stop_violation`` is off), or touches another robot (when ``world.stop_contact``); the
+    first such follower is the one that ended it, and the record of all its followers then holds
+    this sample's measurement. Contact and violations of (7)-(8) are counted (``n_contact``,
+    ``violations``: each entry into violation once) for every follower, but not at the
+    observation's sample ``final`` of a team that goes on: the next call's first sample repeats it.
+    """
     stopped = False
     for t in range(nb):
         if done[t]:
             continue
+        ender = -1
+        end_code = RUNNING
         for i in range(n):
             r = i * nb + t
             code = int(sc[R.stop_code * L + r])
-            if code != RUNNING:
-                status[b0 + t] = code
-                sc[R.stopped * L + r] = 1.0
-                if code == VIOLATED:
+            if world.stop_contact and sc[R.contact * L + r] > 0.0 and code in (RUNNING, BARRIER_EXIT):
+                code = COLLIDED
+            ends = code in (DIVERGED, COLLIDED) or (world.stop_violation and code != RUNNING)
+            if ends and ender < 0:
+                ender = i
+                end_code = code
+        if final and ender < 0:
+            continue
+        for i in range(n):
+            r = i * nb + t
+            if sc[R.contact * L + r] > 0.0:
+                sc[R.n_contact * L + r] += 1.0
+                sc[R.call_contact * L + r] += 1.0
+            violated = int(sc[R.stop_code * L + r]) == VIOLATED
+            if violated:
+                sc[R.call_violated * L + r] = 1.0
+                if sc[R.violating * L + r] == 0.0:
                     sc[R.violations * L + r] += 1.0
-                done[t] = True
-                stopped = True
-                for q in range(n):
-                    sc[R.mask * L + q * nb + t] = 0.0
-                break
+            sc[R.violating * L + r] = 1.0 if violated else 0.0
+        if ender >= 0:
+            status[b0 + t] = end_code
+            sc[R.stopped * L + ender * nb + t] = 1.0
+            if end_code == DIVERGED:  # a state that blew up is no safer than one outside (7)-(8)
+                sc[R.call_violated * L + ender * nb + t] = 1.0
+            done[t] = True
+            stopped = True
+            for q in range(n):
+                sc[R.mask * L + q * nb + t] = 0.0
     return stopped
 
 
@@ -258,20 +301,21 @@ def advance_block(b0, nb, world, teams, buf, ctrl, track, n_steps, active, log):
             break
         if any_dead:
             _park(sc, nl, False)
-        sense(sc, world.parents, nb, n)
-        communicate(world.communicate, sc, world.parents, nb, n, final)
+        sense(world.sense, sc, world.parents, nb, n, world.sense_params)
+        proximity(sc, nb, n, world.contact)
+        communicate(world.communicate, sc, world.parents, nb, n, final, teams.channel, b0, world.channel_params)
         if any_dead:
             _park(sc, nl, True)
-        if _stop(b0, nb, n, done, teams.status, sc):
+        if _stop(b0, nb, n, done, teams.status, sc, final, world):
             any_dead = True
         if final:
             break
         control(ctrl, world.ctrl_params, sc, me, ctl, saved, out, nl, any_dead)
-        actuate(sc, world.trigger_code, world.trigger_params, nl)
+        actuate(sc, world.trigger_code, world.trigger_params, nl, world.scaled_trigger)
         account(sc, nl)
         if logging:
             _write_log(sc, log, b0, nb, n, k)
-        integrate(sc, nl, world.dt, world.tau_max, shake)
+        integrate(sc, nl, world.dt, shake)
         for t in range(nb):
             if not done[t]:
                 teams.step[b0 + t] += 1
@@ -297,6 +341,7 @@ def _advance_one(blk, world, teams, task, scratch, ctrl, track, n_steps, active,
         observe(lanes[b], task.obs_params, world.trigger_code, world.trigger_params, task.obs[b])
         reward_team(lanes[b], task.weights, task.action_scale, task.prev_residual[b], task.terms[b],
                     task.episode_terms[b], task.reward[b])
+        cost_team(lanes[b], task.cost[b])
 
 
 @njit(**CACHED)
@@ -323,6 +368,28 @@ def team_blocks(n_teams: int, n_followers: int) -> np.ndarray:
     per = max(1, min(LANES // n_followers, -(-n_teams // 8)))
     starts = np.arange(0, n_teams, per)
     return np.stack([starts, np.minimum(per, n_teams - starts)], axis=1).astype(np.int64)
+
+
+@dataclass(frozen=True)
+class TaskOptions:
+    """The task layer's settings of an :class:`Engine` (observation and reward)."""
+
+    scales: tuple = (9.0, 9.0, 1.0, 1.0, 10.0)
+    """Observation gains and scales ``(k_d, k_phi, v_scale, omega_scale, tau_scale)``."""
+    reward: RewardWeights = RewardWeights()
+    """The reward's weights."""
+    action_scale: tuple = (1.0, 1.0)
+    """The residual limits ``(lim_v, lim_omega)`` [N m] that normalise the action in the reward."""
+    observe_channel: bool = False
+    """Append the channel entries to the observation (:mod:`nmr_env.observation`)."""
+    cost_margin: float = 0.8
+    """``|z|/kb`` above which a sample costs (:mod:`nmr_env.cost`)."""
+    terminate_on_violation: bool = True
+    """A violation of (7)-(8) or a barrier exit ends the episode (off: it goes on, and costs)."""
+    terminate_on_collision: bool = False
+    """Contact between two robots ends the episode (status ``COLLIDED``)."""
+    trigger_action: bool = False
+    """The agent also scales each channel's trigger threshold (rows ``th_scale_*``)."""
 
 
 class _Driver:
@@ -362,22 +429,35 @@ class Engine:
         trigger: :class:`nmr_env.trigger.TriggerConfig`.
         n_teams: B.
         dt: physics step [s].
-        tau_max: wheel torque saturation [N m] (``inf`` = none).
-        scales: observation gains and scales ``(k_d, k_phi, v_scale, omega_scale, tau_scale)``.
-        reward: :class:`nmr_env.reward.RewardWeights`.
-        action_scale: the residual limits ``(lim_v, lim_omega)`` [N m] that normalise the action
-            in the reward's effort and smoothness terms.
-        communicate: variant of :mod:`nmr_env.stages.communicate`.
+        tau_max: wheel torque saturation [N m] (``inf`` = none), or one per follower.
+        robot_radius: body radius [m]: two robots closer than twice this are in contact (0: never).
+        steady_after: where the steady state starts [s] (its metrics: :mod:`nmr_env.metrics`).
+        sensing: :class:`nmr_env.sensing.SensingConfig` (``None``: exact).
+        channel: :class:`nmr_env.channel.ChannelConfig` (``None``: ideal).
+        communicate: variant of :mod:`nmr_env.stages.communicate` (default: ``channel`` for a
+            non-ideal ``channel``, else ``ideal``).
+        task: :class:`TaskOptions` (observation and reward; ``None``: the defaults).
     """
 
-    def __init__(self, spec, controller, trigger, n_teams=1, dt=1e-3, tau_max=math.inf,
-                 scales=(9.0, 9.0, 1.0, 1.0, 10.0), reward=None, action_scale=(1.0, 1.0), communicate="ideal"):
+    def __init__(self, spec, controller, trigger, n_teams=1, dt=1e-3, tau_max=math.inf, sensing=None, channel=None,
+                 communicate=None, task=None, robot_radius=0.0, steady_after=2.0):
+        task = task or TaskOptions()
+        if controller is not None and not task.terminate_on_violation:
+            raise ValueError("terminate_on_violation=False needs base_controller=None: the expert's barrier laws "
+                             "(14)-(25) are undefined outside the barrier set, so with an expert a violation ends "
+                             "the episode")
+        self.cost_margin = float(task.cost_margin)
+        self.steady_from = float(round(steady_after / dt))
         self.spec = spec
         self.controller = controller
         self.trigger = trigger
         self.dt = float(dt)
-        self.tau_max = float(tau_max)
         B, n = int(n_teams), spec.n_followers
+        self.tau_max = np.broadcast_to(np.asarray(tau_max, dtype=np.float64), (n,)).copy()
+        self.sensing = sensing or SensingConfig()
+        self.channel = channel or ChannelConfig()
+        if communicate is None:
+            communicate = "ideal" if self.channel.ideal else "channel"
         self.n_teams, self.n = B, n
         if controller is None:
             self._kernel, cparams, ns = ZERO_KERNEL, np.zeros(1), 1
@@ -385,21 +465,28 @@ class Engine:
             check_controller(controller)
             self._kernel, ns = controller.kernel, max(int(controller.state_size), 1)
             cparams = np.ascontiguousarray(controller.params, dtype=np.float64)
+        # what every team's controller starts an episode with (per-follower constants)
+        self._ctrl_start = np.zeros((n, ns)) if controller is None else initial_state(controller, n)
         if communicate not in _communicate.VARIANTS:
             raise ValueError(f"unknown communicate variant {communicate!r}; known: {_communicate.VARIANTS}")
         blocks = team_blocks(B, n)
+        sense_variant = _sense.EXACT if self.sensing.exact else _sense.NOISY
         self.world = World(blocks, np.asarray(spec.parents, dtype=np.int64), cparams, trigger.code,
-                           trigger.params(self.dt), _communicate.VARIANTS.index(communicate), self.dt, self.tau_max)
+                           trigger.params(self.dt), sense_variant, self.sensing.params(),
+                           _communicate.VARIANTS.index(communicate), self.channel.params(self.dt), self.dt,
+                           2.0 * float(robot_radius), bool(task.terminate_on_violation),
+                           bool(task.terminate_on_collision), bool(task.trigger_action))
+        slots = int(self.channel.params(self.dt)[2]) if communicate == "channel" else 1
         self.teams = Teams(np.zeros((B, n, N_PERSISTENT)), np.zeros((B, n, ns)), np.zeros(B, dtype=np.int64),
-                           np.zeros(B, dtype=np.int64), np.zeros(B))
-        obs_params = np.asarray(scales, dtype=np.float64)
+                           np.zeros(B, dtype=np.int64), np.zeros(B), np.zeros((slots, B, n, MSG_FIELDS)))
+        obs_params = np.asarray(task.scales, dtype=np.float64)
         if obs_params.shape != (N_OBS_PARAMS,):
             raise ValueError(f"scales must be {N_OBS_PARAMS} numbers (k_d, k_phi, v_scale, omega_scale, tau_scale), "
-                             f"got {scales!r}")
-        weights = (reward or RewardWeights()).as_array()
-        self.task = Task(obs_params, np.zeros((B, n, OBS_DIM), dtype=np.float32), weights,
-                         np.asarray(action_scale, dtype=np.float64).reshape(2), np.zeros((B, n, 2)),
-                         np.zeros((B, n, N_TERMS)), np.zeros((B, n, N_TERMS)), np.zeros((B, n)))
+                             f"got {task.scales!r}")
+        obs_dim = OBS_DIM_CHANNEL if task.observe_channel else OBS_DIM
+        self.task = Task(obs_params, np.zeros((B, n, obs_dim), dtype=np.float32), task.reward.as_array(),
+                         np.asarray(task.action_scale, dtype=np.float64).reshape(2), np.zeros((B, n, 2)),
+                         np.zeros((B, n, N_TERMS)), np.zeros((B, n, N_TERMS)), np.zeros((B, n)), np.zeros((B, n)))
         nblk = blocks.shape[0]
         self.scratch = Scratch(np.zeros((nblk, N_ROWS * LANES)), np.zeros((nblk, ns, LANES)),
                                np.zeros((nblk, ns, LANES)), np.zeros((nblk, OUT_SIZE, LANES)))
@@ -422,6 +509,7 @@ class Engine:
         self.reward = self.task.reward
         self.reward_terms = self.task.terms
         self.episode_reward_terms = self.task.episode_terms
+        self.cost = self.task.cost
         self._no_log = np.zeros((0, 0, self.n, N_LOG))
         self._all = np.ones(self.n_teams, dtype=np.bool_)
         self._serial = _Driver(advance)
@@ -429,7 +517,8 @@ class Engine:
 
     # Pickling keeps the bundles (the whole state), not the views into them nor the drivers.
     _DERIVED = ("lanes", "states", "plant", "dist", "held", "residual", "ctrl_state", "step_count", "status", "t0",
-                "obs", "reward", "reward_terms", "episode_reward_terms", "_no_log", "_all", "_serial", "_parallel")
+                "obs", "reward", "reward_terms", "episode_reward_terms", "cost", "_no_log", "_all", "_serial",
+                "_parallel")
 
     def __getstate__(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k not in self._DERIVED}
@@ -449,11 +538,19 @@ class Engine:
             raise KeyError(f"{name!r} is not a persistent quantity or group of nmr_env.layout")
         return self.lanes[:, :, row]
 
-    def reset_team(self, b, follower_states, plant_rows, dist_rows, t0=0.0):
+    def reset_team(self, b, follower_states, plant_rows, dist_rows, t0=0.0, noise_seed=0):
         """Reset team ``b``: follower states ``(n, 5)``, plant rows ``(n, 7)`` (``RobotParams.as_array``),
-        disturbance rows ``(n, 7)``; everything else starts at zero."""
+        disturbance rows ``(n, 7)``, the seed of its sensor noise and channel draws (an integer
+        below 2^52); everything else starts at zero."""
         q = self.lanes[b]
         q[:] = 0.0
+        q[:, R.tau_max] = self.tau_max
+        q[:, R.noise_seed] = float(noise_seed)
+        q[:, R.cost_margin] = self.cost_margin
+        q[:, R.steady_from] = self.steady_from
+        q[:, R.th_scale_v] = 1.0  # the rule's own thresholds until an agent scales them
+        q[:, R.th_scale_omega] = 1.0
+        q[:, R.t_unsettled] = -1.0  # settled from the start until a sample says otherwise
         self.states[b] = follower_states
         self.plant[b] = plant_rows
         self.dist[b] = dist_rows
@@ -463,9 +560,11 @@ class Engine:
             q[i, start:start + width] = plant_constants(p[0], p[1], p[2], p[3])
         q[:, R.min_iet_v] = np.inf
         q[:, R.min_iet_omega] = np.inf
-        self.ctrl_state[b] = 0.0
+        q[:, R.min_near] = np.inf
+        self.ctrl_state[b] = self._ctrl_start
         self.task.prev_residual[b] = 0.0
         self.task.episode_terms[b] = 0.0
+        self.task.cost[b] = 0.0
         self.t0[b] = t0
         self.step_count[b] = 0
         self.status[b] = RUNNING

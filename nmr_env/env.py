@@ -17,6 +17,7 @@ from .checks import real, reals
 from .controller import Controller
 from .layout import R
 from .metrics import summarize
+from .named_scenarios import scenario as named_scenario
 from .observation import OBSERVATION_FIELDS, bounds
 from .registry import CONTROLLERS, make_trigger
 from .reward import REWARD_TERMS, RewardWeights
@@ -27,10 +28,10 @@ from .trigger import TriggerConfig
 __all__ = ["OBSERVATION_FIELDS", "EnvConfig", "FormationEnv", "RewardWeights", "resolve_controller"]
 
 STATUS_NAMES = {E.RUNNING: "truncated", E.VIOLATED: "violated", E.DIVERGED: "diverged",
-                E.BARRIER_EXIT: "barrier_exit"}
+                E.BARRIER_EXIT: "barrier_exit", E.COLLIDED: "collided"}
 _STATUS_NAMES = STATUS_NAMES
-# the engine rows of the per-step info: cost, z_d, z_phi, events, tau_v, tau_omega (FormationEnv.step)
-_INFO_COLUMNS = [R.stopped, R.z_d, R.z_phi, R.call_events, R.u_v, R.u_omega]
+# the engine rows of the per-step info (FormationEnv.step): z_d, z_phi, events, tau_v, tau_omega, contact, near
+_INFO_COLUMNS = [R.z_d, R.z_phi, R.call_events, R.u_v, R.u_omega, R.call_contact, R.near]
 
 
 def _trigger_of(value: Any) -> TriggerConfig | None:
@@ -62,10 +63,22 @@ class EnvConfig:
         base_controller: the expert: a :class:`nmr_env.controller.Controller`, a name registered
             in :mod:`nmr_env.registry` (``"paper"``, ``"computed_torque"``, ...) or a dotted
             ``"module:factory"``, or ``None`` (the action is the full torque).
-        tau_max: wheel torque saturation [N m] (``inf`` = none, the paper's setting).
+        tau_max: wheel torque saturation [N m] (``inf`` = none, the paper's setting), or one per
+            follower.
         obs_k_d, obs_k_phi: gains of the virtual controls (16)-(17) in the observation.
         v_scale, omega_scale, tau_scale: observation scales [m/s, rad/s, N m].
         render_mode: ``None``, ``"human"`` or ``"rgb_array"``.
+        observe_channel: append what the follower knows of its link to the observation
+            (``parent_msg_age``, ``comm_events``; Observation Space).
+        cost_margin: ``|z|/kb`` above which a sample costs (``info[agent]["cost"]``, :mod:`nmr_env.cost`).
+        terminate_on_violation: a violation of (7)-(8) or a barrier exit ends the episode. ``False``
+            (only with ``base_controller=None``: the expert's laws are undefined outside the barrier
+            set) lets the agents go on and pay the cost.
+        terminate_on_collision: contact between two robots (closer than ``2 robot_radius``) ends the
+            episode (status ``"collided"``).
+        trigger_action: the agent also chooses each channel's trigger threshold: the action has
+            four entries, the last two ``a`` scaling the rule's threshold by ``10**a`` (0.1 to 10;
+            Action Space).
     """
 
     decimation: int = 20
@@ -73,15 +86,24 @@ class EnvConfig:
     reward: RewardWeights = RewardWeights()
     trigger: TriggerConfig | None = None
     base_controller: Any = "paper"
-    tau_max: float = math.inf
+    tau_max: float | tuple[float, ...] = math.inf
     obs_k_d: float = 9.0
     obs_k_phi: float = 9.0
     v_scale: float = 1.0
     omega_scale: float = 1.0
     tau_scale: float = 10.0
     render_mode: str | None = None
+    observe_channel: bool = False
+    cost_margin: float = 0.8
+    terminate_on_violation: bool = True
+    terminate_on_collision: bool = False
+    trigger_action: bool = False
 
     def __post_init__(self):
+        for name in ("observe_channel", "terminate_on_violation", "terminate_on_collision", "trigger_action"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        real("cost_margin", self.cost_margin, lambda v: 0.0 < v <= 1.0, "a number in (0, 1]")
         if isinstance(self.decimation, bool) or not isinstance(self.decimation, (int, np.integer)) \
                 or self.decimation < 1:
             raise ValueError(f"decimation must be a positive integer, got {self.decimation!r}")
@@ -101,7 +123,14 @@ class EnvConfig:
         object.__setattr__(self, "trigger", _trigger_of(self.trigger))
         for name in ("obs_k_d", "obs_k_phi", "v_scale", "omega_scale", "tau_scale"):
             real(name, getattr(self, name), lambda v: v > 0, "a finite number > 0")  # inf would zero a column
-        real("tau_max", self.tau_max, lambda v: v > 0, "a number > 0 (inf: no saturation)", finite=False)
+        if isinstance(self.tau_max, (tuple, list, np.ndarray)):
+            limits = [real(f"tau_max[{k}]", v, lambda v: v > 0, "a number > 0 (inf: no saturation)", finite=False)
+                      for k, v in enumerate(self.tau_max)]
+            if not limits:
+                raise ValueError("tau_max must be a number or one per follower, got an empty sequence")
+            object.__setattr__(self, "tau_max", tuple(limits))
+        else:
+            real("tau_max", self.tau_max, lambda v: v > 0, "a number > 0 (inf: no saturation)", finite=False)
         if self.render_mode not in (None, "human", "rgb_array"):
             raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got {self.render_mode!r}")
 
@@ -153,18 +182,29 @@ def make_engine(scenario: ScenarioConfig, config: EnvConfig, n_teams: int):
     """``(engine, controller, trigger)`` for ``n_teams`` teams of this scenario and config."""
     controller, expert_trigger = resolve_controller(config.base_controller, nominal=scenario.plant)
     trigger = config.trigger or expert_trigger
-    engine = E.Engine(
-        scenario.spec, controller, trigger, n_teams=n_teams, dt=scenario.dt, tau_max=config.tau_max,
-        scales=(config.obs_k_d, config.obs_k_phi, config.v_scale, config.omega_scale, config.tau_scale),
-        reward=config.reward, action_scale=config.residual_limit,
-    )
+    if isinstance(config.tau_max, tuple) and len(config.tau_max) != scenario.n_followers:
+        raise ValueError(f"tau_max must be a number or one per follower ({scenario.n_followers}), got "
+                         f"{len(config.tau_max)}: {config.tau_max}")
+    task = E.TaskOptions(scales=(config.obs_k_d, config.obs_k_phi, config.v_scale, config.omega_scale,
+                                 config.tau_scale), reward=config.reward, action_scale=config.residual_limit,
+                         observe_channel=config.observe_channel, cost_margin=config.cost_margin,
+                         terminate_on_violation=config.terminate_on_violation,
+                         terminate_on_collision=config.terminate_on_collision,
+                         trigger_action=config.trigger_action)
+    engine = E.Engine(scenario.spec, controller, trigger, n_teams=n_teams, dt=scenario.dt, tau_max=config.tau_max,
+                      sensing=scenario.sensing, channel=scenario.channel, task=task,
+                      robot_radius=scenario.radius, steady_after=scenario.steady_after)
     return engine, controller, trigger
 
 
 def merge_configs(scenario, config, kwargs) -> tuple[ScenarioConfig, EnvConfig]:
-    """Apply flat keyword overrides to the two config objects (unknown names fail loudly)."""
+    """Apply flat keyword overrides to the two config objects (unknown names fail loudly); a
+    ``scenario`` name is one of :mod:`nmr_env.named_scenarios`."""
+    if isinstance(scenario, str):
+        scenario = named_scenario(scenario)
     if scenario is not None and not isinstance(scenario, ScenarioConfig):
-        raise TypeError(f"scenario must be a ScenarioConfig (or None), got {type(scenario).__name__} {scenario!r}")
+        raise TypeError(f"scenario must be a ScenarioConfig, a scenario name or None, got {type(scenario).__name__} "
+                        f"{scenario!r}")
     if config is not None and not isinstance(config, EnvConfig):
         raise TypeError(f"config must be an EnvConfig (or None), got {type(config).__name__} {config!r}")
     scen_kw, env_kw = split_kwargs(kwargs)
@@ -186,6 +226,21 @@ def episode_track(scenario: ScenarioConfig, decimation: int) -> tuple[np.ndarray
     """The leader track of an episode (padded to whole control periods) and the agent steps."""
     n_agent_steps = math.ceil(scenario.n_steps / decimation)
     return scenario.leader_track(extra_steps=n_agent_steps * decimation - scenario.n_steps), n_agent_steps
+
+
+ACTION_DIM_TRIGGER = 4
+"""Action entries with ``trigger_action``: the residual, then the two threshold exponents."""
+
+
+def apply_actions(engine: E.Engine, act: np.ndarray, limits: np.ndarray) -> None:
+    """Write clipped actions ``act`` (``(n, 2 or 4)`` of team 0, or ``(B, n, 2 or 4)`` of every team) into the
+    engine: the residual ``act[..., :2] * limits`` [N m] and, with four entries, the threshold
+    factors ``10**act[..., 2:]``."""
+    view = engine.residual[0] if act.ndim == 2 else engine.residual
+    np.multiply(act[..., :2], limits, out=view)
+    if act.shape[-1] == ACTION_DIM_TRIGGER:
+        scale = engine.view("trigger_scale")
+        scale[0 if act.ndim == 2 else slice(None)] = np.power(10.0, act[..., 2:])
 
 
 def episode_reward_terms(engine: E.Engine, b: int) -> list[dict[str, float]]:
@@ -219,9 +274,15 @@ class FormationEnv(ParallelEnv):
     action is the whole torque command. Out-of-range actions are clipped to ``[-1, 1]``;
     NaN or infinite entries raise ``ValueError``.
 
+    With ``trigger_action=True`` the action is ``Box(-1, 1, (4,), float32)``: the residual, then
+    ``(s_v, s_omega)``, which scale each channel's trigger threshold by ``10**s`` over the period
+    (0.1 to 10 times the rule's ``lambda |u| + lambda2``; 0 keeps it): the agent decides how
+    eagerly its actuator updates.
+
     ## Observation Space
 
-    ``Box(low, high, (16,), float32)`` per agent, measured at the end of the control period
+    ``Box(low, high, (16,), float32)`` per agent (``(18,)`` with ``observe_channel=True``, which
+    appends entries 16-17), measured at the end of the control period
     (``kb`` are the barrier bounds, ``alpha`` the virtual controls (16)-(17) with gains
     ``obs_k_d``, ``obs_k_phi``; scales default to 1 m/s, 1 rad/s, 10 N m). Entries 0-1 lie in
     ``(-1, 1)`` during an episode (the barrier set); in the terminal observation of an ended
@@ -245,6 +306,8 @@ class FormationEnv(ParallelEnv):
     | 13  | held torque ``u_omega / tau_scale``                                     | -Inf | Inf | -    |
     | 14  | ``tau_v`` trigger margin ``1 - abs(w + res - u) / (lam abs(u) + lam2)`` | -1   | 1   | -    |
     | 15  | ``tau_omega`` trigger margin (0 under ``every_sample``)                 | -1   | 1   | -    |
+    | 16  | age of the parent information held (``observe_channel``)                | 0    | Inf | s    |
+    | 17  | messages sent to the follower in the period (``observe_channel``)       | 0    | Inf | -    |
 
     ## State
 
@@ -281,20 +344,31 @@ class FormationEnv(ParallelEnv):
              + barrier    * mean(V_11 + V_12)          # BLFs (14)-(15), each capped at 10
              + trigger    * (events in the period)     # both channels
              + effort     * |a|^2
-             + smoothness * |a - a_prev|^2 )           # a_prev = 0 at the first step
+             + smoothness * |a - a_prev|^2             # a_prev = 0 at the first step
+             + comm       * (messages the parent sent on the link in the period) )
             - violation  * [this follower ended the episode]
 
     Weights are :class:`RewardWeights`. At the end of an episode ``info[agent]`` also holds
     ``episode_metrics`` (this follower's SPEC section 6 metrics), ``episode_team`` (team totals),
     ``reward_terms`` (each term's sum over the episode: they add up to the agent's return) and
-    ``status``. ``info[agent]["cost"]`` is the Safety-Gymnasium style constraint cost: 1.0 at the
-    step this follower ends the episode (leaves (7)-(8) or the barrier set, or diverges), else 0.0;
-    ``violation`` is subtracted from that follower.
+    ``status``; ``violation`` is subtracted from the follower that ended it.
+
+    ## Cost
+
+    ``info[agent]["cost"]`` is the step's safety cost (Safety-Gymnasium's convention,
+    :mod:`nmr_env.cost`): the fraction of the period's samples at which the follower's
+    ``max(|z_d|/kb_d, |z_phi|/kb_phi)`` exceeds ``cost_margin`` (default 0.8), plus the fraction at
+    which another robot is closer than two body radii (``robot_radius``, default the half track
+    ``b``: the paper's ``d_col`` guards the parent only), plus 1.0 when the follower left (7)-(8) or
+    ended the episode by diverging.
+    ``info[agent]["contact"]`` says whether it touched another robot in the period and
+    ``info[agent]["near"]`` [m] is its distance to the nearest other robot; the episode's sum is the
+    metric ``cost``, the smallest distance ``min_distance``.
 
     ## Starting State
 
     The leader starts on its trajectory at ``t = 0``; follower ``i`` starts ``spacing[i]`` behind
-    its parent along ``-psi0(0)`` with heading ``psi0(0) + heading_offsets[i]`` (the paper
+    its parent along ``-(psi0(0) + phi_des[i])`` with heading ``psi0(0) + heading_offsets[i]`` (the paper
     scenario's feasible reading, SPEC section 5), at rest. ``position_noise``/``heading_noise``
     randomise the poses, ``param_spread`` the true plant parameters and
     ``disturbance_random`` the wheel disturbances, all from the reset seed. Infeasible starts
@@ -305,8 +379,10 @@ class FormationEnv(ParallelEnv):
     - Termination (all agents): any follower leaves the constraint set (7)-(8); or leaves the
       barrier set ``|z_d| < kb_d``, ``|z_phi| < kb_phi`` (tighter than (7)-(8) only for
       asymmetric constraints, where the BLF laws are undefined); or the state becomes
-      non-finite. ``info[agent]["status"]`` says which (``"violated"``, ``"barrier_exit"``,
-      ``"diverged"``).
+      non-finite; or, with ``terminate_on_collision=True``, two robots touch. ``info[agent]["status"]``
+      says which (``"violated"``, ``"barrier_exit"``, ``"diverged"``, ``"collided"``). With
+      ``terminate_on_violation=False`` (no expert) a follower may leave (7)-(8) and the barrier
+      set and come back; it pays the cost.
     - Truncation (all agents): ``episode_seconds`` elapsed (default 20 s = 1000 agent steps).
 
     ## Arguments
@@ -316,7 +392,8 @@ class FormationEnv(ParallelEnv):
     ``leader``, ``episode_seconds``, ``dt``, perturbation and disturbance settings, ...) or of
     :class:`EnvConfig` (``decimation``, ``residual_limit``, ``reward``, ``trigger``,
     ``base_controller``, ``render_mode``, ...), or ``scenario=``/``config=`` objects with
-    keywords overriding their fields. Unknown keywords raise ``TypeError``.
+    keywords overriding their fields; ``scenario`` may be a name of
+    :mod:`nmr_env.named_scenarios` (``"tree_7"``, ``"latency_100ms"``, ...). Unknown keywords raise ``TypeError``.
 
     ## Version History
 
@@ -340,9 +417,10 @@ class FormationEnv(ParallelEnv):
         self._decimation = int(config.decimation)
         # The leader is sampled once for the whole episode (plus the tail of the last period).
         self._track, self._n_agent_steps = episode_track(scenario, self._decimation)
-        self._obs_space = spaces.Box(*bounds(), dtype=np.float32)
+        self._obs_space = spaces.Box(*bounds(config.observe_channel), dtype=np.float32)
         self.state_space = state_space(n)
-        self._act_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self._act_dim = ACTION_DIM_TRIGGER if config.trigger_action else 2
+        self._act_space = spaces.Box(-1.0, 1.0, (self._act_dim,), dtype=np.float32)
         self._rng = np.random.default_rng()
         self._agent_step = 0
         self._trail: list[np.ndarray] = []
@@ -367,7 +445,7 @@ class FormationEnv(ParallelEnv):
         del options  # no reset options: the episode is fully described by the config and seed
         ep = self.scenario.build(self._rng)
         eng = self.engine
-        eng.reset_team(0, ep.states, ep.plant_rows, ep.dist_rows)
+        eng.reset_team(0, ep.states, ep.plant_rows, ep.dist_rows, noise_seed=ep.noise_seed)
         eng.measure(self._track)
         self._agent_step = 0
         self.agents = list(self.possible_agents)
@@ -377,7 +455,8 @@ class FormationEnv(ParallelEnv):
         return {a: obs[i] for i, a in enumerate(self.agents)}, infos
 
     def _parse_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
-        """The live agents' actions as an ``(n, 2)`` float64 array clipped to ``[-1, 1]``."""
+        """The live agents' actions as an ``(n, 2)`` (``(n, 4)`` with ``trigger_action``) float64 array
+        clipped to ``[-1, 1]``."""
         if not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
         agents = self.agents
@@ -390,7 +469,7 @@ class FormationEnv(ParallelEnv):
             act = np.asarray(raw)
         except (ValueError, TypeError):  # ragged
             act = None
-        if act is None or act.dtype.kind not in "biuf" or act.shape != (len(agents), 2):
+        if act is None or act.dtype.kind not in "biuf" or act.shape != (len(agents), self._act_dim):
             self._reject(raw)
         act = act.astype(np.float64)
         if not np.isfinite(act).all():
@@ -407,10 +486,10 @@ class FormationEnv(ParallelEnv):
             except (ValueError, TypeError):
                 row = None
             if row is None or row.dtype.kind not in "biuf":
-                raise ValueError(f"each action must be a sequence of 2 numbers; {a} got {value!r}")
-            if row.shape != (2,):
+                raise ValueError(f"each action must be a sequence of {self._act_dim} numbers; {a} got {value!r}")
+            if row.shape != (self._act_dim,):
                 shapes[a] = row.shape
-        raise ValueError(f"each action must have shape (2,), got {shapes}")
+        raise ValueError(f"each action must have shape ({self._act_dim},), got {shapes}")
 
     def step(self, actions):
         if not self.agents:
@@ -419,7 +498,10 @@ class FormationEnv(ParallelEnv):
             raise RuntimeError("step() called after the episode ended; call reset() first")
         act = self._parse_actions(actions)
         eng = self.engine
-        np.multiply(act, self._limits, out=eng.residual[0])
+        if self._act_dim == 2:
+            np.multiply(act, self._limits, out=eng.residual[0])
+        else:
+            apply_actions(eng, act, self._limits)
         eng.advance(self._track, self._decimation)
         self._agent_step += 1
         status = int(eng.status[0])
@@ -428,12 +510,13 @@ class FormationEnv(ParallelEnv):
         agents = self.agents
         obs = eng.obs[0].copy()
         rows = eng.lanes[0][:, _INFO_COLUMNS].tolist()
+        costs = eng.cost[0].tolist()
         observations = {a: obs[i] for i, a in enumerate(agents)}
         rewards = dict(zip(agents, eng.reward[0].tolist(), strict=True))
         terms = dict.fromkeys(agents, terminated)
         truncs = dict.fromkeys(agents, truncated)
-        infos = {a: {"cost": 1.0 if row[0] > 0 else 0.0, "z_d": row[1], "z_phi": row[2], "events": row[3],
-                     "tau_v": row[4], "tau_omega": row[5]} for a, row in zip(agents, rows, strict=True)}
+        infos = {a: {"cost": c, "z_d": row[0], "z_phi": row[1], "events": row[2], "tau_v": row[3], "tau_omega": row[4],
+                     "contact": row[5] > 0, "near": row[6]} for a, row, c in zip(agents, rows, costs, strict=True)}
         if terminated or truncated:
             per, team = summarize(eng.lanes[0], self.scenario.spec, self.scenario.dt)
             reward_terms = episode_reward_terms(eng, 0)

@@ -36,6 +36,7 @@ __all__ = [
     "bearing_terms",
     "blf_capped_sum",
     "blf_ratio",
+    "closest_pair",
     "constraint_violated",
     "error_rates",
     "geometry",
@@ -331,11 +332,12 @@ class FormationSpec:
                     placed.add(i)
         return order
 
-    def infeasibility(self, poses: np.ndarray) -> str | None:
+    def infeasibility(self, poses: np.ndarray, contact: float = 0.0) -> str | None:
         """Why ``poses`` (``(n + 1, 3)``, leader first) cannot start an episode, or ``None``.
 
-        A start must satisfy (7)-(8) and lie inside the barrier set ``|z| < kb`` (the tighter of
-        the two for asymmetric constraints, where the BLF laws stop being defined).
+        A start must satisfy (7)-(8), lie inside the barrier set ``|z| < kb`` (the tighter of
+        the two for asymmetric constraints, where the BLF laws stop being defined) and keep every
+        two robots at least ``contact`` [m] apart (two body radii).
         """
         poses = np.asarray(poses, np.float64)
         if poses.shape != (self.n_followers + 1, 3):
@@ -354,11 +356,35 @@ class FormationSpec:
             i = int(outside[0])
             return (f"initial pose of follower {i + 1} is outside the barrier set: |z_d|={abs(z_d[i]):.4g} "
                     f"(need < kb_d={self.kb_d[i]:g}), |z_phi|={abs(z_phi[i]):.4g} (need < kb_phi={self.kb_phi[i]:g})")
+        pair = closest_pair(poses[:, :2])
+        if pair[2] < contact:
+            return (f"initial poses of robots {pair[0]} and {pair[1]} are {pair[2]:.4g} m apart, closer than two body "
+                    f"radii ({contact:g} m)")
         return None
 
-    def check_poses(self, poses: np.ndarray) -> None:
+    def desired_positions(self) -> np.ndarray:
+        """``(n + 1, 2)`` positions [m] of the formation at rest in the leader's frame (leader
+        first, at the origin, heading 0): follower ``i`` sits where its parent appears at
+        ``(d_des, phi_des)`` (4)-(5), every robot with the leader's heading (a straight leader)."""
+        pos = np.zeros((self.n_followers + 1, 2))
+        for i in self.topological_order():
+            r = self._rows[i - 1]
+            pos[i] = pos[self.parents[i - 1]] - r[F_DDES] * np.array([math.cos(r[F_PHIDES]), math.sin(r[F_PHIDES])])
+        return pos
+
+    def check_spacing(self, contact: float) -> None:
+        """Raise ``ValueError`` when two robots' desired positions (:meth:`desired_positions`) lie
+        closer than ``contact`` [m] (two body radii): the formation asks them to collide."""
+        i, j, dist = closest_pair(self.desired_positions())
+        if dist < contact:
+            who = "the leader" if i == 0 else f"follower {i}"
+            raise ValueError(
+                f"the desired positions of {who} and follower {j} are {dist:.4g} m apart, closer than two body radii "
+                f"({contact:g} m; robot_radius): give them distinct phi_des or d_des (parents {self.parents})")
+
+    def check_poses(self, poses: np.ndarray, contact: float = 0.0) -> None:
         """Raise ``ValueError`` saying why ``poses`` cannot start an episode (see :meth:`infeasibility`)."""
-        reason = self.infeasibility(poses)
+        reason = self.infeasibility(poses, contact)
         if reason is not None:
             raise ValueError(reason)
 
@@ -378,13 +404,27 @@ def _check_tree(parents: tuple[int, ...], n: int) -> None:
             j = parents[j - 1]
 
 
+def closest_pair(points: np.ndarray) -> tuple[int, int, float]:
+    """``(i, j, distance)`` of the two closest of ``points`` ``(m, 2)`` [m], ``i < j`` (``inf`` for
+    fewer than two)."""
+    points = np.asarray(points, np.float64)
+    if len(points) < 2:
+        return 0, 0, math.inf
+    dist = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=-1)
+    dist[np.tril_indices(len(points))] = np.inf
+    i, j = np.unravel_index(int(np.argmin(dist)), dist.shape)
+    return int(i), int(j), float(dist[i, j])
+
+
 def place_behind(
     spec: FormationSpec,
     leader_pose: Sequence[float],
     spacing: Sequence[float],
     headings: Sequence[float],
 ) -> np.ndarray:
-    """Initial poses with follower i ``spacing[i]`` behind its parent along ``-psi0`` (SPEC section 5).
+    """Initial poses with follower i ``spacing[i]`` behind its parent along ``-(psi0 + phi_des[i])``
+    (SPEC section 5; the paper's followers have ``phi_des = 0``: straight behind), so that siblings
+    with distinct bearings start apart.
 
     Returns ``(n + 1, 3)`` poses, leader first. Parents are placed before their children.
     """
@@ -393,8 +433,10 @@ def place_behind(
     headings = _per_follower("headings", headings, n)
     poses = np.zeros((n + 1, 3))
     poses[0] = leader_pose
-    back = -np.array([math.cos(leader_pose[2]), math.sin(leader_pose[2])])
     for i in spec.topological_order():
+        # psi0 + 0.0 is psi0 exactly: the paper's poses are unchanged
+        along = leader_pose[2] + spec.rows[i - 1, F_PHIDES]
+        back = -np.array([math.cos(along), math.sin(along)])
         poses[i, :2] = poses[spec.parents[i - 1], :2] + spacing[i - 1] * back
         poses[i, 2] = headings[i - 1]
     return poses

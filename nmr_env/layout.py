@@ -125,7 +125,8 @@ MEASUREMENT = ("kb_d", "kb_phi", "d", "phi", "gamma", "v", "omega", "v_j", "omeg
 # The measurement rows a sample writes (sense, communicate): a team that stopped, or
 # whose track ended, earlier in a call keeps them; the engine parks them around the passes.
 _MEASURED = ("cos_psi", "sin_psi", "v", "omega", "d", "phi", "cos_phi", "sin_phi", "z_d", "z_phi",
-             "v_j", "omega_j", "gamma", "cos_gamma", "sin_gamma")
+             "v_j", "omega_j", "psi_j", "cos_j", "sin_j", "msg_sent", "gamma", "cos_gamma", "sin_gamma", "d_true",
+             "phi_true", "z_d_true", "z_phi_true", "near")
 
 QUANTITIES: tuple[Quantity, ...] = (
     # -- inputs: the true plant (eq. 1, RobotParams.as_array) and its pre-divided constants
@@ -151,6 +152,16 @@ QUANTITIES: tuple[Quantity, ...] = (
     # -- inputs: the agent's residual
     _q("res_v", "actuate", "input", "N m", "residual torque of the agent, tau_v channel", group="residual"),
     _q("res_omega", "actuate", "input", "N m", "residual torque of the agent, tau_omega channel", group="residual"),
+    # -- inputs: the agent's trigger thresholds (EnvConfig.trigger_action)
+    _q("th_scale_v", "actuate", "input", "-", "factor on the tau_v trigger threshold set by the agent (1: the rule)",
+       group="trigger_scale"),
+    _q("th_scale_omega", "actuate", "input", "-", "factor on the tau_omega trigger threshold", group="trigger_scale"),
+    # -- inputs: the robot's own limits and the team's seed of counter-based draws (nmr_env.rng)
+    _q("tau_max", "integrate", "input", "N m", "wheel torque saturation (inf: none)"),
+    _q("noise_seed", "engine", "input", "-", "the team's seed of sensor noise and channel draws (< 2^52)"),
+    # -- input: the task's safety margin (nmr_env.cost)
+    _q("cost_margin", "account", "input", "-", "|z|/kb above which a sample costs (cost_margin)"),
+    _q("steady_from", "account", "input", "-", "first sample of the steady state (steady_after / dt)"),
     # -- state: the plant (eq. 1)
     _q("x", "integrate", "state", "m", "position x", group="plant_state"),
     _q("y", "integrate", "state", "m", "position y", group="plant_state"),
@@ -190,6 +201,25 @@ QUANTITIES: tuple[Quantity, ...] = (
     _q("time", "engine", "state", "s", "sample time t_k"),
     _q("first", "engine", "state", "-", "1.0 at the first sample of an episode, else 0.0"),
     _q("dt", "engine", "state", "s", "sample period"),
+    _q("sample", "engine", "state", "-", "sample number k of the episode"),
+    # -- state: the true geometry (constraints, metrics, reward) where sensing is noisy
+    _q("d_true", "sense", "state", "m", "true distance to the parent"),
+    _q("phi_true", "sense", "state", "rad", "true bearing of the parent"),
+    _q("z_d_true", "sense", "state", "m", "true distance error"),
+    _q("z_phi_true", "sense", "state", "rad", "true bearing error"),
+    _q("near", "sense", "state", "m", "distance to the nearest other robot of the team (any pair)"),
+    _q("violating", "engine", "state", "-", "1 while outside (7)-(8) (an episode that continues past it)"),
+    _q("z0_norm", "account", "state", "-", "|(z_d/kb_d, z_phi/kb_phi)| at the episode's first sample"),
+    # -- state: the link from the parent (nmr_env.channel)
+    _q("psi_j", "communicate", "state", "rad", "parent heading as known to the follower"),
+    _q("cos_j", "communicate", "state", "-", "cos psi_j"),
+    _q("sin_j", "communicate", "state", "-", "sin psi_j"),
+    _q("msg_sent", "communicate", "state", "-", "sample at which the parent sent what the follower holds"),
+    _q("tx_sample", "communicate", "state", "-", "sample of the parent's last broadcast on this link"),
+    _q("tx_v", "communicate", "state", "m/s", "v_j of that broadcast (the event trigger's reference)"),
+    _q("tx_omega", "communicate", "state", "rad/s", "omega_j of that broadcast"),
+    _q("tx_psi", "communicate", "state", "rad", "psi_j of that broadcast"),
+    _q("loss_bad", "communicate", "state", "-", "1 in the Gilbert loss chain's bad state"),
     _q("cos_psi", "sense", "state", "-", "cos of the own heading"),
     _q("sin_psi", "sense", "state", "-", "sin of the own heading"),
     _q("w_v", "control", "state", "N m", "expert command, tau_v channel (last sample)"),
@@ -216,14 +246,32 @@ QUANTITIES: tuple[Quantity, ...] = (
     _q("n_samples", "account", "state", "-", "samples accounted", group="metrics"),
     _q("violations", "engine", "state", "-", "violations of (7)-(8)", group="metrics"),
     _q("stopped", "engine", "state", "-", "1 for the follower that ended the episode", group="metrics"),
+    _q("n_comm", "communicate", "state", "-", "messages the parent sent on this link", group="metrics"),
+    _q("min_near", "sense", "state", "m", "smallest distance to another robot of the team", group="metrics"),
+    _q("n_contact", "engine", "state", "-", "samples in contact with another robot (near < 2 radius)",
+       group="metrics"),
+    _q("sum_cost", "engine", "state", "-", "the episode's safety cost (nmr_env.cost)", group="metrics"),
+    _q("sum_zd2_ss", "account", "state", "m^2", "sum of z_d^2 over the steady state", group="metrics"),
+    _q("sum_zphi2_ss", "account", "state", "rad^2", "sum of z_phi^2 over the steady state", group="metrics"),
+    _q("n_ss", "account", "state", "-", "samples of the steady state", group="metrics"),
+    _q("n_ev_ss", "account", "state", "-", "trigger events of the steady state, both channels", group="metrics"),
+    _q("t_unsettled", "account", "state", "s", "last time the normalised error was >= 10% of its start",
+       group="metrics"),
     # -- call: the reward's sums over one call (one control period)
     _q("call_err", "account", "call", "-", "sum of (z_d/kb_d)^2 + (z_phi/kb_phi)^2", group="period"),
     _q("call_blf", "account", "call", "-", "sum of the BLFs (14)-(15), each capped", group="period"),
     _q("call_events", "account", "call", "-", "trigger events, both channels", group="period"),
     _q("call_samples", "account", "call", "-", "samples accounted", group="period"),
+    _q("call_comm", "communicate", "call", "-", "messages sent on the link", group="period"),
+    _q("call_over", "account", "call", "-", "samples with max(|z_d|/kb_d, |z_phi|/kb_phi) > cost_margin",
+       group="period"),
+    _q("call_contact", "engine", "call", "-", "samples in contact with another robot", group="period"),
+    _q("call_violated", "engine", "call", "-", "1 when the follower left (7)-(8) or diverged in the period",
+       group="period"),
     # -- scratch: the sample's bookkeeping
     _q("mask", "engine", "scratch", "-", "1 while the lane's team runs this sample"),
-    _q("stop_code", "sense", "scratch", "-", "RUNNING, VIOLATED, DIVERGED or BARRIER_EXIT of the sample"),
+    _q("stop_code", "sense", "scratch", "-", "RUNNING, VIOLATED, DIVERGED, BARRIER_EXIT or COLLIDED of the sample"),
+    _q("contact", "sense", "scratch", "-", "1 when another robot is closer than two body radii"),
     _q("lead_x", "engine", "scratch", "m", "leader position x", per="team"),
     _q("lead_y", "engine", "scratch", "m", "leader position y", per="team"),
     _q("lead_psi", "engine", "scratch", "rad", "leader heading", per="team"),
@@ -233,9 +281,14 @@ QUANTITIES: tuple[Quantity, ...] = (
     _q("lead_omega", "engine", "scratch", "rad/s", "leader angular velocity", per="team"),
     _q("x_rel", "sense", "scratch", "m", "parent position x~ in the own frame (6)"),
     _q("y_rel", "sense", "scratch", "m", "parent position y~ in the own frame (6)"),
-    _q("psi_j", "communicate", "scratch", "rad", "parent heading as known to the follower"),
-    _q("cos_j", "communicate", "scratch", "-", "cos psi_j"),
-    _q("sin_j", "communicate", "scratch", "-", "sin psi_j"),
+    _q("noise_u1", "sense", "scratch", "-", "sensor noise: 1 - uniform, then its logarithm (Box-Muller pair 1)"),
+    _q("noise_t1", "sense", "scratch", "rad", "sensor noise: 2 pi uniform (pair 1)"),
+    _q("noise_u2", "sense", "scratch", "-", "sensor noise: as noise_u1, pair 2"),
+    _q("noise_t2", "sense", "scratch", "rad", "sensor noise: as noise_t1, pair 2"),
+    _q("noise_c1", "sense", "scratch", "-", "cos of noise_t1"),
+    _q("noise_s1", "sense", "scratch", "-", "sin of noise_t1"),
+    _q("noise_c2", "sense", "scratch", "-", "cos of noise_t2"),
+    _q("noise_s2", "sense", "scratch", "-", "sin of noise_t2"),
     _q("event_v", "actuate", "scratch", "-", "1 when tau_v sent a new value this sample"),
     _q("event_omega", "actuate", "scratch", "-", "1 when tau_omega sent a new value this sample"),
     _q("blf_q", "account", "scratch", "-", "product of the BLF ratios (formation.blf_ratio)"),
@@ -310,10 +363,10 @@ OUT_FIRST = _kind_end("input")
 N_PERSISTENT = _kind_end("call")
 """Columns of the engine's per-team array (every row that is not scratch)."""
 PARKED = tuple(_ROWS[name] for name in _MEASURED)
+"""The rows set aside for lanes that do not measure (``R.parked + k`` holds ``PARKED[k]``)."""
 MEAS_FIRST = _ROWS[MEASUREMENT[0]]
 MEAS_END = MEAS_FIRST + len(MEASUREMENT)
 """The controller's measurement is rows ``[MEAS_FIRST, MEAS_END)``."""
-"""The rows set aside for lanes that do not measure (``R.parked + k`` holds ``PARKED[k]``)."""
 
 
 def quantity(name: str) -> Quantity:

@@ -25,7 +25,8 @@ from .jit import HOT
 from .layout import R, named_constants
 from .trigger import T_LAMBDA, T_LAMBDA2, threshold_of
 
-__all__ = ["O", "OBSERVATION", "OBSERVATION_FIELDS", "OBS_DIM", "ObservationEntry", "bounds",
+__all__ = ["CHANNEL_FIELDS", "O", "OBSERVATION", "OBSERVATION_FIELDS", "OBS_DIM", "OBS_DIM_CHANNEL", "ObservationEntry",
+           "bounds",
            "observation_table", "observe"]
 
 
@@ -39,6 +40,8 @@ class ObservationEntry:
     high: float
     unit: str
     meaning: str
+    channel: bool = False
+    """Observed only with ``observe_channel=True`` (what the follower knows of its link)."""
 
 
 _INF = math.inf
@@ -63,23 +66,29 @@ OBSERVATION: tuple[ObservationEntry, ...] = (
                      "``tau_v`` trigger margin ``1 - abs(w + res - u) / (lam abs(u) + lam2)``"),
     ObservationEntry("margin_omega", "margin_omega", -1.0, 1.0, "-",
                      "``tau_omega`` trigger margin (0 under ``every_sample``)"),
+    ObservationEntry("parent_msg_age", "parent_msg_age", 0.0, _INF, "s",
+                     "age of the parent information held (``observe_channel``)", channel=True),
+    ObservationEntry("comm_events", "comm_events", 0.0, _INF, "-",
+                     "messages sent to the follower in the period (``observe_channel``)", channel=True),
 )
 O = named_constants("nmr_env.observation.O", {e.key: k for k, e in enumerate(OBSERVATION)})
 """Index of every observation entry (a module-level constant in compiled code)."""
-OBS_DIM = len(OBSERVATION)
-OBSERVATION_FIELDS = tuple(e.label for e in OBSERVATION)
+OBS_DIM = sum(1 for e in OBSERVATION if not e.channel)
+"""Entries of the default observation; ``observe_channel=True`` appends the channel entries."""
+OBS_DIM_CHANNEL = len(OBSERVATION)
+OBSERVATION_FIELDS = tuple(e.label for e in OBSERVATION if not e.channel)
+CHANNEL_FIELDS = tuple(e.label for e in OBSERVATION if e.channel)
 # Observation parameter row: the virtual controls' gains and the scales.
 P_KD, P_KPHI, P_VSCALE, P_WSCALE, P_TAUSCALE = range(5)
 N_PARAMS = 5
 F32_MAX = 3.0e38  # unbounded entries must survive the cast to float32
 
 
-def bounds() -> tuple[np.ndarray, np.ndarray]:
+def bounds(channel: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """``(low, high)`` of one agent's observation, float32 (the same for every follower: the
-    errors are normalised by its barrier bounds)."""
-    low = np.array([e.low for e in OBSERVATION], np.float32)
-    high = np.array([e.high for e in OBSERVATION], np.float32)
-    return low, high
+    errors are normalised by its barrier bounds); with ``channel`` the channel entries too."""
+    entries = [e for e in OBSERVATION if channel or not e.channel]
+    return np.array([e.low for e in entries], np.float32), np.array([e.high for e in entries], np.float32)
 
 
 def _bound(x: float) -> str:
@@ -131,13 +140,16 @@ def observe(lanes, params, code, tp, obs):
         o[O.w_omega] = _clip_finite(q[R.w_omega] / ts, -F32_MAX, F32_MAX)
         o[O.u_v] = _clip_finite(q[R.u_v] / ts, -F32_MAX, F32_MAX)
         o[O.u_omega] = _clip_finite(q[R.u_omega] / ts, -F32_MAX, F32_MAX)
-        o[O.margin_v] = _margin(q[R.cmd_v], q[R.u_v], code, tp)
-        o[O.margin_omega] = _margin(q[R.cmd_omega], q[R.u_omega], code, tp)
+        o[O.margin_v] = _margin(q[R.cmd_v], q[R.u_v], code, tp, q[R.th_scale_v])
+        o[O.margin_omega] = _margin(q[R.cmd_omega], q[R.u_omega], code, tp, q[R.th_scale_omega])
+        if o.shape[0] > O.comm_events:
+            o[O.parent_msg_age] = _clip_finite((q[R.sample] - q[R.msg_sent]) * q[R.dt], 0.0, F32_MAX)
+            o[O.comm_events] = _clip_finite(q[R.call_comm], 0.0, F32_MAX)
 
 
 @njit(**HOT)
-def _margin(cmd, u, code, tp):
-    th = threshold_of(u, code, tp[T_LAMBDA], tp[T_LAMBDA2])
+def _margin(cmd, u, code, tp, scale):
+    th = threshold_of(u, code, tp[T_LAMBDA], tp[T_LAMBDA2]) * scale  # scale 1 unless the agent sets it
     if th > 0.0:
         return _clip_finite(1.0 - abs(cmd - u) / th, -1.0, 1.0)
     return 0.0

@@ -7,7 +7,8 @@ Per agent and control period (means over its physics samples, from the ``call_*`
          + barrier    * mean(V_11 + V_12)          # BLFs (14)-(15), each capped at 10
          + trigger    * (events in the period)     # both channels
          + effort     * |a|^2                      # a = residual / residual_limit
-         + smoothness * |a - a_prev|^2 )           # a_prev = 0 at the first step
+         + smoothness * |a - a_prev|^2             # a_prev = 0 at the first step
+         + comm       * (messages on the link in the period) )
         - violation  * [this follower ended the episode]
 
 (:data:`REWARD_TERMS` lists them in the field order of :class:`RewardWeights`: ``violation``
@@ -57,6 +58,9 @@ class RewardWeights:
     smoothness: float = 0.0
     """On ``|a - a_prev|^2``, the change of the normalised residual since the last agent step: a
     residual that moves every period moves the command, and so triggers events."""
+    comm: float = 0.0
+    """Per message the parent sent to the follower in the period (:mod:`nmr_env.channel`): the
+    communication budget."""
 
     def __post_init__(self):
         for f in fields(self):
@@ -109,6 +113,11 @@ def _cost_violation(w, q):
 
 
 @njit(**HOT)
+def _cost_comm(w, q):
+    return w * q[R.call_comm]
+
+
+@njit(**HOT)
 def reward_team(lanes, weights, scale, prev_residual, terms, episode_terms, reward):
     """One team's reward of the last call: ``lanes`` ``(n, W)`` its rows, ``weights`` in
     :data:`REWARD_TERMS` order, ``scale`` the residual limits (``a = residual / scale``).
@@ -131,7 +140,8 @@ def reward_team(lanes, weights, scale, prev_residual, terms, episode_terms, rewa
         t[RT.effort] = _cost_effort(weights[RT.effort], a_v, a_w)
         t[RT.smoothness] = _cost_smoothness(weights[RT.smoothness], d_v, d_w)
         t[RT.violation] = _cost_violation(weights[RT.violation], q)
-        rew = -(t[RT.error] + t[RT.barrier] + t[RT.trigger] + t[RT.effort] + t[RT.smoothness])
+        t[RT.comm] = _cost_comm(weights[RT.comm], q)
+        rew = -(t[RT.error] + t[RT.barrier] + t[RT.trigger] + t[RT.effort] + t[RT.smoothness] + t[RT.comm])
         rew -= t[RT.violation]
         reward[i] = rew
         for k in range(t.shape[0]):

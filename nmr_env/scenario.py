@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from .channel import ChannelConfig
 from .checks import integer, real, reals
 from .dynamics import RobotParams
 from .engine import LOG_FIELDS, Engine
@@ -21,6 +22,7 @@ from .formation import FormationSpec, place_behind
 from .layout import LANES, group_fields
 from .leader import Leader, make_leader
 from .metrics import summarize
+from .sensing import SensingConfig
 from .trigger import TriggerConfig
 
 __all__ = ["MAX_EPISODE_SAMPLES", "PAPER_LITERAL_POSES", "Episode", "Rollout", "ScenarioConfig", "simulate"]
@@ -39,6 +41,19 @@ PAPER_LITERAL_POSES = (
 )
 _PAPER_SPACING = (3.6, 4.4, 3.7, 4.3)
 _PAPER_HEADINGS = (math.pi / 9, math.pi / 9, math.pi / 4, math.pi / 4)
+
+
+def _config_of(name: str, value: Any, cls: type) -> Any:
+    """``value`` as a ``cls`` (a frozen config dataclass) from an instance or a mapping of its fields."""
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, Mapping):
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(value) - known)
+        if unknown:
+            raise ValueError(f"unknown {name} field(s) {unknown}; known: {sorted(known)}")
+        return cls(**value)
+    raise ValueError(f"{name} must be a {cls.__name__} or a mapping of its fields, got {value!r}")
 
 
 def _cycle(values, n):
@@ -76,6 +91,18 @@ class ScenarioConfig:
         disturbance_bias: constant wheel disturbance torque [N m].
         disturbance_random: draw each follower's amplitude in ``[0, amplitude]`` and its wheel
             phases uniformly at every reset (otherwise phases are 0 and pi/2).
+        plants: one true plant per follower (a :class:`~nmr_env.dynamics.RobotParams` or a mapping of
+            its fields each), instead of ``plant``; ``param_scale`` and ``param_spread`` apply on
+            top. The expert still knows only ``plant`` (its nominal model).
+        sensing: :class:`nmr_env.sensing.SensingConfig` (or a mapping of its fields): noise of the
+            follower's own sensors.
+        channel: :class:`nmr_env.channel.ChannelConfig` (or a mapping of its fields): the network
+            over which a follower hears its parent.
+        steady_after: where the steady state of the metrics starts [s] (``rms_zd_ss``, ...;
+            :mod:`nmr_env.metrics`): after the transient every episode starts with.
+        robot_radius: body radius [m] of every robot: two robots closer than twice this touch
+            (``None``: the nominal half track ``plant.b``; 0: contact is never detected). The
+            formation's desired positions must keep every two robots that far apart.
         episode_seconds: horizon T.
         dt: physics step.
     """
@@ -102,6 +129,11 @@ class ScenarioConfig:
     disturbance_frequency: float = 0.5
     disturbance_bias: float = 0.0
     disturbance_random: bool = False
+    plants: Any = None
+    sensing: Any = field(default_factory=SensingConfig)
+    channel: Any = field(default_factory=ChannelConfig)
+    robot_radius: float | None = None
+    steady_after: float = 2.0
     episode_seconds: float = 20.0
     dt: float = 1e-3
 
@@ -146,12 +178,35 @@ class ScenarioConfig:
             real(f"spacing[{k}]", value, lambda v: v > 0, "a distance > 0 [m]")
         for k, value in enumerate(self.heading_offsets):
             real(f"heading_offsets[{k}]", value, allowed="a finite angle [rad]")
+        object.__setattr__(self, "sensing", _config_of("sensing", self.sensing, SensingConfig))
+        object.__setattr__(self, "channel", _config_of("channel", self.channel, ChannelConfig))
+        latency, jitter, _ = self.channel.samples(dt)
+        if latency + jitter >= self.n_steps:
+            delay = self.channel.latency + self.channel.jitter
+            raise ValueError(f"channel.latency + channel.jitter = {delay} s is not shorter than the episode "
+                             f"({self.episode_seconds} s): no message would arrive")
+        if self.plants is not None:
+            if not isinstance(self.plants, (tuple, list)) or len(self.plants) != self.n_followers:
+                got = len(self.plants) if isinstance(self.plants, (tuple, list)) else type(self.plants).__name__
+                raise ValueError(f"plants must be a list of one RobotParams per follower ({self.n_followers}), "
+                                 f"got {got}")
+            plants = tuple(_config_of(f"plants[{k}]", p, RobotParams) for k, p in enumerate(self.plants))
+            object.__setattr__(self, "plants", plants)
+        if self.robot_radius is not None:
+            real("robot_radius", self.robot_radius, lambda v: v >= 0, "a number >= 0 [m] (0: no contact detection)")
+        real("steady_after", self.steady_after, lambda v: v >= 0, "a time >= 0 [s]")
+        spec.check_spacing(2.0 * self.radius)
         # Fail at construction, not at the first reset, when the start is infeasible.
-        spec.check_poses(self._nominal_poses())
+        spec.check_poses(self._nominal_poses(), 2.0 * self.radius)
 
     @property
     def spec(self) -> FormationSpec:
         return self._spec
+
+    @property
+    def radius(self) -> float:
+        """The robots' body radius [m] (``robot_radius``, default the nominal half track)."""
+        return float(self.plant.b if self.robot_radius is None else self.robot_radius)
 
     @property
     def leader_trajectory(self) -> Leader:
@@ -191,7 +246,7 @@ class ScenarioConfig:
                 trial = poses.copy()
                 trial[1:, :2] += rng.normal(0.0, self.position_noise, (n, 2))
                 trial[1:, 2] += rng.normal(0.0, self.heading_noise, n)
-                if self._spec.infeasibility(trial) is None:
+                if self._spec.infeasibility(trial, 2.0 * self.radius) is None:
                     poses = trial
                     break
             else:
@@ -201,8 +256,10 @@ class ScenarioConfig:
                 )
         states = np.zeros((n, 5))
         states[:, :3] = poses[1:]
-        base = self.plant.scaled(dict(self.param_scale)) if self.param_scale else self.plant
-        plant_rows = np.stack([base.perturbed(rng, self.param_spread).as_array() for _ in range(n)])
+        bases = self.plants if self.plants is not None else (self.plant,) * n
+        if self.param_scale:
+            bases = tuple(p.scaled(dict(self.param_scale)) for p in bases)
+        plant_rows = np.stack([bases[i].perturbed(rng, self.param_spread).as_array() for i in range(n)])
         amp = np.full(n, self.disturbance_amplitude)
         phases = np.tile([0.0, math.pi / 2], (n, 1))
         if self.disturbance_random:
@@ -212,7 +269,9 @@ class ScenarioConfig:
                    "dist_amp2": amp, "dist_freq": self.disturbance_frequency, "dist_phase1": phases[:, 0],
                    "dist_phase2": phases[:, 1]}
         dist = np.stack([np.broadcast_to(columns[name], (n,)) for name in group_fields("disturbance")], axis=1)
-        return Episode(states, plant_rows, dist)
+        # drawn last and only when used, so that an exact, ideal world's episodes stay as they were
+        noisy = not (self.sensing.exact and self.channel.ideal)
+        return Episode(states, plant_rows, dist, int(rng.integers(2**52)) if noisy else 0)
 
     def leader_track(self, extra_steps: int = 0) -> np.ndarray:
         """``(n_steps + 1 + extra_steps, 6)`` leader rows at every physics sample."""
@@ -223,11 +282,12 @@ class ScenarioConfig:
 @dataclass
 class Episode:
     """Initial conditions of one team: follower states ``(n, 5)``, true plant rows ``(n, 7)``,
-    disturbance rows ``(n, 7)``."""
+    disturbance rows ``(n, 7)``, the seed of its sensor noise and channel draws."""
 
     states: np.ndarray
     plant_rows: np.ndarray
     dist_rows: np.ndarray
+    noise_seed: int = 0
 
 
 @dataclass
@@ -258,8 +318,10 @@ def simulate(
     trigger = trigger or TriggerConfig()
     rng = np.random.default_rng(seed)
     ep = scenario.build(rng)
-    eng = Engine(scenario.spec, controller, trigger, n_teams=1, dt=scenario.dt, tau_max=tau_max)
-    eng.reset_team(0, ep.states, ep.plant_rows, ep.dist_rows)
+    eng = Engine(scenario.spec, controller, trigger, n_teams=1, dt=scenario.dt, tau_max=tau_max,
+                 sensing=scenario.sensing, channel=scenario.channel, robot_radius=scenario.radius,
+                 steady_after=scenario.steady_after)
+    eng.reset_team(0, ep.states, ep.plant_rows, ep.dist_rows, noise_seed=ep.noise_seed)
     K = scenario.n_steps
     track = scenario.leader_track()
     log = np.full((1, K, scenario.n_followers, len(LOG_FIELDS)), np.nan)

@@ -26,7 +26,16 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 
 from . import engine as E
 from .checks import integer
-from .env import STATUS_NAMES, EnvConfig, episode_reward_terms, episode_track, make_engine, merge_configs
+from .env import (
+    ACTION_DIM_TRIGGER,
+    STATUS_NAMES,
+    EnvConfig,
+    apply_actions,
+    episode_reward_terms,
+    episode_track,
+    make_engine,
+    merge_configs,
+)
 from .layout import R
 from .metrics import summarize
 from .observation import bounds
@@ -66,16 +75,17 @@ class FormationVectorEnv(VectorEnv):
         self._limits = np.array(config.residual_limit)
         self._decimation = int(config.decimation)
         self._track, self._n_agent_steps = episode_track(scenario, self._decimation)
-        low, high = bounds()
+        low, high = bounds(config.observe_channel)
         self.single_observation_space = spaces.Box(np.tile(low, (n, 1)), np.tile(high, (n, 1)),
                                                    dtype=np.float32)
-        self.single_action_space = spaces.Box(-1.0, 1.0, (n, 2), dtype=np.float32)
+        self._act_dim = ACTION_DIM_TRIGGER if config.trigger_action else 2
+        self.single_action_space = spaces.Box(-1.0, 1.0, (n, self._act_dim), dtype=np.float32)
         self.single_state_space = state_space(n)
         self.state_space = spaces.Box(np.tile(self.single_state_space.low, (self.num_envs, 1)),
                                       np.tile(self.single_state_space.high, (self.num_envs, 1)), dtype=np.float32)
         self.observation_space = spaces.Box(np.tile(low, (self.num_envs, n, 1)),
                                             np.tile(high, (self.num_envs, n, 1)), dtype=np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (self.num_envs, n, 2), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.num_envs, n, self._act_dim), dtype=np.float32)
         self._rngs = [np.random.default_rng() for _ in range(self.num_envs)]
         self._agent_steps = np.zeros(self.num_envs, dtype=np.int64)
         self._reset_mask = np.zeros(self.num_envs, dtype=np.bool_)
@@ -83,7 +93,7 @@ class FormationVectorEnv(VectorEnv):
 
     def _reset_team(self, b: int) -> None:
         ep = self.scenario.build(self._rngs[b])
-        self.engine.reset_team(b, ep.states, ep.plant_rows, ep.dist_rows)
+        self.engine.reset_team(b, ep.states, ep.plant_rows, ep.dist_rows, noise_seed=ep.noise_seed)
         self._agent_steps[b] = 0
 
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict | None = None):
@@ -104,11 +114,11 @@ class FormationVectorEnv(VectorEnv):
             act = np.asarray(actions)
         except (ValueError, TypeError):
             act = np.empty(0, dtype=object)
-        expected = (self.num_envs, self.n_followers, 2)
+        expected = (self.num_envs, self.n_followers, self._act_dim)
         if act.dtype.kind not in "biuf":
             raise ValueError(f"actions must be real numbers of shape {expected}, got dtype {act.dtype}")
         if act.shape != expected:
-            raise ValueError(f"actions must have shape {expected} (teams, followers, 2), got {act.shape}")
+            raise ValueError(f"actions must have shape {expected} (teams, followers, {self._act_dim}), got {act.shape}")
         act = act.astype(np.float64)
         if not np.isfinite(act).all():
             bad = np.argwhere(~np.isfinite(act))[:5].tolist()
@@ -120,14 +130,17 @@ class FormationVectorEnv(VectorEnv):
             raise RuntimeError("step() called before reset()")
         act = self._parse_actions(actions)
         eng = self.engine
-        np.multiply(act, self._limits, out=eng.residual)
+        if self._act_dim == 2:
+            np.multiply(act, self._limits, out=eng.residual)
+        else:
+            apply_actions(eng, act, self._limits)
         eng.advance(self._track, self._decimation, parallel=self.parallel)
         self._agent_steps += 1
         agent_rewards = eng.reward.copy()
         terminated = eng.status != E.RUNNING
         truncated = ~terminated & (self._agent_steps >= self._n_agent_steps)
-        cost = eng.lanes[:, :, R.stopped].copy()
-        infos = {"agent_rewards": agent_rewards, "cost": cost, "status": eng.status.copy()}
+        infos = {"agent_rewards": agent_rewards, "cost": eng.cost.copy(), "status": eng.status.copy(),
+                 "contact": eng.lanes[:, :, R.call_contact] > 0}
         ended = terminated | truncated
         obs = eng.obs.copy()
         if ended.any():

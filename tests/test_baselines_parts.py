@@ -344,7 +344,7 @@ def _reference(meas, h, G1, G2, cfg):
 def test_paper_controller_satisfies_the_protocol():
     c = PaperController()
     assert isinstance(c, Controller)
-    assert c.name == "paper" and c.state_size == STATE_SIZE == 12
+    assert c.name == "paper" and c.state_size == STATE_SIZE == 16
     p = c.params
     assert p.dtype == np.float64 and p.flags.c_contiguous and p.shape == (len(PARAM_NAMES),)
     named = dict(zip(PARAM_NAMES, p, strict=True))
@@ -360,7 +360,8 @@ def test_first_sample_sets_h_to_alpha_and_clears_the_weights():
     # Paper scenario, follower 1 at t = 0: at rest 3.6 m behind the leader, heading pi/9.
     phi0 = math.pi / 4 - math.pi / 9
     m = _meas(3.6, phi0, 0.0, 0.0, 0.0, math.sqrt(2.0), first=True)
-    state = np.full((1, STATE_SIZE), 7.0)  # garbage: the first-sample flag must override it
+    state = np.full((1, STATE_SIZE), 7.0)  # garbage: the first-sample flag must override it ...
+    state[0, 12:] = 0.0  # ... except the gain offsets, which are configuration (PaperController.initial_state)
     w = evaluate(c, m[None], state)[0]
     w_ref, h_next, G1, G2, alpha = _reference(m, None, None, None, cfg)
     # h(0) = alpha(0) and the exact step leaves it there; h_dot(0) = 0.
@@ -392,7 +393,7 @@ def test_kernel_matches_numpy_rederivation_over_a_sequence(variant):
         w = evaluate(c, m[None], state)[0]
         w_ref, h, G1, G2, _ = _reference(m, h, G1, G2, cfg)
         np.testing.assert_allclose(w, w_ref, rtol=1e-11, atol=1e-11)
-        np.testing.assert_allclose(state[0], np.concatenate([h, G1, G2]), rtol=1e-11, atol=1e-14)
+        np.testing.assert_allclose(state[0, :12], np.concatenate([h, G1, G2]), rtol=1e-11, atol=1e-14)
     # Non-trivial sequence: the filters lag and the weights moved.
     assert np.all(np.abs(G1) > 1e-6) and np.all(np.abs(state[0, :2]) > 1e-3)
 
@@ -462,7 +463,7 @@ def test_kernel_runs_with_jit_disabled():
         "import numpy as np\n"
         "from baselines import PaperController, evaluate\n"
         f"m = np.array({m.tolist()!r})[None]\n"
-        "s = np.zeros((1, 12))\n"
+        f"s = np.zeros((1, {STATE_SIZE}))\n"
         "print(json.dumps(evaluate(PaperController(), m, s)[0].tolist()))\n"
     )
     env = dict(os.environ, NUMBA_DISABLE_JIT="1", PYTHONPATH=str(ROOT))

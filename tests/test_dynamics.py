@@ -312,11 +312,13 @@ def test_engine_fixes_fast_turning_lanes_exactly(paper_params):
         for row, v in ((R.r, p[0]), (R.b, p[1]), (R.half_r, hr), (R.k_psi, kp), (R.m11_det, m1d),
                        (R.m12_det, m2d), (R.c, p[4]), (R.d11, p[5]), (R.d22, p[6])):
             sc[row * L + r] = v
+    for r in range(3):
+        sc[R.tau_max * L + r] = math.inf
     before = sc.copy()
-    assert I._rk4(sc, 3, 1e-3, math.inf)
+    assert I._rk4(sc, 3, 1e-3)
     assert list(sc[R.rk4_fix * L:R.rk4_fix * L + 3]) == [0.0, 1.0, 0.0]
     sc[:] = before
-    I.integrate(sc, 3, 1e-3, math.inf, False)
+    I.integrate(sc, 3, 1e-3, False)
     want = step(states, tau, paper_params, dt=1e-3)
     got = np.array([[sc[row * L + r] for row in pose] for r in range(3)])
     np.testing.assert_array_equal(got, want)

@@ -45,7 +45,8 @@ def strict_warnings():
     "kwargs",
     [
         {},
-        {"n_followers": 2, "parents": (0, 0), "spacing": (3.6, 4.4)},
+        # siblings need distinct bearings: at one (d_des, phi_des) they would stand on each other
+        {"n_followers": 2, "parents": (0, 0), "spacing": (3.6, 4.4), "phi_des": (0.4, -0.4)},
         {"base_controller": None},
         {"episode_seconds": 1.0},  # both resets of the API test run to truncation
         {"leader": "figure_eight", "n_followers": 3, "decimation": 7},
@@ -301,7 +302,8 @@ def test_termination_when_a_follower_leaves_the_constraint_set(make_env):
     assert all(term.values()) and set(term) == set(env.possible_agents)
     assert not any(trunc.values())
     assert env.agents == []
-    assert info["follower_1"]["cost"] == 1.0
+    # the whole last period beyond the cost margin (1.0) and a violation (1.0); the others stay safe
+    assert info["follower_1"]["cost"] == 2.0
     assert [info[a]["cost"] for a in ("follower_2", "follower_3", "follower_4")] == [0.0] * 3
     # follower 1 is just past d_con = 5 (z_d = 1): the check runs at every physics sample
     assert 1.0 <= info["follower_1"]["z_d"] < 1.01
@@ -325,7 +327,7 @@ def test_barrier_exit_ends_the_episode_with_asymmetric_constraints(make_env):
     _, _, _, term, _, info = _force_violation(env, (-1.0, 0.0))
     assert all(term.values())
     assert info["follower_1"]["status"] == "barrier_exit"
-    assert info["follower_1"]["cost"] == 1.0
+    assert 0.0 < info["follower_1"]["cost"] <= 1.0  # past the cost margin, but inside (7)-(8)
     assert 0.5 <= info["follower_1"]["z_d"] < 0.51  # d just past 4, well inside d_con = 5
 
 
@@ -352,7 +354,7 @@ def test_divergence_terminates_with_status_diverged(make_env):
     env, _, rew, term, trunc, info = _force_divergence(make_env)
     assert all(term.values()) and not any(trunc.values())
     assert all(info[a]["status"] == "diverged" for a in env.possible_agents)
-    assert [info[a]["cost"] for a in env.possible_agents] == [1.0, 0.0, 0.0, 0.0]
+    assert [info[a]["cost"] for a in env.possible_agents] == [1.0, 0.0, 0.0, 0.0]  # the divergence
     assert rew["follower_1"] < -10.0 and np.isfinite(rew["follower_1"])
 
 

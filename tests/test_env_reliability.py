@@ -141,7 +141,7 @@ def test_numba_cache_dir_is_honoured(tmp_path):
 @pytest.mark.parametrize(("kwargs", "error", "match"), [
     ({"dt": "0.001"}, ValueError, r"dt must be a number .* got '0\.001' \(str\)"),
     ({"reward": 5}, ValueError, r"reward must be a RewardWeights or a mapping of its terms"),
-    ({"scenario": 5}, TypeError, r"scenario must be a ScenarioConfig \(or None\), got int 5"),
+    ({"scenario": 5}, TypeError, r"scenario must be a ScenarioConfig, a scenario name or None, got int 5"),
     ({"config": "x"}, TypeError, r"config must be an EnvConfig \(or None\), got str 'x'"),
     ({"residual_limit": (1, 2, 3)}, ValueError, r"residual_limit must be a positive number or two of them"),
     ({"heading_offsets": ()}, ValueError, r"heading_offsets must be a non-empty sequence"),

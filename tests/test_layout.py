@@ -83,13 +83,16 @@ def test_architecture_doc_has_the_generated_layout_table():
 
 
 def test_observation_table_generates_fields_bounds_and_the_env_docstring():
-    assert tuple(e.label for e in OBSERVATION) == OBSERVATION_FIELDS
+    core = [e for e in OBSERVATION if not e.channel]
+    assert tuple(e.label for e in core) == OBSERVATION_FIELDS
+    assert [e for e in OBSERVATION if e.channel] == list(OBSERVATION[len(core):])  # appended last
     low, high = bounds()
-    np.testing.assert_array_equal(low, [e.low for e in OBSERVATION])
-    np.testing.assert_array_equal(high, [e.high for e in OBSERVATION])
+    np.testing.assert_array_equal(low, [e.low for e in core])
+    np.testing.assert_array_equal(high, [e.high for e in core])
+    np.testing.assert_array_equal(bounds(channel=True)[1], [e.high for e in OBSERVATION])
     doc = "\n".join(line.strip() for line in FormationEnv.__doc__.splitlines())
     assert observation_table() in doc, "paste nmr_env.observation.observation_table() into the env docstring"
-    assert f"Box(low, high, ({len(OBSERVATION)},), float32)" in doc
+    assert f"Box(low, high, ({len(core)},), float32)" in doc and f"``({len(OBSERVATION)},)``" in doc
 
 
 def test_reward_terms_are_the_weights_fields():

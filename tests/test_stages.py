@@ -7,21 +7,25 @@ import math
 import numpy as np
 import pytest
 
+from nmr_env.channel import ChannelConfig  # noqa: E402
 from nmr_env.controller import MEAS, compile_kernel, kernel_handle
 from nmr_env.dynamics import RobotParams, plant_constants, step, wheel_to_body
 from nmr_env.formation import FormationSpec, blf_capped_sum, constraint_violated, relative_geometry, wrap_angle
 from nmr_env.layout import N_ROWS, L, R, group_fields
+from nmr_env.sensing import SensingConfig  # noqa: E402
 from nmr_env.stages.account import BLF_CAP, account
 from nmr_env.stages.actuate import actuate
 from nmr_env.stages.communicate import IDEAL, communicate
 from nmr_env.stages.control import control, measurement
 from nmr_env.stages.integrate import integrate
-from nmr_env.stages.sense import BARRIER_EXIT, DIVERGED, RUNNING, VIOLATED, sense
+from nmr_env.stages.sense import BARRIER_EXIT, DIVERGED, EXACT, RUNNING, VIOLATED, sense
 from nmr_env.trigger import TriggerConfig, apply_trigger
 
 NB, N = 3, 3  # three teams of three followers: a tree, follower 3's parent is follower 1
 PARENTS = np.array([0, 1, 1], dtype=np.int64)
 NL = NB * N
+_NO_CHANNEL = np.zeros((NB, N, 1, 7))
+_IDEAL_CP = ChannelConfig().params(1e-3)
 SPEC = FormationSpec(N, parents=tuple(PARENTS), d_des=(4.0, 3.5, 4.5), phi_des=(0.0, 0.2, -0.2))
 
 
@@ -70,6 +74,7 @@ def block():
     _put(sc, "w1", rng.uniform(-8, 8, NL))
     _put(sc, "w2", rng.uniform(-8, 8, NL))
     _put(sc, "mask", 1.0)
+    _put(sc, "tau_max", math.inf)
     return sc, lead
 
 
@@ -83,7 +88,7 @@ def _parent_pose(sc, lead, i, t):
 
 def test_sense_measures_distance_bearing_errors_and_velocities(block):
     sc, lead = block
-    sense(sc, PARENTS, NB, N)
+    sense(EXACT, sc, PARENTS, NB, N, SensingConfig().params())
     p = RobotParams()
     for t in range(NB):
         for i in range(N):
@@ -106,7 +111,7 @@ def test_sense_stop_codes(block):
     r_far, r_nan = _lane(0, 0), _lane(2, 2)
     sc[R.x * L + r_far] += 40.0  # follower 1 of team 0 far outside (7)
     sc[R.w1 * L + r_nan] = math.nan
-    sense(sc, PARENTS, NB, N)
+    sense(EXACT, sc, PARENTS, NB, N, SensingConfig().params())
     codes = _get(sc, "stop_code")
     assert codes[r_far] == VIOLATED and codes[r_nan] == DIVERGED
     assert constraint_violated(sc[R.d * L + r_far], sc[R.phi * L + r_far], 3.0, 5.0, 1.0)
@@ -116,14 +121,14 @@ def test_sense_stop_codes(block):
     # asymmetric constraints: inside (7)-(8), outside the barrier set
     r = _lane(0, 1)
     sc[R.d_col * L + r], sc[R.d_con * L + r], sc[R.kb_d * L + r] = 0.5, 10.0, 0.01
-    sense(sc, PARENTS, NB, N)
+    sense(EXACT, sc, PARENTS, NB, N, SensingConfig().params())
     assert sc[R.stop_code * L + r] == BARRIER_EXIT
 
 
 def test_communicate_ideal_hands_over_the_parents_state_and_the_relative_heading(block):
     sc, lead = block
-    sense(sc, PARENTS, NB, N)
-    communicate(IDEAL, sc, PARENTS, NB, N, False)
+    sense(EXACT, sc, PARENTS, NB, N, SensingConfig().params())
+    communicate(IDEAL, sc, PARENTS, NB, N, False, _NO_CHANNEL, 0, _IDEAL_CP)
     for t in range(NB):
         for i in range(N):
             r = _lane(i, t)
@@ -149,8 +154,8 @@ ECHO = compile_kernel(_echo_law)
 
 def test_control_calls_the_kernel_on_the_measurement_rows_and_spares_stopped_lanes(block):
     sc, _ = block
-    sense(sc, PARENTS, NB, N)
-    communicate(IDEAL, sc, PARENTS, NB, N, False)
+    sense(EXACT, sc, PARENTS, NB, N, SensingConfig().params())
+    communicate(IDEAL, sc, PARENTS, NB, N, False, _NO_CHANNEL, 0, _IDEAL_CP)
     _put(sc, "time", np.arange(NL) * 0.5)
     dead = _lane(1, 2)
     sc[R.mask * L + dead] = 0.0
@@ -204,8 +209,11 @@ def test_account_adds_the_sample_to_metrics_and_period_sums():
     sc = np.zeros(N_ROWS * L)
     z_d, z_phi = rng.uniform(-0.5, 0.5, NL), rng.uniform(-0.5, 0.5, NL)
     z_d[0] = 0.9999999  # a capped BLF term
-    _put(sc, "z_d", z_d)
-    _put(sc, "z_phi", z_phi)
+    # the true errors: what the sensors report (z_d, z_phi) does not score
+    _put(sc, "z_d_true", z_d)
+    _put(sc, "z_phi_true", z_phi)
+    _put(sc, "z_d", rng.uniform(-0.5, 0.5, NL))
+    _put(sc, "z_phi", rng.uniform(-0.5, 0.5, NL))
     _put(sc, "kb_d", 1.0)
     _put(sc, "kb_phi", 1.0)
     u = rng.normal(0, 5, NL)
@@ -246,7 +254,7 @@ def test_integrate_with_sinusoidal_disturbances_is_the_plant_step(block):
     states = np.stack([_get(sc, n) for n in ("x", "y", "psi", "w1", "w2")], axis=1)
     ph = 2 * math.pi * 0.7 * 1.234
     dist = np.tile([0.5 + 2.0 * math.sin(ph + 0.3), -0.2 + 1.5 * math.sin(ph + 1.1)], (NL, 1))
-    integrate(sc, NL, 1e-3, math.inf, True)
+    integrate(sc, NL, 1e-3, True)
     want = step(states, u, RobotParams(), dt=1e-3, tau_dist=dist)
     got = np.stack([_get(sc, n) for n in ("x", "y", "psi", "w1", "w2")], axis=1)
     np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13)  # libmvec's sin vs libm's

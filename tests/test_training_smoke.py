@@ -3,6 +3,7 @@ the zero-initialised residual is the expert; config validation."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -36,6 +37,11 @@ TINY = {
     "checkpoint_freq": 128,
     "progress_bar": False,
 }
+
+
+def _same(a, b) -> bool:
+    """Equal, NaN equal to NaN (the steady-state metrics of an episode shorter than steady_after)."""
+    return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
 
 
 def tiny(**over) -> C.TrainConfig:
@@ -77,7 +83,7 @@ def test_reload_gives_same_actions_and_results(run_dir):
     kw = C.env_kwargs(cfg)
     r1 = run_episodes(kw, sb3_act(model, vecnorm), [5, 6])
     r2 = run_episodes(kw, sb3_act(model2, vecnorm2), [5, 6])
-    assert [t for t, _, _ in r1] == [t for t, _, _ in r2]
+    assert _same([t for t, _, _ in r1], [t for t, _, _ in r2])
 
 
 def test_resume_continues_from_a_checkpoint(run_dir, tmp_path):
@@ -109,13 +115,13 @@ def test_untrained_policy_is_exactly_the_expert():
     kw = C.env_kwargs(cfg)
     learned = run_episodes(kw, act, [0])[0]
     expert = run_episodes(kw, None, [0])[0]
-    assert learned[0] == expert[0] and learned[1] == expert[1]
+    assert _same(learned[0], expert[0]) and _same(learned[1], expert[1])
     scen = ScenarioConfig(episode_seconds=2.0)
     controller, trigger = resolve_controller("paper", nominal=scen.plant)
     roll = simulate(scen, controller, trigger, seed=0)
-    assert roll.metrics == expert[1]
+    assert _same(roll.metrics, expert[1])
     for k, v in roll.team.items():
-        assert expert[0][k] == v, k
+        assert _same(expert[0][k], v), k
 
 
 # ---------------------------------------------------------------------------

@@ -73,7 +73,7 @@ def test_terminated_team_resets_alone():
             break
     assert term.tolist() == [True, False]
     assert info["final_info"][0]["status"] == "violated"
-    assert info["cost"][0, 0] == 1.0 and info["cost"][1].sum() == 0.0
+    assert info["cost"][0, 0] == 2.0 and info["cost"][1].sum() == 0.0  # past the margin all period, and violated
     assert vec.engine.step_count[0] == 0 and vec.engine.step_count[1] > 0
 
 

@@ -1,4 +1,4 @@
-"""Stage 5, account: the episode metrics (SPEC section 6) and the reward's sums of a call.
+"""Stage 5, account: the episode metrics (SPEC section 6) and the reward's and cost's sums of a call.
 
 Each sample adds the errors at ``t_k`` and the held torque over ``[t_k, t_k+1)``; a lane whose
 team does not run adds nothing (selected, so a NaN there cannot leak in). The BLF term of the
@@ -7,6 +7,8 @@ a lane at or past a cap (asymmetric constraints reach the barrier first) gets th
 """
 
 from __future__ import annotations
+
+import math
 
 from numba import njit
 
@@ -44,8 +46,8 @@ def _barrier(sc, nl):
     uncapped: the halving is in :func:`account`)."""
     n_capped = 0  # an integer count: a floating-point flag would keep the loop from vectorising
     for r in range(nl):
-        q, uncapped = blf_ratio(sc[R.z_d * L + r], sc[R.kb_d * L + r], sc[R.z_phi * L + r], sc[R.kb_phi * L + r],
-                                BLF_LIMIT)
+        q, uncapped = blf_ratio(sc[R.z_d_true * L + r], sc[R.kb_d * L + r], sc[R.z_phi_true * L + r],
+                                sc[R.kb_phi * L + r], BLF_LIMIT)
         sc[R.blf_q * L + r] = q
         sc[R.blf_ok * L + r] = 1.0 if uncapped else 0.0
         n_capped += 0 if uncapped else 1
@@ -53,8 +55,8 @@ def _barrier(sc, nl):
     if n_capped > 0:  # rare, and guarded: LLVM would vectorise the loop and take every lane's logs
         for r in range(nl):
             if sc[R.blf_ok * L + r] == 0.0 and sc[R.mask * L + r] > 0.0:
-                sc[R.blf_q * L + r] = blf_capped_sum(sc[R.z_d * L + r], sc[R.kb_d * L + r], sc[R.z_phi * L + r],
-                                                     sc[R.kb_phi * L + r], BLF_CAP)
+                sc[R.blf_q * L + r] = blf_capped_sum(sc[R.z_d_true * L + r], sc[R.kb_d * L + r],
+                                                     sc[R.z_phi_true * L + r], sc[R.kb_phi * L + r], BLF_CAP)
 
 
 @njit(**HOT)
@@ -74,8 +76,8 @@ def account(sc, nl):
         sc[R.call_events * L + r] += n_ev
         u_v = sc[R.u_v * L + r]
         u_w = sc[R.u_omega * L + r]
-        z_d = sc[R.z_d * L + r]
-        z_phi = sc[R.z_phi * L + r]
+        z_d = sc[R.z_d_true * L + r]  # the true errors, whatever the sensors report
+        z_phi = sc[R.z_phi_true * L + r]
         zd_n = z_d / sc[R.kb_d * L + r]
         zphi_n = z_phi / sc[R.kb_phi * L + r]
         blf = 0.5 * sc[R.blf * L + r] if sc[R.blf_ok * L + r] > 0.0 else sc[R.blf_q * L + r]
@@ -105,5 +107,22 @@ def account(sc, nl):
         sc[k] = _peak(sc[k], abs(u_v), alive)
         k = R.peak_tau_omega * L + r
         sc[k] = _peak(sc[k], abs(u_w), alive)
+        over = max(abs(zd_n), abs(zphi_n)) > sc[R.cost_margin * L + r]
+        sc[R.call_over * L + r] += 1.0 if (over and alive) else 0.0
+        # the steady state (from sample steady_from) apart from the transient every episode starts with
+        steady = alive and sc[R.sample * L + r] >= sc[R.steady_from * L + r]
+        k = R.sum_zd2_ss * L + r
+        sc[k] = _plus(sc[k], z_d * z_d, steady)
+        k = R.sum_zphi2_ss * L + r
+        sc[k] = _plus(sc[k], z_phi * z_phi, steady)
+        sc[R.n_ss * L + r] += 1.0 if steady else 0.0
+        sc[R.n_ev_ss * L + r] += n_ev if steady else 0.0
+        # settling: the last time the normalised error was at least 10% of its start (1% of kb at least)
+        e = math.sqrt(zd_n * zd_n + zphi_n * zphi_n)
+        z0 = e if sc[R.first * L + r] > 0.0 else sc[R.z0_norm * L + r]
+        sc[R.z0_norm * L + r] = z0 if alive else sc[R.z0_norm * L + r]
+        unsettled = alive and e >= max(0.1 * z0, 0.01)
+        k = R.t_unsettled * L + r
+        sc[k] = sc[R.sample * L + r] * sc[R.dt * L + r] if unsettled else sc[k]
         sc[R.call_samples * L + r] += one
         sc[R.n_samples * L + r] += one

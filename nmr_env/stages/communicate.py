@@ -1,27 +1,51 @@
 """Stage 2, communicate: what a follower knows of its parent at ``t_k``.
 
 Rows written: ``v_j``, ``omega_j``, ``psi_j`` with ``cos_j``, ``sin_j`` (of the leader for its
-followers), and the relative heading ``gamma = phi + psi_i - psi_j`` with its cosine and sine,
-which need the parent heading the follower knows.
+followers) and ``msg_sent`` (when the parent sent them), the link's broadcast state and
+communication events (``n_comm``, ``call_comm``), and the relative heading
+``gamma = phi + psi_i - psi_j`` with its cosine and sine, which need the parent heading the
+follower knows.
 
 Variants (fixed when the engine is built, :data:`VARIANTS`; a variant may keep state in rows of its
 own, see :func:`communicate` for when to advance it):
 
-``ideal``  the parent's state at ``t_k``, exactly and at once (the paper's assumption).
+``ideal``    the parent's state at ``t_k``, exactly and at once (the paper's assumption): one
+             message per sample and link, never lost;
+``channel``  messages over the network of :mod:`nmr_env.channel` (period, event trigger, loss,
+             latency, jitter; the messages in flight are ``Teams.channel``).
 """
 
 from __future__ import annotations
 
 from numba import njit
 
+from ..channel import (
+    C_FLOOR,
+    C_JITTER,
+    C_LATENCY,
+    C_LOSS,
+    C_PERIOD,
+    C_SLOTS,
+    C_TRIGGER,
+    MSG_ARRIVES,
+    MSG_COS,
+    MSG_OMEGA,
+    MSG_PSI,
+    MSG_SENT,
+    MSG_SIN,
+    MSG_V,
+    arrival,
+    lost,
+    moved,
+)
 from ..formation import relative_heading
 from ..jit import HOT, HOT_INLINE
 from ..layout import L, R
 
-__all__ = ["IDEAL", "VARIANTS", "communicate"]
+__all__ = ["CHANNEL", "IDEAL", "VARIANTS", "communicate"]
 
-VARIANTS = ("ideal",)
-IDEAL = 0
+VARIANTS = ("ideal", "channel")
+IDEAL, CHANNEL = 0, 1
 
 
 @njit(**HOT_INLINE)
@@ -37,7 +61,7 @@ def _heading(sc, r):
 
 
 @njit(**HOT)
-def _ideal(sc, parents, nb, n):
+def _ideal(sc, parents, nb, n, final):
     for i in range(n):
         j = parents[i]
         base = i * nb
@@ -59,17 +83,133 @@ def _ideal(sc, parents, nb, n):
                 sc[R.sin_j * L + r] = sc[R.sin_psi * L + q]
                 sc[R.v_j * L + r] = sc[R.v * L + q]
                 sc[R.omega_j * L + r] = sc[R.omega * L + q]
+    for r in range(n * nb):  # one message per sample and link (the final measurement repeats one)
+        one = 0.0 if final else sc[R.mask * L + r]
+        sc[R.msg_sent * L + r] = sc[R.sample * L + r]
+        sc[R.n_comm * L + r] += one
+        sc[R.call_comm * L + r] += one
+
+
+@njit(**HOT_INLINE)
+def _hold(sc, r, v, w, psi, c, s, sent):
+    sc[R.v_j * L + r] = v
+    sc[R.omega_j * L + r] = w
+    sc[R.psi_j * L + r] = psi
+    sc[R.cos_j * L + r] = c
+    sc[R.sin_j * L + r] = s
+    sc[R.msg_sent * L + r] = sent
+
+
+@njit(**HOT_INLINE)
+def _link(sc, r, chan, b, cp, key, v, w, psi, c, s, final):
+    """One sample of the link into lane ``r``, follower ``key`` of team ``b`` (the parent's values
+    ``v, w, psi, c, s``; the link's messages in flight ``chan[:, b, key]`` ``(slots, MSG_FIELDS)``,
+    indexed in place: a view per lane and sample would cost a reference count each).
+
+    At the observation's sample (``final``) the link is only read: the follower holds what it
+    would hold after this sample (the broadcast decision, the loss draw and the delay are pure
+    functions of the link's state and of the sample number), but nothing is sent, counted or
+    stored; the next call's first sample, the same instant, does that and holds the same."""
+    k = sc[R.sample * L + r]
+    seed = int(sc[R.noise_seed * L + r])
+    slots = int(cp[C_SLOTS])
+    if sc[R.first * L + r] > 0.0:  # the start is known; the first message is sent and heard at once
+        if not final:
+            for q in range(slots):
+                chan[q, b, key, MSG_SENT] = -1.0
+            sc[R.tx_sample * L + r] = k
+            sc[R.tx_v * L + r] = v
+            sc[R.tx_omega * L + r] = w
+            sc[R.tx_psi * L + r] = psi
+            sc[R.loss_bad * L + r] = 0.0
+            sc[R.n_comm * L + r] += 1.0
+            sc[R.call_comm * L + r] += 1.0
+        _hold(sc, r, v, w, psi, c, s, k)
+        return
+    due = k - sc[R.tx_sample * L + r] >= cp[C_PERIOD]
+    if due and cp[C_TRIGGER] > 0.0:
+        tr, fl = cp[C_TRIGGER], cp[C_FLOOR]
+        due = (moved(v, sc[R.tx_v * L + r], tr, fl) or moved(w, sc[R.tx_omega * L + r], tr, fl)
+               or moved(psi, sc[R.tx_psi * L + r], tr, fl))
+    gone, bad = False, sc[R.loss_bad * L + r]
+    if due and cp[C_LOSS] > 0.0:
+        gone, bad = lost(cp, seed, key, int(k), bad)
+    heard = due and not gone
+    delayed = slots > 1  # latency or jitter: messages wait in the ring buffer
+    if not final:
+        if due:
+            sc[R.tx_sample * L + r] = k
+            sc[R.tx_v * L + r] = v
+            sc[R.tx_omega * L + r] = w
+            sc[R.tx_psi * L + r] = psi
+            sc[R.loss_bad * L + r] = bad
+            sc[R.n_comm * L + r] += 1.0
+            sc[R.call_comm * L + r] += 1.0
+        if delayed:
+            slot = int(k) % slots
+            chan[slot, b, key, MSG_SENT] = k if heard else -1.0
+            if heard:
+                chan[slot, b, key, MSG_ARRIVES] = arrival(cp, seed, key, int(k))
+                chan[slot, b, key, MSG_V] = v
+                chan[slot, b, key, MSG_OMEGA] = w
+                chan[slot, b, key, MSG_PSI] = psi
+                chan[slot, b, key, MSG_COS] = c
+                chan[slot, b, key, MSG_SIN] = s
+    if not delayed:  # this sample's message, if it was sent and not lost, is heard at once
+        if heard:
+            _hold(sc, r, v, w, psi, c, s, k)
+        return
+    # the newest message that has arrived: sent at k - latency at the latest, k - latency - jitter
+    # at the earliest; an older one arriving late never replaces a newer one
+    held = sc[R.msg_sent * L + r]
+    lat, jit = int(cp[C_LATENCY]), int(cp[C_JITTER])
+    for back in range(lat, lat + jit + 1):
+        sent = k - back
+        if sent <= held:
+            break
+        if back == 0:  # this sample's own message (not stored at the final sample)
+            if heard and arrival(cp, seed, key, int(k)) <= k:
+                _hold(sc, r, v, w, psi, c, s, k)
+                break
+            continue
+        q = int(sent) % slots
+        if chan[q, b, key, MSG_SENT] == sent and chan[q, b, key, MSG_ARRIVES] <= k:
+            _hold(sc, r, chan[q, b, key, MSG_V], chan[q, b, key, MSG_OMEGA], chan[q, b, key, MSG_PSI],
+                  chan[q, b, key, MSG_COS], chan[q, b, key, MSG_SIN], sent)
+            break
 
 
 @njit(**HOT)
-def communicate(variant, sc, parents, nb, n, final):
-    """The parent's state as known to each lane (``variant``: a code of :data:`VARIANTS`) and the
-    relative heading. Runs after :func:`nmr_env.stages.sense.sense` of the same sample.
+def _channel(sc, parents, nb, n, final, chan, b0, cp):
+    for i in range(n):
+        j = parents[i]
+        for t in range(nb):
+            r = i * nb + t
+            if sc[R.mask * L + r] == 0.0:
+                continue
+            if j == 0:
+                v, w = sc[R.lead_v * L + t], sc[R.lead_omega * L + t]
+                psi, c, s = sc[R.lead_psi * L + t], sc[R.lead_cos * L + t], sc[R.lead_sin * L + t]
+            else:
+                q = (j - 1) * nb + t
+                v, w = sc[R.v * L + q], sc[R.omega * L + q]
+                psi, c, s = sc[R.psi * L + q], sc[R.cos_psi * L + q], sc[R.sin_psi * L + q]
+            _link(sc, r, chan, b0 + t, cp, i, v, w, psi, c, s, final)
+
+
+@njit(**HOT)
+def communicate(variant, sc, parents, nb, n, final, chan, b0, cp):
+    """The parent's state as known to each lane and the relative heading (``variant``: a code of
+    :data:`VARIANTS`; ``chan`` the teams' messages in flight, ``b0`` the block's first team,
+    ``cp`` the :class:`nmr_env.channel.ChannelConfig` parameters). Runs after
+    :func:`nmr_env.stages.sense.sense` of the same sample.
 
     ``final`` marks the measurement after a call's last sample, for the observation: the next
     call's first sample measures the same instant again, so a variant with state (a delay line,
     a channel) must read it then without advancing it."""
     if variant == IDEAL:
-        _ideal(sc, parents, nb, n)
+        _ideal(sc, parents, nb, n, final)
+    elif variant == CHANNEL:
+        _channel(sc, parents, nb, n, final, chan, b0, cp)
     for r in range(n * nb):  # a loop of its own over every lane: it vectorises better than per parent
         _heading(sc, r)

@@ -1,6 +1,6 @@
 """Stage 6, integrate: every running plant advances one RK4 step of eq. 1 with its held torque.
 
-Wheel torques are the held body channels (optionally saturated, ``tau_max``) plus the wheel
+Wheel torques are the held body channels (optionally saturated at the lane's ``tau_max``) plus the wheel
 disturbance ``bias + amp sin(2 pi f t + phase)``. The RK4 stages turn the heading by the series of
 :func:`nmr_env.dynamics.rotate_series`, branch-free so the loop vectorises; a lane that turns by
 more than ``SERIES_MAX`` in a stage is redone with exact rotations (rare, and guarded: the fix-up
@@ -33,8 +33,8 @@ def shaking(sc, nl):
 
 
 @njit(**HOT_INLINE)
-def _wheel_torques(sc, r, tau_max):
-    tau1, tau2 = wheel_torques(sc[R.u_v * L + r], sc[R.u_omega * L + r], tau_max)
+def _wheel_torques(sc, r):
+    tau1, tau2 = wheel_torques(sc[R.u_v * L + r], sc[R.u_omega * L + r], sc[R.tau_max * L + r])
     tau1 += sc[R.dist_bias1 * L + r] + sc[R.dist_amp1 * L + r] * sc[R.dist_sin1 * L + r]
     tau2 += sc[R.dist_bias2 * L + r] + sc[R.dist_amp2 * L + r] * sc[R.dist_sin2 * L + r]
     return tau1, tau2
@@ -53,12 +53,12 @@ def _constants(sc, r):
 
 
 @njit(**HOT)
-def _rk4(sc, nl, dt, tau_max):
+def _rk4(sc, nl, dt):
     """The series RK4 step of every running lane; returns whether a lane needs :func:`_fix_rk4`."""
     n_fix = 0  # an integer count: a floating-point max would keep the loop from vectorising
     for r in range(nl):
         alive = sc[R.mask * L + r] > 0.0
-        tau1, tau2 = _wheel_torques(sc, r, tau_max)
+        tau1, tau2 = _wheel_torques(sc, r)
         x, y, psi, w1, w2, turn = rk4_stages(_state(sc, r), sc[R.cos_psi * L + r], sc[R.sin_psi * L + r], tau1, tau2,
                                         _constants(sc, r), dt, True)
         ok = alive and turn <= SERIES_MAX
@@ -74,12 +74,12 @@ def _rk4(sc, nl, dt, tau_max):
 
 
 @njit(**HOT)
-def _fix_rk4(sc, nl, dt, tau_max):
+def _fix_rk4(sc, nl, dt):
     """The RK4 step of the lanes :func:`_rk4` left (fast turns), with exact rotations."""
     for r in range(nl):
         if sc[R.rk4_fix * L + r] == 0.0:
             continue
-        tau1, tau2 = _wheel_torques(sc, r, tau_max)
+        tau1, tau2 = _wheel_torques(sc, r)
         x, y, psi, w1, w2, _ = rk4_stages(_state(sc, r), sc[R.cos_psi * L + r], sc[R.sin_psi * L + r], tau1, tau2,
                                         _constants(sc, r), dt, False)
         sc[R.x * L + r] = x
@@ -90,8 +90,9 @@ def _fix_rk4(sc, nl, dt, tau_max):
 
 
 @njit(**HOT)
-def integrate(sc, nl, dt, tau_max, shake):
-    """One RK4 step of every running lane (``shake``: the block has sinusoidal disturbances)."""
+def integrate(sc, nl, dt, shake):
+    """One RK4 step of every running lane (``shake``: the block has sinusoidal disturbances); the
+    wheel torques saturate at each lane's ``tau_max``."""
     if shake:
         for r in range(nl):
             ph = 2.0 * math.pi * sc[R.dist_freq * L + r] * sc[R.time * L + r]
@@ -99,5 +100,5 @@ def integrate(sc, nl, dt, tau_max, shake):
             sc[R.dist_arg2 * L + r] = ph + sc[R.dist_phase2 * L + r]
         map_unary(SIN, sc, R.dist_arg1 * L, R.dist_sin1 * L, nl)
         map_unary(SIN, sc, R.dist_arg2 * L, R.dist_sin2 * L, nl)
-    if _rk4(sc, nl, dt, tau_max):
-        _fix_rk4(sc, nl, dt, tau_max)
+    if _rk4(sc, nl, dt):
+        _fix_rk4(sc, nl, dt)
