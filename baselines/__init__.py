@@ -16,12 +16,14 @@ from nmr_env.controller import Controller
 from nmr_env.registry import make_controller
 from nmr_env.trigger import TriggerConfig
 
+from .computed_torque_ff import ComputedTorqueFFController
 from .config import PaperControllerConfig
 from .paper_controller import STATE_SIZE, PaperController, evaluate
 
 __all__ = [
     "BASELINES",
     "STATE_SIZE",
+    "ComputedTorqueFFController",
     "PaperController",
     "PaperControllerConfig",
     "evaluate",

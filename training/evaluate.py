@@ -4,23 +4,34 @@
 
 Policies by name (``NAME=DIR`` is the model trained into DIR, under any name):
 
-=================== =====================================================================
-``expert``            the paper controller, relative event trigger, zero residual
-``expert_continuous`` the paper controller updated at every sample (trigger ``every_sample``)
-any controller name   registered in :mod:`nmr_env.registry` (``computed_torque``,
-                      ``paper_no_barrier``, ...) or ``package.module:factory``: that expert
-                      with its own trigger rule and zero residual
-``ppo_residual``      a trained model directory (``--model``), deterministic actions
-``NAME=DIR``          the model in DIR (e.g. ``ppo_scratch=models/ppo_scratch``)
-=================== =====================================================================
+====================== =====================================================================
+``expert``              the paper controller, relative event trigger, zero residual
+``expert_continuous``   the paper controller updated at every sample (trigger ``every_sample``)
+``paper_tuned``         the paper controller with the adaptation study's gains (``Gamma =
+                        1000``, ``sigma = 0.001``), relative trigger
+``computed_torque_ff``  computed torque with the virtual-control derivative ``h_dot`` as
+                        feed-forward, relative trigger
+any controller name     registered in :mod:`nmr_env.registry` (``computed_torque``,
+                        ``paper_no_barrier``, ...) or ``package.module:factory``: that expert
+                        with its own trigger rule and zero residual
+``ppo_residual``        a trained model directory (``--model``), deterministic actions
+``NAME=DIR``            the model in DIR (e.g. ``ppo_scratch=models/ppo_scratch``)
+====================== =====================================================================
+
+:data:`CLASSICAL` are the classical baselines every evaluation of a learned policy includes (the
+command line's default), and ``--lambda-sweep`` adds the expert at other relative thresholds
+``lambda`` of its trigger (:func:`lambda_sweep`, policies ``expert_lam<lambda>``), so that the
+fixed relative rule is a curve on the error-events plane of the report, not one point.
 
 Every policy sees the same scenarios with the same seeds, and the same reward weights (those
 of ``--config``, default the residual model's), so returns are comparable; only the agent
 interface (expert, trigger, residual limit, decimation) comes from each policy.
 
-The suite (:data:`SCENARIOS`): the paper scenario, two other leaders, +-20% plant parameters,
-wheel disturbances and randomised initial poses. Episodes of one (policy, scenario) pair run
-in lockstep, so a learned policy is queried once per agent step for all seeds.
+The suite (:data:`SCENARIOS`, from :mod:`nmr_env.named_scenarios`): the paper scenario, two other
+leaders, +-20% plant parameters, wheel disturbances and randomised initial poses, then 100 ms
+latency, 30% loss, bursty loss, noisy sensing, a mixed fleet and a seven-robot tree. Episodes of
+one (policy, scenario) pair run in lockstep, so a learned policy is queried once per agent step
+for all seeds.
 
 With ``--video`` the first seed's episode of each (policy, scenario) is also rendered headless
 (matplotlib Agg) at the env's ``render_fps`` into ``OUT/videos/<policy>__<scenario>.mp4``
@@ -45,11 +56,14 @@ import numpy as np
 from nmr_env.env import EnvConfig, FormationEnv
 from nmr_env.formation import FormationSpec
 from nmr_env.formation_v0 import parallel_env
+from nmr_env.named_scenarios import SCENARIOS as NAMED_SCENARIOS
 
 from .config import MAX_SEED, TrainConfig, env_kwargs, from_dict, load_config
 
 __all__ = [
     "AGENT_INTERFACE_KEYS",
+    "CLASSICAL",
+    "LAMBDA_SWEEP",
     "SCENARIOS",
     "EpisodeRecording",
     "EpisodeResult",
@@ -57,6 +71,7 @@ __all__ = [
     "evaluate_suite",
     "frame_steps",
     "gif_bytes",
+    "lambda_sweep",
     "load_model",
     "make_policy",
     "mean_ci95",
@@ -67,15 +82,12 @@ __all__ = [
     "write_video",
 ]
 
-# The evaluation suite: name -> scenario overrides (ScenarioConfig fields).
-SCENARIOS: dict[str, dict[str, Any]] = {
-    "paper": {},
-    "circle": {"leader": "circle"},
-    "figure_eight": {"leader": "figure_eight"},
-    "plant_pm20": {"param_spread": 0.2},
-    "disturbance": {"disturbance_amplitude": 5.0, "disturbance_random": True},
-    "random_init": {"position_noise": 0.3, "heading_noise": 0.15},
-}
+# The evaluation suite: name -> scenario overrides (ScenarioConfig fields), the named worlds of
+# nmr_env.named_scenarios: the six the shipped policies were first evaluated on, then the network,
+# sensing, mixed-fleet and tree worlds (none of them seen in training).
+SCENARIOS: dict[str, dict[str, Any]] = {name: NAMED_SCENARIOS[name] for name in (
+    "paper", "circle", "figure_eight", "plant_pm20", "disturbance", "random_init",
+    "latency_100ms", "loss_30", "bursty_loss", "noisy_sensing", "mixed_fleet", "tree_7")}
 
 # EnvConfig fields that define how an agent acts and sees; they come from the policy's own
 # training config. The reward weights come from the evaluation's reference config instead.
@@ -165,11 +177,52 @@ def sb3_act(model, vecnorm=None) -> Act:
     return act
 
 
-# Evaluation names that are not controller names: the paper's expert with a fixed trigger rule.
+# Evaluation names with a fixed trigger rule: the paper's expert, and the classical baselines
+# under the same relative rule (lambda 0.01, lambda2 0.049), so only the controllers differ.
 ALIASES: dict[str, dict[str, Any]] = {
     "expert": {"base_controller": "paper", "trigger": {"mode": "relative"}},
     "expert_continuous": {"base_controller": "paper", "trigger": {"mode": "every_sample"}},
+    "paper_tuned": {"base_controller": "paper_tuned", "trigger": {"mode": "relative"}},
+    "computed_torque_ff": {"base_controller": "computed_torque_ff", "trigger": {"mode": "relative"}},
 }
+
+CLASSICAL = ("expert", "expert_continuous", "computed_torque", "computed_torque_ff", "paper_tuned")
+"""The classical baselines every evaluation of a learned policy includes: the paper's design with
+and without its event trigger, computed torque without and with the ``h_dot`` feed-forward, and the
+paper's design with the adaptation study's gains."""
+
+LAMBDA_SWEEP = (0.0025, 0.005, 0.02, 0.05, 0.1, 0.2, 0.4)
+"""Relative trigger thresholds ``lambda`` at which the expert is evaluated beside its own 0.01
+(``--lambda-sweep``): from a quarter of it to 40 times it. On the paper scenario the events fall
+from 26,628 to 1,463 over that range (13,184 at 0.01) while RMS z_d stays within 0.0732-0.0743 m."""
+
+SWEEP_NAME = "expert_lam"
+"""Prefix of the sweep's policy names: ``expert_lam0.05`` is the expert with ``lambda = 0.05``."""
+
+
+def lambda_sweep(lams: Iterable[float]) -> list[Policy]:
+    """The expert (``ALIASES["expert"]``: the paper controller, zero residual) under the relative rule
+    at each ``lambda``, named ``expert_lam<lambda>``.
+
+    Only the trigger's ``lambda`` changes (``lambda2`` stays 0.049 N m); the controller keeps its
+    own design constant ``lambda = 0.01`` of (32)-(33). That isolates the trigger rule, the part a
+    learned trigger would replace, at the price of the paper's condition
+    ``lambar >= lambda2 / (1 - lambda)``, which the design's ``lambda`` keeps but a sweep ``lambda``
+    above 0.02 would not.
+    """
+    policies, seen = [], set()
+    for lam in lams:
+        if isinstance(lam, bool) or not isinstance(lam, (int, float)):
+            raise ValueError(f"lambda sweep value {lam!r} is not a number; allowed: 0 <= lambda < 1")
+        if not (math.isfinite(lam) and 0.0 <= lam < 1.0):
+            raise ValueError(f"lambda sweep value {lam!r} is invalid; allowed: 0 <= lambda < 1")
+        name = f"{SWEEP_NAME}{lam:g}"
+        if name in seen:
+            raise ValueError(f"lambda sweep value {lam!r} is given twice")
+        seen.add(name)
+        expert = ALIASES["expert"]
+        policies.append(Policy(name, {**expert, "trigger": {**expert["trigger"], "lam": float(lam)}}))
+    return policies
 
 
 def _learned(name: str, path: str | Path) -> Policy:
@@ -557,40 +610,70 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
                   n_seeds: int = 20, first_seed: int = 100_000,
                   scenarios: Sequence[str] | None = None, config: str | None = None,
                   plots: bool = True, training_runs: Mapping[str, Path] | None = None,
-                  extra: str = "", video: bool = False) -> dict:
+                  extra: str = "", video: bool = False, lambda_sweep_values: Sequence[float] = (),
+                  sweep_seeds: int | None = None) -> dict:
     """Evaluate, write results under ``out`` and the markdown report (used by training.main);
-    with ``video``, also ``out/videos/<policy>__<scenario>.mp4`` of each first seed's episode."""
+    with ``video``, also ``out/videos/<policy>__<scenario>.mp4`` of each first seed's episode.
+
+    ``lambda_sweep_values`` adds the expert at those trigger thresholds (:func:`lambda_sweep`), on
+    the first ``sweep_seeds`` of the seeds (default: all ``n_seeds``); the results' ``meta`` names
+    them under ``sweeps``.
+    """
     import torch
 
     from .report import write_report
 
     _check_count("n_seeds", n_seeds, 1, MAX_SEED)
     _check_count("first_seed", first_seed, 0, MAX_SEED + 1 - n_seeds)  # every seed <= MAX_SEED
-    if not policies:
+    sweep_seeds = n_seeds if sweep_seeds is None else sweep_seeds
+    _check_count("sweep_seeds", sweep_seeds, 1, n_seeds)
+    if not policies and not lambda_sweep_values:
         raise ValueError("policies is empty; name at least one (e.g. expert)")
     names = list(SCENARIOS) if not scenarios else list(scenarios)
     unknown = [s for s in names if s not in SCENARIOS]
     if unknown:
         raise ValueError(f"unknown scenario(s) {unknown}; known: {list(SCENARIOS)}")
+    sweep = lambda_sweep(lambda_sweep_values)
     torch.set_num_threads(1)  # small MLPs: one thread is several times faster than two
     pols = [make_policy(p, model) for p in policies]
+    clash = sorted({p.name for p in pols} & {p.name for p in sweep})
+    if clash:
+        raise ValueError(f"policy name(s) {clash} are also lambda-sweep points; drop them from the policies")
     ref = reference_config(config, pols)
     seeds = list(range(first_seed, first_seed + n_seeds))
-    print(f"evaluating {[p.name for p in pols]} on {names}, seeds {first_seed}..{seeds[-1]}", flush=True)
+    print(f"evaluating {[p.name for p in pols + sweep]} on {names}, seeds {first_seed}..{seeds[-1]}"
+          + (f" ({sweep_seeds} for the lambda sweep)" if sweep else ""), flush=True)
     t0 = time.perf_counter()
     out = Path(out)
-    results = evaluate_suite(pols, {s: SCENARIOS[s] for s in names}, seeds, env_kwargs(ref),
-                             video_dir=out / "videos" if video else None)
-    meta = {"policies": [p.name for p in pols], "scenarios": {s: SCENARIOS[s] for s in names},
+    scens = {s: SCENARIOS[s] for s in names}
+    results = evaluate_suite(pols, scens, seeds, env_kwargs(ref), video_dir=out / "videos" if video else None)
+    t_sweep = time.perf_counter()
+    results += evaluate_suite(sweep, scens, seeds[:sweep_seeds], env_kwargs(ref))
+    meta = {"policies": [p.name for p in pols + sweep], "scenarios": scens,
             "seeds": seeds, "reward": _reward_weights(env_kwargs(ref)),
             "models": {p.name: str(p.model_dir) for p in pols if p.model_dir is not None},
             "wall_s": time.perf_counter() - t0}
+    if sweep:
+        # the expert's own point (lambda 0.01) joins its curve when it was evaluated
+        points = {p.name: p.env["trigger"]["lam"] for p in sweep}
+        if "expert" in meta["policies"]:
+            points["expert"] = _expert_lambda()
+        meta["sweeps"] = {"expert": {"parameter": "trigger.lam", "seeds": seeds[:sweep_seeds],
+                                     "points": dict(sorted(points.items(), key=lambda kv: kv[1])),
+                                     "wall_s": time.perf_counter() - t_sweep}}
     doc = write_results(results, out, meta)
     runs = dict(training_runs or {})
     runs.update({p.name: p.model_dir for p in pols if p.model_dir is not None and p.name not in runs})
     write_report(out, doc, results, plots=plots, training_runs=runs, extra=extra)
     print(f"wrote {out}/report.md ({time.perf_counter() - t0:.0f} s)", flush=True)
     return doc
+
+
+def _expert_lambda() -> float:
+    """The relative threshold of ``expert``'s trigger (the rule's default: the paper's 0.01)."""
+    from nmr_env.trigger import TriggerConfig
+
+    return TriggerConfig(**ALIASES["expert"]["trigger"]).lam
 
 
 def _check_count(name: str, value: int, low: int, high: int) -> None:
@@ -614,10 +697,23 @@ def int_in(low: int, high: int | None = None) -> Callable[[str], int]:
     return parse
 
 
+def float_list(text: str) -> tuple[float, ...]:
+    """argparse type: comma-separated numbers (``''``: none)."""
+    values = []
+    for item in (t.strip() for t in text.split(",")):
+        if not item:
+            continue
+        try:
+            values.append(float(item))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{item!r} is not a number") from None
+    return tuple(values)
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--policies", default="expert,expert_continuous,ppo_residual",
+    p.add_argument("--policies", default=",".join((*CLASSICAL, "ppo_residual")),
                    help="comma-separated NAME or NAME=MODEL_DIR")
     p.add_argument("--model", default=None, help="model directory of ppo_residual")
     p.add_argument("--out", required=True, help="output directory")
@@ -628,9 +724,15 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--no-plots", action="store_true", help="skip the matplotlib figures")
     p.add_argument("--video", action="store_true",
                    help="also write OUT/videos/<policy>__<scenario>.mp4 of each first seed's episode")
+    p.add_argument("--lambda-sweep", type=float_list, default=LAMBDA_SWEEP,
+                   help="comma-separated trigger thresholds lambda of the expert's sweep ('' for none; "
+                        f"default {','.join(f'{v:g}' for v in LAMBDA_SWEEP)})")
+    p.add_argument("--sweep-seeds", type=int_in(1), default=None,
+                   help="seeds of the lambda sweep, the first of the evaluation's (default: all)")
     a = p.parse_args(argv)
     evaluate_main([s for s in a.policies.split(",") if s], a.out, a.model, a.n_seeds, a.first_seed,
-                  a.scenarios.split(",") if a.scenarios else None, a.config, not a.no_plots, video=a.video)
+                  a.scenarios.split(",") if a.scenarios else None, a.config, not a.no_plots, video=a.video,
+                  lambda_sweep_values=a.lambda_sweep, sweep_seeds=a.sweep_seeds)
 
 
 if __name__ == "__main__":

@@ -6,10 +6,14 @@
 1. train ``configs/ppo_residual.yaml`` for ``--total-timesteps`` agent steps into ``OUT/train``
    (an earlier job's ``OUT`` is first moved aside to ``OUT-<its time>``, so a second ``make
    report`` loses nothing; ``--force`` replaces it instead);
-2. evaluate ``expert``, ``expert_continuous``, ``computed_torque``, the policy just trained
-   (``ppo_residual``) and, when it exists, the shipped larger-budget policy
-   (``ppo_residual_shipped``, ``--shipped DIR``) on the scenario suite with ``--n-seeds`` seeds;
-3. write ``OUT/report.md`` (tables, the issue's target check, figures) beside CSV/JSON.
+2. evaluate the classical baselines (:data:`training.evaluate.CLASSICAL`: ``expert``,
+   ``expert_continuous``, ``computed_torque``, ``computed_torque_ff``, ``paper_tuned``), the
+   policy just trained (``ppo_residual``) and, when it exists, the shipped larger-budget policy
+   (``ppo_residual_shipped``, ``--shipped DIR``) on the scenario suite with ``--n-seeds`` seeds,
+   and the expert's lambda sweep (:data:`training.evaluate.LAMBDA_SWEEP`, on the first
+   ``--sweep-seeds`` of them, default all);
+3. write ``OUT/report.md`` (tables, the issue's target check, the error-events plane with its
+   dominance table, figures) beside CSV/JSON.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .config import load_config
-from .evaluate import evaluate_main, int_in
+from .evaluate import CLASSICAL, LAMBDA_SWEEP, evaluate_main, int_in
 from .train import train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,11 +42,19 @@ def main(argv: Sequence[str] | None = None) -> Path:
     p.add_argument("--total-timesteps", type=int_in(1), default=DEFAULT_BUDGET,
                    help="training budget in agent steps")
     p.add_argument("--n-seeds", type=int_in(1), default=20, help="evaluation seeds per scenario")
+    # All seeds by default: on the randomised scenarios a sweep on fewer seeds would be compared
+    # with the others' means over other episodes. Measured cost: 28 s per 10 seeds (2 cores).
+    p.add_argument("--sweep-seeds", type=int_in(1), default=None,
+                   help="seeds of the expert's lambda sweep, the first of the evaluation's (default and at most "
+                        "--n-seeds)")
     p.add_argument("--shipped", default=str(DEFAULT_SHIPPED),
                    help="larger-budget model directory, also evaluated when it exists")
     p.add_argument("--force", action="store_true", help="overwrite the training run of an earlier job in OUT/train")
     p.add_argument("--no-progress-bar", action="store_true", help="disable the progress bar")
     a = p.parse_args(argv)
+    if a.sweep_seeds is not None and a.sweep_seeds > a.n_seeds:
+        p.error(f"--sweep-seeds {a.sweep_seeds} is invalid; allowed: 1 .. --n-seeds ({a.n_seeds})")
+    sweep_seeds = a.n_seeds if a.sweep_seeds is None else a.sweep_seeds
     out = Path(a.out)
     t0 = time.perf_counter()
 
@@ -53,7 +65,7 @@ def main(argv: Sequence[str] | None = None) -> Path:
     run = train(cfg, out / "train", force=a.force)
     info = json.loads((run / "train_info.json").read_text())
 
-    policies = ["expert", "expert_continuous", "computed_torque", f"ppo_residual={run}"]
+    policies = [*CLASSICAL, f"ppo_residual={run}"]
     runs = {"ppo_residual": run}
     shipped = Path(a.shipped)
     if (shipped / "model.zip").exists():
@@ -62,8 +74,10 @@ def main(argv: Sequence[str] | None = None) -> Path:
     extra = (f"Main job: `{cfg.name}` trained for {info['timesteps']} agent steps in "
              f"{info['wall_s']:.0f} s ({info['agent_steps_per_s']:.0f} agent-steps/s end to end, "
              f"{info['slots']} slots, seed {cfg.seed}); job started {time.strftime('%Y-%m-%d %H:%M')}. "
-             f"Reproduce: `python -m training.main --out {out} --total-timesteps {a.total_timesteps}`.")
-    evaluate_main(policies, out, n_seeds=a.n_seeds, config=a.config, training_runs=runs, extra=extra)
+             f"Reproduce: `python -m training.main --out {out} --total-timesteps {a.total_timesteps} "
+             f"--n-seeds {a.n_seeds} --sweep-seeds {sweep_seeds}`.")
+    evaluate_main(policies, out, n_seeds=a.n_seeds, config=a.config, training_runs=runs, extra=extra,
+                  lambda_sweep_values=LAMBDA_SWEEP, sweep_seeds=sweep_seeds)
     print(f"main job done in {time.perf_counter() - t0:.0f} s: {out / 'report.md'}", flush=True)
     return out
 

@@ -9,7 +9,18 @@ Written by :func:`write_report` into the evaluation directory:
   expert vs the learned policies;
 - ``fig_triggers_<scenario>.png``: cumulative trigger events over time;
 - ``fig_trajectories_<scenario>.png``: leader and follower paths, expert vs learned;
+- ``fig_pareto_<scenario>.png``: every policy on the error-events plane (x: trigger events, y: RMS
+  z_d; the expert's lambda sweep as a line), beside the dominance table of :func:`dominance`;
 - ``fig_training_<run>.png``: training curves (monitor returns, periodic evaluation).
+
+Dominance on the error-events plane (:func:`dominance`): policy A dominates B on a scenario when
+A's *mean* RMS z_d and *mean* trigger events are both strictly lower than B's. A tie in either
+(equal means: the same episodes, as a zero residual and its expert give) is no dominance. The
+95% intervals do not decide dominance; they grade it: a dominance is *clear* when in both metrics
+the gap between the means exceeds the sum of the two half-widths (the intervals are disjoint),
+otherwise the table marks it as within the intervals. With one seed there is no interval, and no
+dominance is clear. Every policy runs on the same seeds, so a paired test would be sharper than
+disjoint intervals: "clear" is conservative.
 """
 
 from __future__ import annotations
@@ -17,12 +28,14 @@ from __future__ import annotations
 import csv
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["TABLE_METRICS", "target_check", "write_report"]
+__all__ = ["PARETO_AXES", "TABLE_METRICS", "Dominance", "ParetoPoint", "dominance", "pareto_points", "target_check",
+           "write_report"]
 
 # (metric, column title, format)
 TABLE_METRICS = (
@@ -38,6 +51,8 @@ TABLE_METRICS = (
 )
 RMS_TARGET = 0.40  # issue 4: RMS z_d at least 40% lower than the expert's
 TARGET_SCENARIOS = ("paper", "plant_pm20")
+PARETO_AXES = ("events", "rms_zd")
+"""The error-events plane: x = trigger events (both channels, all followers), y = RMS z_d [m]."""
 
 
 def _fmt(mean: float, ci: float, fmt: str) -> str:
@@ -75,6 +90,124 @@ def target_check(doc: Mapping[str, Any], learned: str, expert: str = "expert") -
     return rows
 
 
+# ---------------------------------------------------------------------------
+# the error-events plane
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ParetoPoint:
+    """One policy on one scenario's error-events plane: means and 95% half-widths over seeds."""
+
+    policy: str
+    events: float
+    """Mean trigger events of an episode (both channels, all followers)."""
+    events_ci: float
+    """95% half-width of ``events`` (NaN with one seed)."""
+    rms_zd: float
+    """Mean RMS z_d of an episode [m]."""
+    rms_zd_ci: float
+    """95% half-width of ``rms_zd`` [m] (NaN with one seed)."""
+
+    def dominates(self, other: ParetoPoint) -> bool:
+        """Strictly fewer events and strictly lower error (means; a tie in either is no dominance)."""
+        return self.events < other.events and self.rms_zd < other.rms_zd
+
+    def clearly_dominates(self, other: ParetoPoint) -> bool:
+        """Dominates with disjoint 95% intervals in both metrics (never when an interval is unknown)."""
+        gap_events = other.events - self.events
+        gap_rms = other.rms_zd - self.rms_zd
+        return (self.dominates(other) and gap_events > self.events_ci + other.events_ci
+                and gap_rms > self.rms_zd_ci + other.rms_zd_ci)
+
+
+@dataclass(frozen=True)
+class Dominance:
+    """Who dominates one policy on one scenario (:func:`dominance`)."""
+
+    point: ParetoPoint
+    dominated_by: tuple[str, ...]
+    """Every policy that dominates it, by increasing RMS z_d."""
+    clear: tuple[str, ...]
+    """Those of ``dominated_by`` whose dominance is clear (disjoint intervals in both metrics)."""
+
+    @property
+    def on_front(self) -> bool:
+        """No policy dominates it: it is on the scenario's Pareto front."""
+        return not self.dominated_by
+
+
+def pareto_points(doc: Mapping[str, Any], scenario: str) -> list[ParetoPoint]:
+    """The policies of an evaluation ``doc`` on ``scenario``'s error-events plane, in the order of
+    ``doc["meta"]["policies"]``; a policy without finite means of both metrics is left out."""
+    if scenario not in doc["meta"]["scenarios"]:
+        raise ValueError(f"scenario {scenario!r} is not in the evaluation; it has {list(doc['meta']['scenarios'])}")
+    idx = _index(doc["summary"])
+    points = []
+    for pol in doc["meta"]["policies"]:
+        ev, rms = idx.get((pol, scenario, "events")), idx.get((pol, scenario, "rms_zd"))
+        if ev is None or rms is None or not (math.isfinite(ev["mean"]) and math.isfinite(rms["mean"])):
+            continue
+        points.append(ParetoPoint(pol, ev["mean"], ev["ci95"], rms["mean"], rms["ci95"]))
+    return points
+
+
+def dominance(points: Sequence[ParetoPoint]) -> list[Dominance]:
+    """For each point, the points that dominate it (module docstring: means decide, ties do not
+    dominate, the intervals grade a dominance as clear)."""
+    out = []
+    for p in points:
+        better = sorted((q for q in points if q.dominates(p)), key=lambda q: (q.rms_zd, q.events))
+        out.append(Dominance(p, tuple(q.policy for q in better), tuple(q.policy for q in better
+                                                                     if q.clearly_dominates(p))))
+    return out
+
+
+def _sweep_points(meta: Mapping[str, Any]) -> dict[str, float]:
+    """Policy name -> swept value of the expert's lambda sweep (empty without one)."""
+    return dict(meta.get("sweeps", {}).get("expert", {}).get("points", {}))
+
+
+def _pareto_section(doc: Mapping[str, Any]) -> list[str]:
+    meta = doc["meta"]
+    scenarios = list(meta["scenarios"])
+    sweep = meta.get("sweeps", {}).get("expert")
+    lines = ["## Error-events plane (Pareto)", "",
+             "x = trigger events, y = RMS z_d, per scenario (`fig_pareto_<scenario>.png`). A policy *dominates* "
+             "another when both its mean RMS z_d and its mean events are strictly lower; equal means (a tie) are "
+             "no dominance. The 95% intervals grade a dominance: † marks one where the intervals overlap in at "
+             "least one of the two metrics (or are unknown, with one seed), so that more seeds could undo it. "
+             "Means are compared unrounded: on a deterministic scenario an RMS z_d lower by 0.00001 m counts, "
+             "so read the margins in the tables."]
+    if sweep:
+        pts = ", ".join(f"{v:g}" for v in sweep["points"].values())
+        lines[-1] += (f" The expert's λ sweep (`expert_lam<λ>`, λ = {pts}; only the trigger's λ changes, the "
+                      f"controller keeps its own) ran on {len(sweep['seeds'])} of the {len(meta['seeds'])} seeds")
+        lines[-1] += ("." if len(sweep["seeds"]) == len(meta["seeds"]) else
+                      " (the first ones): on the randomised scenarios its means and intervals are over fewer "
+                      "episodes than the other policies'.")
+    tables = {scen: dominance(pareto_points(doc, scen)) for scen in scenarios}
+    policies = list(dict.fromkeys(d.point.policy for doms in tables.values() for d in doms))
+    lines += ["", "Overview: `front` = not dominated; otherwise by how many policies (clear ones in brackets).",
+              "", "| policy | " + " | ".join(scenarios) + " |", "|---|" + "---|" * len(scenarios)]
+    for pol in policies:
+        cells = []
+        for scen in scenarios:
+            d = next((d for d in tables[scen] if d.point.policy == pol), None)
+            cells.append("-" if d is None else "front" if d.on_front
+                         else f"{len(d.dominated_by)} ({len(d.clear)})")
+        lines.append(f"| `{pol}` | " + " | ".join(cells) + " |")
+    for scen in scenarios:
+        lines += ["", f"### {scen}: dominance", "", "| policy | RMS z_d [m] | trigger events | dominated by |",
+                  "|---|---|---|---|"]
+        for d in tables[scen]:
+            p = d.point
+            by = ", ".join(f"`{q}`" + ("" if q in d.clear else "†") for q in d.dominated_by) or "— (front)"
+            lines.append(f"| `{p.policy}` | {_fmt(p.rms_zd, p.rms_zd_ci, '{:.5f}')} | "
+                         f"{_fmt(p.events, p.events_ci, '{:.0f}')} | {by} |")
+    return lines + [""]
+
+
 def write_report(out: Path, doc: Mapping[str, Any], results: Sequence[Any] | None = None,
                  plots: bool = True, training_runs: Mapping[str, Path] | None = None,
                  extra: str = "") -> Path:
@@ -108,6 +241,12 @@ def write_report(out: Path, doc: Mapping[str, Any], results: Sequence[Any] | Non
                 lines.append(f"| `{pol}` | {r['scenario']} | {100 * r['rms_zd_reduction']:.1f}% | "
                              f"{yes[r['rms_ok']]} | {yes[r['events_ok']]} | {yes[r['violations_ok']]} | "
                              f"{yes[r['return_ok']]} |")
+        lines.append("")
+    lines += _pareto_section(doc)
+    if plots:
+        for scen in meta["scenarios"]:
+            fig = _plot_pareto(out / f"fig_pareto_{scen}.png", pareto_points(doc, scen), _sweep_points(meta), scen)
+            lines.append(f"![{fig.stem}]({fig.name})")
         lines.append("")
     lines += ["## Results by scenario", ""]
     for scen, over in meta["scenarios"].items():
@@ -224,6 +363,45 @@ def _plot_trajectories(path: Path, tr: Mapping[str, Mapping[str, np.ndarray]], s
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return _save(fig, path)
+
+
+def _plot_pareto(path: Path, points: Sequence[ParetoPoint], sweep: Mapping[str, float], scen: str) -> Path:
+    """Every policy at (mean events, mean RMS z_d) with its 95% intervals as error bars, the
+    expert's lambda sweep as a line in lambda order, the Pareto front as a dashed staircase."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5.2))
+    by_name = {p.policy: p for p in points}
+    curve = [by_name[name] for name in sorted((n for n in sweep if n in by_name), key=sweep.get)]
+    if curve:
+        ax.plot([p.events for p in curve], [p.rms_zd for p in curve], "-o", color="0.45", ms=4, lw=1.2,
+                label="expert, λ sweep (labels: λ)", zorder=2)
+        for k, p in enumerate(curve):  # labels above and below in turn: neighbours sit close on a log axis
+            ax.annotate(f"{sweep[p.policy]:g}", (p.events, p.rms_zd), textcoords="offset points",
+                        xytext=(3, 5 if k % 2 == 0 else -11), fontsize=7, color="0.3")
+    others = [p for p in points if p.policy not in sweep or p.policy == "expert"]
+    for k, p in enumerate(others):
+        ax.errorbar(p.events, p.rms_zd, xerr=_bar(p.events_ci), yerr=_bar(p.rms_zd_ci), fmt="s", ms=6,
+                    color=f"C{k % 10}", capsize=3, label=p.policy, zorder=3)
+    front = sorted((d.point for d in dominance(points) if d.on_front), key=lambda p: p.events)
+    if len(front) > 1:
+        ax.step([p.events for p in front], [p.rms_zd for p in front], where="post", ls="--", color="k", lw=0.8,
+                alpha=0.6, label="Pareto front", zorder=1)
+    if points and max(p.events for p in points) > 20 * min(p.events for p in points):
+        ax.set_xscale("log")  # continuous updating sends 10-100x the events of any triggered policy
+    ax.set_xlabel("trigger events per episode (both channels, all followers)")
+    ax.set_ylabel("RMS z_d [m]")
+    ax.set_title(f"{scen}: error vs trigger events (mean ± 95% CI over seeds)")
+    ax.legend(fontsize=7, loc="best")
+    ax.grid(alpha=0.3, which="both")
+    return _save(fig, path)
+
+
+def _bar(ci: float) -> float | None:
+    return ci if math.isfinite(ci) and ci > 0 else None
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
