@@ -12,17 +12,21 @@ physics steps) with one call, so a user callable is never called inside the phys
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from .checks import real
+
 __all__ = [
     "LEADER_COLUMNS",
     "CallableLeader",
     "CircleLeader",
     "FigureEightLeader",
+    "HarmonicLeader",
     "Leader",
     "PaperLeader",
     "SampledLeader",
@@ -153,6 +157,156 @@ class StraightLeader(Leader):
         )
 
 
+def _harmonics(owner: str, group: str, amplitudes, frequencies, phases) -> tuple[tuple[float, ...], ...]:
+    """The ``group`` sinusoids of ``owner`` as three equal tuples of floats, checked: amplitudes
+    and phases finite, frequencies finite and > 0 [rad/s]."""
+    names = (f"{group}_amplitudes", f"{group}_frequencies", f"{group}_phases")
+    out = []
+    for name, values in zip(names, (amplitudes, frequencies, phases), strict=True):
+        if not isinstance(values, (tuple, list)):
+            raise ValueError(f"{owner}.{name} must be a list of numbers, got {values!r}")
+        if name.endswith("frequencies"):
+            out.append(tuple(real(f"{owner}.{name}[{k}]", v, lambda x: x > 0, "a finite frequency > 0 [rad/s]")
+                             for k, v in enumerate(values)))
+        else:
+            out.append(tuple(real(f"{owner}.{name}[{k}]", v) for k, v in enumerate(values)))
+    if len({len(v) for v in out}) != 1:
+        raise ValueError(f"{owner}: {', '.join(names)} must have equal lengths, got {[len(v) for v in out]}")
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class HarmonicLeader(Leader):
+    """Speed and turn rate as sums of sinusoids: a smooth trajectory whose bounds are known in
+    closed form (:mod:`nmr_env.worlds` draws its coefficients).
+
+    With amplitudes ``a_k``, frequencies ``w_k`` [rad/s] and phases ``p_k`` of the speed and
+    ``c_k``, ``u_k``, ``q_k`` of the turn rate::
+
+        v0(t)     = speed + sum_k a_k sin(w_k t + p_k)                           [m/s]
+        omega0(t) = turn_rate + sum_k c_k sin(u_k t + q_k)                       [rad/s]
+        psi0(t)   = heading + turn_rate t + sum_k c_k (cos q_k - cos(u_k t + q_k)) / u_k
+        (x0, y0)  = start + int_0^t v0 (cos psi0, sin psi0) ds
+
+    so ``|v0 - speed| <= sum |a_k|``, ``|v0_dot| <= sum |a_k| w_k`` and
+    ``|omega0| <= |turn_rate| + sum |c_k|`` (:meth:`speed_range`, :meth:`max_speed_rate`,
+    :meth:`max_turn_rate`). The position has no closed form: it is integrated by Gauss-Legendre
+    quadrature over panels of :data:`PANEL` seconds anchored at ``t = 0`` (:data:`PANEL_NODES`
+    nodes), then from the panel's start to each time (:data:`PARTIAL_NODES` nodes), so a time's
+    position does not depend on which other times are sampled with it.
+    """
+
+    speed: float = 1.0
+    speed_amplitudes: tuple[float, ...] = ()
+    speed_frequencies: tuple[float, ...] = ()
+    speed_phases: tuple[float, ...] = ()
+    turn_rate: float = 0.0
+    turn_amplitudes: tuple[float, ...] = ()
+    turn_frequencies: tuple[float, ...] = ()
+    turn_phases: tuple[float, ...] = ()
+    heading: float = 0.0
+    start: tuple[float, float] = (0.0, 0.0)
+
+    PANEL = 0.05
+    """Quadrature panel [s]. The error of an ``n``-node rule over ``l`` seconds scales as
+    ``(l W)^(2n)`` with ``W`` the fastest rate in ``v0 cos psi0``: at ``l W < 0.25`` (``W`` up to
+    5 rad/s) it is below 1e-15 m for both rules, so the positions are exact to rounding."""
+    PANEL_NODES = 8
+    PARTIAL_NODES = 4
+    """Fewer than a panel's: there is one partial interval per sampled time (the cost of sampling)."""
+
+    def __post_init__(self):
+        for name in ("speed", "turn_rate", "heading"):
+            object.__setattr__(self, name, real(f"HarmonicLeader.{name}", getattr(self, name)))
+        for group in ("speed", "turn"):
+            values = _harmonics("HarmonicLeader", group, *(getattr(self, f"{group}_{part}")
+                                                             for part in ("amplitudes", "frequencies", "phases")))
+            for part, v in zip(("amplitudes", "frequencies", "phases"), values, strict=True):
+                object.__setattr__(self, f"{group}_{part}", v)
+        if not isinstance(self.start, (tuple, list)) or len(self.start) != 2:
+            raise ValueError(f"HarmonicLeader.start must be two numbers (x, y) [m], got {self.start!r}")
+        object.__setattr__(self, "start", tuple(real(f"HarmonicLeader.start[{k}]", v)
+                                                for k, v in enumerate(self.start)))
+
+    def speed_range(self) -> tuple[float, float]:
+        """``(min, max)`` that ``v0`` can take [m/s] (the bound ``speed -+ sum |a_k|``)."""
+        swing = float(np.sum(np.abs(self.speed_amplitudes)))
+        return self.speed - swing, self.speed + swing
+
+    def max_speed_rate(self) -> float:
+        """Bound on ``|v0_dot|`` [m/s^2]: ``sum |a_k| w_k``."""
+        return float(np.sum(np.abs(self.speed_amplitudes) * np.asarray(self.speed_frequencies)))
+
+    def max_turn_rate(self) -> float:
+        """Bound on ``|omega0|`` [rad/s]: ``|turn_rate| + sum |c_k|``."""
+        return abs(self.turn_rate) + float(np.sum(np.abs(self.turn_amplitudes)))
+
+    def _speed(self, t):
+        return _sinusoids(t, self.speed, self.speed_amplitudes, self.speed_frequencies, self.speed_phases, np.sin)
+
+    def _heading(self, t):
+        out = self.heading + self.turn_rate * t
+        term = np.empty(t.shape)
+        for c, u, q in zip(self.turn_amplitudes, self.turn_frequencies, self.turn_phases, strict=True):
+            np.multiply(t, u, out=term)
+            term += q
+            np.cos(term, out=term)
+            np.subtract(math.cos(q), term, out=term)  # exactly 0 at t = 0: psi0(0) is heading to the bit
+            term *= c / u
+            out += term
+        return out
+
+    def _displacement(self, a, b, n_nodes):
+        """``int_a^b v0 (cos psi0, sin psi0) ds`` for arrays of interval ends, by ``n_nodes``-point
+        Gauss-Legendre: ``(len(a), 2)`` [m]."""
+        nodes, weights = _gauss_legendre(n_nodes)
+        half = 0.5 * (b - a)
+        s = (0.5 * (a + b))[:, None] + half[:, None] * nodes
+        v, psi = self._speed(s), self._heading(s)
+        return half[:, None] * np.stack([(v * np.cos(psi)) @ weights, (v * np.sin(psi)) @ weights], axis=1)
+
+    def _position(self, t):
+        h = self.PANEL
+        k = np.floor(t / h).astype(np.int64)
+        # Knot positions summed outward from t = 0, in order, on each side: the sum to knot k is the
+        # same whatever range of knots is computed.
+        ahead = np.arange(max(int(k.max()), 0))
+        behind = np.arange(-1, min(int(k.min()), 0) - 1, -1)
+        up = np.cumsum(self._displacement(ahead * h, (ahead + 1) * h, self.PANEL_NODES), axis=0)
+        down = -np.cumsum(self._displacement(behind * h, (behind + 1) * h, self.PANEL_NODES), axis=0)
+        knots = np.concatenate([down[::-1], np.zeros((1, 2)), up])  # knot j at row j - min(k, 0)
+        base = knots[k - min(int(k.min()), 0)]
+        return np.asarray(self.start) + base + self._displacement(k * h, t, self.PARTIAL_NODES)
+
+    def _sample(self, t):
+        a, w = np.asarray(self.speed_amplitudes), np.asarray(self.speed_frequencies)
+        xy = self._position(t)
+        omega = _sinusoids(t, self.turn_rate, self.turn_amplitudes, self.turn_frequencies, self.turn_phases, np.sin)
+        v_dot = _sinusoids(t, 0.0, a * w, w, self.speed_phases, np.cos)
+        return np.stack([xy[:, 0], xy[:, 1], self._heading(t), self._speed(t), omega, v_dot], axis=1)
+
+
+def _sinusoids(t: np.ndarray, base: float, amplitudes, frequencies, phases, wave) -> np.ndarray:
+    """``base + sum_k amplitudes[k] wave(frequencies[k] t + phases[k])`` over an array of times ``t`` [s]
+    (``wave``: ``np.sin`` or ``np.cos``), one harmonic at a time in place: a leader has few harmonics
+    and many times."""
+    out = np.full(t.shape, float(base))
+    term = np.empty(t.shape)
+    for amp, freq, phase in zip(amplitudes, frequencies, phases, strict=True):
+        np.multiply(t, freq, out=term)
+        term += phase
+        wave(term, out=term)
+        term *= amp
+        out += term
+    return out
+
+
+@functools.cache
+def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and weights of the ``n``-point Gauss-Legendre rule on ``[-1, 1]``."""
+    return np.polynomial.legendre.leggauss(n)
+
+
 class CallableLeader(Leader):
     """A user trajectory: ``fn(t) -> (x, y, psi, v, omega)`` or with ``v_dot`` as a sixth entry.
 
@@ -232,12 +386,13 @@ _BY_NAME: dict[str, type[Leader]] = {
     "circle": CircleLeader,
     "figure_eight": FigureEightLeader,
     "straight": StraightLeader,
+    "harmonic": HarmonicLeader,
 }
 
 
 def make_leader(spec: str | Leader | Callable, **kwargs) -> Leader:
-    """A leader from a name (``paper``, ``circle``, ``figure_eight``, ``straight``), an instance,
-    or a callable (wrapped in :class:`CallableLeader`)."""
+    """A leader from a name (``paper``, ``circle``, ``figure_eight``, ``straight``, ``harmonic``), an
+    instance, or a callable (wrapped in :class:`CallableLeader`)."""
     if isinstance(spec, Leader):
         if kwargs:
             raise ValueError(f"keyword arguments {sorted(kwargs)} given with a Leader instance")

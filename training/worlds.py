@@ -1,0 +1,184 @@
+"""Training on procedural worlds: a PettingZoo env that draws a new world at every reset.
+
+:class:`ProceduralFormationEnv` wraps :class:`nmr_env.env.FormationEnv`: each ``reset`` draws a
+world seed from :data:`nmr_env.worlds.TRAIN_SEEDS` with the env's own random stream, builds the
+world (:func:`nmr_env.worlds.sample_world`) and a fresh ``FormationEnv`` on it, and resets that
+env with a seed from the same stream (about 15 ms a reset: drawing the world and sampling its
+leader track take most of it, the kernels are compiled once per process; a 20 s episode of the
+paper expert takes about 60 ms). So
+a copy seeded once (``PettingZooVecEnv.seed``) runs a reproducible sequence of worlds, and the
+copies of a vector env (seeds ``s + c``) run different ones. The agents, their spaces and the
+expert are those of every world (the world config fixes the number of followers and the
+topology).
+
+Hook into training (the lead engineer's part; names as they would read):
+
+- ``training/config.py``: a ``TrainConfig`` field ``world: Mapping[str, Any] | None = None``
+  ("Procedural worlds, ``{kind: procedural, <ProceduralWorldConfig fields>}``; null: the fixed
+  worlds of env/train_scenarios"), validated in ``__post_init__`` with
+  :func:`check_world_env` for ``env`` and every ``{**env, **train_scenarios[i]}`` (a
+  ``ValueError`` becomes ``ConfigError(f"world: {e}")``), and rejected with ``batched: true``.
+- ``training/train.py`` ``make_vec_env``: with ``cfg.world``, the copies are
+  ``PettingZooVecEnv([partial(procedural_env, cfg.world, **env_kwargs(cfg, copy=c)) for c in range(n)])``.
+- YAML::
+
+      world:
+        kind: procedural
+        speed: [0.2, 1.5]
+        max_curvature: 0.3
+        param_spread: 0.25
+        # ... any field of nmr_env.worlds.ProceduralWorldConfig; the rest keep their defaults
+      env: {base_controller: paper, residual_limit: [100.0, 10.0], decimation: 20}
+      train_scenarios: [{}]     # entries may not set a field the world sets (WORLD_KEYS)
+
+The batched path (``FormationVectorEnv``) cannot take per-reset worlds: its teams share one
+leader track and one formation (``Engine.reset_team`` writes ``Engine.formation`` to every
+team), so it would need a per-team track and a ``formation`` argument of ``reset_team``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from nmr_env.env import EnvConfig, FormationEnv, split_kwargs
+from nmr_env.scenario import ScenarioConfig
+from nmr_env.worlds import (
+    HELD_OUT_SEEDS,
+    WORLD_KEYS,
+    ProceduralWorldConfig,
+    draw_training_seed,
+    make_world_config,
+    sample_world,
+)
+
+__all__ = ["ProceduralFormationEnv", "check_world_env", "procedural_env"]
+
+_FIRST_WORLD = 0
+"""World seed of the env built at construction (it answers spaces and agents until the first reset)."""
+
+
+def _split(kwargs: Mapping[str, Any]) -> tuple[dict[str, Any], EnvConfig]:
+    """``(ScenarioConfig keyword arguments, EnvConfig)`` of the env keyword arguments, refusing the
+    fields a world sets."""
+    scen_kw, env_kw = split_kwargs(dict(kwargs))
+    clash = sorted(set(scen_kw) & set(WORLD_KEYS))
+    if clash:
+        raise TypeError(f"{clash} are set by the procedural world; give only other ScenarioConfig fields "
+                        f"(sensing, channel, position_noise, ...) or EnvConfig fields")
+    return scen_kw, EnvConfig(**env_kw)
+
+
+def check_world_env(world: Mapping[str, Any] | ProceduralWorldConfig, kwargs: Mapping[str, Any]) -> None:
+    """Raise ``ValueError`` (or ``TypeError`` for a clash) when ``world`` and the env keyword
+    arguments ``kwargs`` cannot make a training env: a bad world field, a field both set, or a
+    world that the extra scenario fields make invalid (checked on the first training world)."""
+    config = make_world_config(world)
+    scen_kw, _ = _split(kwargs)
+    sample_world(config, _FIRST_WORLD, **scen_kw)
+
+
+class ProceduralFormationEnv(ParallelEnv):
+    """``FormationEnv`` on a new procedural world at every reset (see the module docstring).
+
+    Args:
+        world: a :class:`nmr_env.worlds.ProceduralWorldConfig` or the mapping of the YAML ``world``
+            section (``{kind: procedural, <fields>}``).
+        **kwargs: keyword arguments of :func:`nmr_env.formation_v0.parallel_env` other than the
+            world's fields (:data:`nmr_env.worlds.WORLD_KEYS`): the expert, the reward, the agent
+            interface, and scenario fields the world leaves alone (``sensing``, ``channel``, ...).
+
+    ``reset(seed, options={"world_seed": s})`` runs world ``s`` instead of a drawn one (a
+    held-out seed of :data:`nmr_env.worlds.HELD_OUT_SEEDS` included); other options go to the
+    world's env (which has none). ``infos[agent]["world_seed"]`` of every reset says which world
+    runs.
+    """
+
+    metadata = FormationEnv.metadata
+
+    def __init__(self, world: Mapping[str, Any] | ProceduralWorldConfig, **kwargs: Any):
+        self.world_config = make_world_config(world)
+        self._scenario_kwargs, self.config = _split(kwargs)
+        self.render_mode = self.config.render_mode
+        self._rng = np.random.default_rng()
+        self.world_seed = _FIRST_WORLD
+        self._env = self._build(self.world_seed)
+        self.possible_agents = list(self._env.possible_agents)
+        first = self.possible_agents[0]
+        self._obs_space: spaces.Box = self._env.observation_space(first)
+        self._act_space: spaces.Box = self._env.action_space(first)
+        self.state_space = self._env.state_space
+
+    def _build(self, world_seed: int) -> FormationEnv:
+        scenario = sample_world(self.world_config, world_seed, **self._scenario_kwargs)
+        return FormationEnv(scenario=scenario, config=self.config)
+
+    @property
+    def agents(self) -> list[str]:
+        return self._env.agents
+
+    @property
+    def env(self) -> FormationEnv:
+        """The env of the current world."""
+        return self._env
+
+    @property
+    def scenario(self) -> ScenarioConfig:
+        return self._env.scenario
+
+    @property
+    def engine(self):
+        return self._env.engine
+
+    @property
+    def time(self) -> float:
+        return self._env.time
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        self._env.observation_space(agent)  # the unknown-agent error of the env
+        return self._obs_space
+
+    def action_space(self, agent: str) -> spaces.Box:
+        self._env.action_space(agent)
+        return self._act_space
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        options = dict(options or {})
+        world_seed = options.pop("world_seed", None)
+        if world_seed is None:
+            world_seed = draw_training_seed(self._rng)
+        elif isinstance(world_seed, bool) or not isinstance(world_seed, (int, np.integer)) \
+                or not 0 <= world_seed < HELD_OUT_SEEDS.stop:
+            raise ValueError(f"world_seed must be an integer in [0, {HELD_OUT_SEEDS.stop}), got {world_seed!r}")
+        episode_seed = int(self._rng.integers(2**63))
+        self._env.close()
+        self._env = self._build(int(world_seed))
+        self.world_seed = int(world_seed)
+        obs, infos = self._env.reset(seed=episode_seed, options=options or None)
+        return obs, {a: {**info, "world_seed": self.world_seed} for a, info in infos.items()}
+
+    def step(self, actions):
+        return self._env.step(actions)
+
+    def state(self) -> np.ndarray:
+        return self._env.state()
+
+    def episode_metrics(self) -> tuple[list[dict[str, float]], dict[str, float]]:
+        return self._env.episode_metrics()
+
+    def render(self):
+        return self._env.render()
+
+    def close(self):
+        self._env.close()
+
+
+def procedural_env(world: Mapping[str, Any] | ProceduralWorldConfig, **kwargs: Any) -> ProceduralFormationEnv:
+    """The training env factory: ``partial(procedural_env, cfg.world, **env_kwargs(cfg, copy=c))``."""
+    return ProceduralFormationEnv(world, **kwargs)
