@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --upgrade pip
 	$(BIN)/pip install torch==2.13.0
-	$(BIN)/pip install -e ".[train,dev]"
+	$(BIN)/pip install -e ".[train,dev,torchrl]"
 	$(BIN)/python -m nmr_env warmup
 	touch $(STAMP)
 
