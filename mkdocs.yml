@@ -85,14 +85,16 @@ nav:
   - Results:
       - results/README.md
       - results/report.md
+      - MARL (TorchRL): results/marl/README.md
+      - MARL table: results/marl/table.md
   - Benchmarks:
       - benchmarks/README.md
       - Scale: benchmarks/scale.md
       - Cold start: benchmarks/cold_start.md
       - Redesign vs 5826a79: benchmarks/redesign_vs_5826a79.md
       - Redesign vs 5826a79 (padded): benchmarks/redesign_vs_5826a79_padded.md
-  # docs/robustness/README.md, when it exists: `- Robustness: robustness/README.md` here (an unlisted
-  # page fails the strict build)
+      - Channel and sensing: benchmarks/channel.md
+  - Robustness of the expert: robustness/README.md
   - API reference:
       - nmr_env: api/nmr_env.md
       - nmr_env.env: api/nmr_env.env.md
@@ -104,6 +106,10 @@ nav:
       - nmr_env.stages: api/nmr_env.stages.md
       - nmr_env.observation: api/nmr_env.observation.md
       - nmr_env.reward: api/nmr_env.reward.md
+      - nmr_env.cost: api/nmr_env.cost.md
+      - nmr_env.channel: api/nmr_env.channel.md
+      - nmr_env.sensing: api/nmr_env.sensing.md
+      - nmr_env.named_scenarios: api/nmr_env.named_scenarios.md
       - nmr_env.state: api/nmr_env.state.md
       - nmr_env.scenario: api/nmr_env.scenario.md
       - nmr_env.dynamics: api/nmr_env.dynamics.md
