@@ -4,7 +4,9 @@
 
 Draws random configurations (1-8 followers in random trees with feasible random geometry, every
 named leader, perturbed plants, wheel disturbances, noisy starts, the paper expert, computed
-torque or no expert, every trigger rule, random control periods and residual limits) and drives
+torque or no expert, every trigger rule, random control periods and residual limits, lossy and
+delayed links, noisy sensors, the agent's own trigger thresholds, episodes that continue past a
+violation or end on contact) and drives
 each as a batched vector env with random actions: uniform, bang-bang, all at the limit, tiny,
 and actions far out of range (clipped by the env). Every observation must be finite and inside
 the observation space, every reward finite; episodes that end by a violation are fine (that is
@@ -65,7 +67,27 @@ def _draw_world(rng: np.random.Generator) -> dict:
         "decimation": int(rng.choice([1, 5, 20, 40])),
         "residual_limit": (float(rng.choice([1.0, 20.0, 150.0])), float(rng.choice([1.0, 20.0, 50.0]))),
         "tau_max": float(rng.choice([math.inf, 30.0])), "episode_seconds": float(rng.choice([1.0, 4.0])),
+        **_extras(rng, expert),
     }
+
+
+def _extras(rng: np.random.Generator, expert: str | None) -> dict:
+    """The network, sensing and task options, each in a share of the worlds."""
+    out = {}
+    if rng.random() < 0.3:
+        out["channel"] = {"latency": float(rng.choice([0.0, 0.02, 0.2])), "jitter": float(rng.choice([0.0, 0.01])),
+                          "loss": float(rng.choice([0.0, 0.3, 0.9])), "burst": float(rng.choice([1.0, 20.0])),
+                          "trigger": float(rng.choice([0.0, 0.05]))}
+    if rng.random() < 0.3:
+        out["sensing"] = {"noise_d": float(rng.choice([0.0, 0.05, 1.0])), "noise_v": float(rng.choice([0.0, 0.1])),
+                          "quant_phi": float(rng.choice([0.0, 0.01]))}
+    if rng.random() < 0.2:
+        out["trigger_action"] = True
+    if expert is None and rng.random() < 0.3:
+        out["terminate_on_violation"] = False
+    if rng.random() < 0.2:
+        out["terminate_on_collision"] = True
+    return out
 
 
 def actions(rng: np.random.Generator, kind: int, shape: tuple[int, ...]) -> np.ndarray:
