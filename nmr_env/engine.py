@@ -214,6 +214,17 @@ def _park(sc, nl, restore):
                     sc[(R.parked + k) * L + r] = sc[PARKED[k] * L + r]
 
 
+@njit(**HOT_INLINE)
+def _quiet(sc, nl):
+    """Whether no lane of the block has anything for :func:`_stop` to do: every stop code
+    ``RUNNING``, no contact, none still marked as violating (whose flag :func:`_stop` would clear)."""
+    busy = 0  # an integer count: a floating-point flag would keep the loop from vectorising
+    for r in range(nl):
+        calm = sc[R.stop_code * L + r] == RUNNING and sc[R.contact * L + r] == 0.0 and sc[R.violating * L + r] == 0.0
+        busy += 0 if calm else 1
+    return busy == 0
+
+
 @njit(**HOT)
 def _stop(b0, nb, n, done, status, sc, final, world):
     """Count what the sample costs and stop the teams that end here. Returns whether one did.
@@ -224,6 +235,9 @@ def _stop(b0, nb, n, done, status, sc, final, world):
     this sample's measurement. Contact and violations of (7)-(8) are counted (``n_contact``,
     ``violations``: each entry into violation once) for every follower, but not at the
     observation's sample ``final`` of a team that goes on: the next call's first sample repeats it.
+
+    Almost every sample has nothing to count or stop: the caller skips this call when
+    :func:`_quiet` says so (one vectorised pass instead of these per-team loops).
     """
     stopped = False
     for t in range(nb):
@@ -306,7 +320,7 @@ def advance_block(b0, nb, world, teams, buf, ctrl, track, n_steps, active, log):
         communicate(world.communicate, sc, world.parents, nb, n, final, teams.channel, b0, world.channel_params)
         if any_dead:
             _park(sc, nl, True)
-        if _stop(b0, nb, n, done, teams.status, sc, final, world):
+        if not _quiet(sc, nl) and _stop(b0, nb, n, done, teams.status, sc, final, world):
             any_dead = True
         if final:
             break
