@@ -120,7 +120,11 @@ def sense(variant, sc, parents, nb, n, sp):
 def proximity(sc, nb, n, contact):
     """Row ``near`` of every lane: the distance [m] to the nearest other robot of its team (the
     leader and every other follower); ``contact`` = 1 below ``contact`` m (two body radii); the
-    episode's ``min_near`` of running lanes. Squared distances until the end: one root a lane."""
+    episode's ``min_near`` of running lanes. Squared distances until the end: one root a lane.
+
+    Each pair of followers is measured once, for both (n(n-1)/2 distances, not n(n-1)); follower
+    ``i`` still takes its minimum over the leader, then followers ``0 .. n-1`` in that order
+    (pairs ``(k, i)`` for ``k < i`` come first in the loop), so a NaN falls where it always did."""
     nl = n * nb
     for i in range(n):
         base = i * nb
@@ -129,15 +133,16 @@ def proximity(sc, nb, n, contact):
             dx = sc[R.x * L + r] - sc[R.lead_x * L + t]
             dy = sc[R.y * L + r] - sc[R.lead_y * L + t]
             sc[R.near * L + r] = dx * dx + dy * dy
-        for k in range(n):
-            if k == i:
-                continue
+    for i in range(n):
+        base = i * nb
+        for k in range(i + 1, n):
             other = k * nb
             for t in range(nb):
-                r = base + t
-                dx = sc[R.x * L + r] - sc[R.x * L + other + t]
-                dy = sc[R.y * L + r] - sc[R.y * L + other + t]
-                sc[R.near * L + r] = min(sc[R.near * L + r], dx * dx + dy * dy)
+                dx = sc[R.x * L + base + t] - sc[R.x * L + other + t]
+                dy = sc[R.y * L + base + t] - sc[R.y * L + other + t]
+                d2 = dx * dx + dy * dy
+                sc[R.near * L + base + t] = min(sc[R.near * L + base + t], d2)
+                sc[R.near * L + other + t] = min(sc[R.near * L + other + t], d2)
     c2 = contact * contact
     for r in range(nl):
         d2 = sc[R.near * L + r]
