@@ -46,7 +46,7 @@ from .controller import OUT_SIZE, ZERO_KERNEL, check_controller, initial_state, 
 from .cost import cost_team
 from .dynamics import plant_constants
 from .jit import CACHED, HOT, HOT_INLINE
-from .layout import GROUPS, IN_ROWS, LANES, N_PERSISTENT, N_ROWS, OUT_FIRST, PARKED, L, R
+from .layout import GROUPS, IN_ROWS, LANES, N_PERSISTENT, N_ROWS, PARKED, L, R, copy_rows
 from .observation import N_PARAMS as N_OBS_PARAMS
 from .observation import OBS_DIM, OBS_DIM_CHANNEL, observe
 from .reward import N_TERMS, RewardWeights, reward_team
@@ -91,6 +91,8 @@ class World(NamedTuple):
     stop_violation: bool  # a violation of (7)-(8) or a barrier exit ends the episode
     stop_contact: bool  # contact ends the episode
     scaled_trigger: bool  # the agent scales each channel's trigger threshold (th_scale_* rows)
+    rows_in: np.ndarray  # (k,) int64: the persistent rows a call copies into a block (nmr_env.layout.copy_rows)
+    rows_out: np.ndarray  # (m,) int64: those it copies back out
 
 
 class Teams(NamedTuple):
@@ -133,40 +135,49 @@ class Scratch(NamedTuple):
 
 
 @njit(**HOT)
-def _copy_in(b0, nb, teams, sc, ctl):
-    """The block's persistent rows from the teams' arrays (inputs and state; call sums zeroed)."""
+def _copy_in(b0, nb, teams, sc, ctl, rows):
+    """The block's persistent rows ``rows`` from the teams' arrays (inputs and state; call sums zeroed).
+
+    A transpose, row after row: each row of the block is written in lane order while the few
+    teams' cache lines it reads from stay in L1 for the next row (lane after lane, every row of a
+    lane, writes a different cache line of the block at each row, measured 20% slower)."""
     lanes, cs = teams.lanes, teams.ctrl_state
     n = lanes.shape[1]
-    for t in range(nb):
+    nl = n * nb
+    for k in range(rows.shape[0]):
+        c = rows[k]
         for i in range(n):
-            r = i * nb + t
-            q = lanes[b0 + t, i]
-            for c in range(IN_ROWS):
-                sc[c * L + r] = q[c]
-            for c in range(IN_ROWS, N_PERSISTENT):
-                sc[c * L + r] = 0.0
-            for c in range(cs.shape[2]):
-                ctl[c, r] = cs[b0 + t, i, c]
-            sc[R.dist_sin1 * L + r] = 0.0
-            sc[R.dist_sin2 * L + r] = 0.0
-            sc[R.mask * L + r] = 0.0
+            for t in range(nb):
+                sc[c * L + i * nb + t] = lanes[b0 + t, i, c]
+    for c in range(cs.shape[2]):
+        for i in range(n):
+            for t in range(nb):
+                ctl[c, i * nb + t] = cs[b0 + t, i, c]
+    for c in range(IN_ROWS, N_PERSISTENT):
+        for r in range(nl):
+            sc[c * L + r] = 0.0
+    for r in range(nl):
+        sc[R.dist_sin1 * L + r] = 0.0
+        sc[R.dist_sin2 * L + r] = 0.0
+        sc[R.mask * L + r] = 0.0
 
 
 @njit(**HOT)
-def _copy_out(b0, nb, ran, teams, sc, ctl):
-    """State and call sums back to the teams that ran."""
+def _copy_out(b0, nb, ran, teams, sc, ctl, rows):
+    """State and call sums (``rows``) back to the teams that ran (row after row, as :func:`_copy_in`)."""
     lanes, cs = teams.lanes, teams.ctrl_state
     n = lanes.shape[1]
-    for t in range(nb):
-        if not ran[t]:
-            continue
+    for k in range(rows.shape[0]):
+        c = rows[k]
         for i in range(n):
-            r = i * nb + t
-            q = lanes[b0 + t, i]
-            for c in range(OUT_FIRST, N_PERSISTENT):
-                q[c] = sc[c * L + r]
-            for c in range(cs.shape[2]):
-                cs[b0 + t, i, c] = ctl[c, r]
+            for t in range(nb):
+                if ran[t]:
+                    lanes[b0 + t, i, c] = sc[c * L + i * nb + t]
+    for c in range(cs.shape[2]):
+        for i in range(n):
+            for t in range(nb):
+                if ran[t]:
+                    cs[b0 + t, i, c] = ctl[c, i * nb + t]
 
 
 @njit(**HOT)
@@ -298,11 +309,14 @@ def advance_block(b0, nb, world, teams, buf, ctrl, track, n_steps, active, log):
     sc, ctl, saved, out = buf
     n = teams.lanes.shape[1]
     nl = nb * n
-    _copy_in(b0, nb, teams, sc, ctl)
+    _copy_in(b0, nb, teams, sc, ctl, world.rows_in)
     ran = np.zeros(nb, dtype=np.bool_)
     done = np.ones(nb, dtype=np.bool_)
     for t in range(nb):
-        ran[t] = active[b0 + t] and teams.status[b0 + t] == RUNNING
+        # a team whose track ends before its first sample does not run: it measures nothing, and the
+        # measured rows, which a call does not copy in, must not be copied out
+        ended = n_steps > 0 and teams.step[b0 + t] + 1 >= track.shape[0]
+        ran[t] = active[b0 + t] and teams.status[b0 + t] == RUNNING and not ended
         done[t] = not ran[t]
     shake = shaking(sc, nl)
     logging = log.shape[0] > 0
@@ -333,7 +347,7 @@ def advance_block(b0, nb, world, teams, buf, ctrl, track, n_steps, active, log):
         for t in range(nb):
             if not done[t]:
                 teams.step[b0 + t] += 1
-    _copy_out(b0, nb, ran, teams, sc, ctl)
+    _copy_out(b0, nb, ran, teams, sc, ctl, world.rows_out)
     return ran
 
 
@@ -371,6 +385,12 @@ def advance_parallel(world, teams, task, scratch, ctrl, track, n_steps, active, 
     fixed by B and n alone, so the result does not depend on the thread count)."""
     for blk in prange(world.blocks.shape[0]):
         _advance_one(blk, world, teams, task, scratch, ctrl, track, n_steps, active, log)
+
+
+def _copy_plan(communicate: int) -> tuple[np.ndarray, np.ndarray]:
+    """The rows a call copies in and out with communicate variant ``communicate`` (a code)."""
+    rows_in, rows_out = copy_rows(_communicate.FRESH.get(communicate, ()), _communicate.UNTOUCHED.get(communicate, ()))
+    return np.array(rows_in, dtype=np.int64), np.array(rows_out, dtype=np.int64)
 
 
 def team_blocks(n_teams: int, n_followers: int) -> np.ndarray:
@@ -489,7 +509,8 @@ class Engine:
                            trigger.params(self.dt), sense_variant, self.sensing.params(),
                            _communicate.VARIANTS.index(communicate), self.channel.params(self.dt), self.dt,
                            2.0 * float(robot_radius), bool(task.terminate_on_violation),
-                           bool(task.terminate_on_collision), bool(task.trigger_action))
+                           bool(task.terminate_on_collision), bool(task.trigger_action),
+                           *_copy_plan(_communicate.VARIANTS.index(communicate)))
         slots = int(self.channel.params(self.dt)[2]) if communicate == "channel" else 1
         self.teams = Teams(np.zeros((B, n, N_PERSISTENT)), np.zeros((B, n, ns)), np.zeros(B, dtype=np.int64),
                            np.zeros(B, dtype=np.int64), np.zeros(B), np.zeros((slots, B, n, MSG_FIELDS)))

@@ -54,6 +54,7 @@ __all__ = [
     "OUT_FIRST",
     "PARKED",
     "QUANTITIES",
+    "copy_rows",
     "group_fields",
     "STAGES",
     "Quantity",
@@ -364,6 +365,34 @@ N_PERSISTENT = _kind_end("call")
 """Columns of the engine's per-team array (every row that is not scratch)."""
 PARKED = tuple(_ROWS[name] for name in _MEASURED)
 """The rows set aside for lanes that do not measure (``R.parked + k`` holds ``PARKED[k]``)."""
+_LINK = ("v_j", "omega_j", "psi_j", "cos_j", "sin_j", "msg_sent")
+_FRESH = (*(name for name in _MEASURED if name not in _LINK), "time", "first", "sample", "dt")
+# Written at every sample, for every lane, before any stage reads them (a lane whose team stops
+# keeps them by parking, within the call), whatever the variants: what a call would copy into a
+# block for them is never read. The link rows are the communicate variant's to declare.
+_FIXED_GROUPS = ("formation",)
+# Set at reset and only read by the stages: copying them out of a block writes what is there.
+
+
+def copy_rows(fresh: tuple[str, ...] = (), untouched: tuple[str, ...] = ()):
+    """``(rows_in, rows_out)``: the persistent rows a call copies into a block and back out (int tuples).
+
+    In: the inputs and the state, but not the rows every sample writes before reading them (the
+    measured rows of :data:`PARKED` but the link's, and the sample's time, flag, number and
+    period), nor ``fresh`` (rows the engine's variants also write at every sample before reading
+    them: the ideal link's). Out: the state and the call sums, but not the formation rows (only
+    read). ``untouched``: rows the engine's variants neither read nor write (another variant's
+    state), copied neither way. Copying a block in and out is a transpose of every copied row, a
+    cost per lane and call whatever the call's length: the fewer rows the better."""
+    for name in (*fresh, *untouched):
+        if name not in _ROWS or _ROWS[name] >= N_PERSISTENT:
+            raise KeyError(f"{name!r} is not a persistent quantity of nmr_env.layout")
+    skip_in = {_ROWS[name] for name in (*_FRESH, *fresh, *untouched)}
+    fixed = {r for g in _FIXED_GROUPS for r in range(GROUPS[g][0], GROUPS[g][0] + GROUPS[g][1])}
+    skip_out = fixed | {_ROWS[name] for name in untouched}
+    rows_in = tuple(r for r in range(IN_ROWS) if r not in skip_in)
+    rows_out = tuple(r for r in range(OUT_FIRST, N_PERSISTENT) if r not in skip_out)
+    return rows_in, rows_out
 MEAS_FIRST = _ROWS[MEASUREMENT[0]]
 MEAS_END = MEAS_FIRST + len(MEASUREMENT)
 """The controller's measurement is rows ``[MEAS_FIRST, MEAS_END)``."""

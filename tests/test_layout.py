@@ -113,6 +113,31 @@ def test_no_function_in_nmr_env_takes_more_than_12_parameters():
     assert not too_many
 
 
+def test_a_call_copies_what_it_reads_and_what_it_changes():
+    from nmr_env.stages import communicate as C
+
+    R = layout.R
+    every_in, every_out = layout.copy_rows()  # a variant that declares nothing: every link row copied
+    ideal_in, ideal_out = layout.copy_rows(C.FRESH[C.IDEAL], C.UNTOUCHED[C.IDEAL])
+    for rows_in, rows_out in ((every_in, every_out), (ideal_in, ideal_out)):
+        assert all(r < layout.IN_ROWS for r in rows_in) and all(layout.OUT_FIRST <= r < layout.N_PERSISTENT
+                                                               for r in rows_out)
+        for name in ("x", "psi", "u_v", "eta_v", "w_v", "cmd_v", "violating", "z0_norm", "sum_zd2", "min_near"):
+            assert getattr(R, name) in rows_in and getattr(R, name) in rows_out, name  # read, then changed
+        for name in ("r", "tau_max", "res_v", "kb_d", "d_des"):
+            assert getattr(R, name) in rows_in and getattr(R, name) not in rows_out, name  # only read
+        for name in ("d", "z_d_true", "gamma", "near", "time", "sample", "dt"):
+            assert getattr(R, name) not in rows_in and getattr(R, name) in rows_out, name  # written first
+    for name in ("v_j", "msg_sent", "tx_v", "loss_bad"):
+        assert getattr(R, name) in every_in and getattr(R, name) in every_out, name
+    for name in ("v_j", "psi_j", "msg_sent"):
+        assert getattr(R, name) not in ideal_in and getattr(R, name) in ideal_out, name
+    for name in ("tx_sample", "tx_v", "loss_bad"):
+        assert getattr(R, name) not in ideal_in and getattr(R, name) not in ideal_out, name
+    with pytest.raises(KeyError, match="mask"):
+        layout.copy_rows(fresh=("mask",))
+
+
 def test_stage_code_writes_no_hand_made_offsets():
     # stage code names rows (R.<quantity>); a sum of layout constants would be a hand-made offset
     offending = []

@@ -192,6 +192,29 @@ def test_a_team_whose_track_ends_mid_call_keeps_its_last_record_whatever_its_blo
         np.testing.assert_array_equal(a, b)
 
 
+def test_a_team_whose_track_ended_before_the_call_keeps_its_record_whatever_its_block():
+    # a call does not copy the measured rows into a block (every sample writes them first): a team
+    # that measures nothing in a call must get none of the block's rows back (the block still holds
+    # what the team measured before its reset)
+    for B in (1, 16):
+        eng, track = _engine_pair(B)
+        eng.advance(track, 3)
+        lanes = eng.lanes[0]
+        eng.reset_team(0, eng.states[0].copy() + 0.01, lanes[:, slice(*_group("plant"))].copy(),
+                       lanes[:, slice(*_group("disturbance"))].copy())
+        eng.step_count[0] = len(track) - 1
+        record = eng.lanes[0].copy()
+        eng.advance(track, 20)
+        np.testing.assert_array_equal(eng.lanes[0], record)
+
+
+def _group(name):
+    from nmr_env.layout import GROUPS
+
+    start, width = GROUPS[name]
+    return start, start + width
+
+
 def test_a_stopped_team_records_the_stopping_sample_and_then_keeps_it():
     eng, track = _engine_pair(2)
     eng.advance(track, 5)

@@ -42,10 +42,18 @@ from ..formation import relative_heading
 from ..jit import HOT, HOT_INLINE
 from ..layout import L, R
 
-__all__ = ["CHANNEL", "IDEAL", "VARIANTS", "communicate"]
+__all__ = ["CHANNEL", "FRESH", "IDEAL", "UNTOUCHED", "VARIANTS", "communicate"]
 
 VARIANTS = ("ideal", "channel")
 IDEAL, CHANNEL = 0, 1
+
+FRESH = {IDEAL: ("v_j", "omega_j", "psi_j", "cos_j", "sin_j", "msg_sent")}
+"""Per variant, the link rows it writes at every sample, for every lane, before anything reads them:
+a call does not copy them into a block (:func:`nmr_env.layout.copy_rows`). A variant not listed
+gets every row copied (a channel holds its last message from call to call)."""
+UNTOUCHED = {IDEAL: ("tx_sample", "tx_v", "tx_omega", "tx_psi", "loss_bad")}
+"""Per variant, the link rows it neither reads nor writes (the channel's broadcast and loss
+state): a call copies them neither way."""
 
 
 @njit(**HOT_INLINE)
