@@ -18,7 +18,7 @@ from numba import njit, uint64
 
 from .jit import CACHED, HOT_INLINE
 
-__all__ = ["normal_pair", "uniform", "uniforms"]
+__all__ = ["counter", "normal_pair", "uniform", "uniform_at", "uniforms"]
 
 _GOLDEN = uint64(0x9E3779B97F4A7C15)
 _M1 = uint64(0xBF58476D1CE4E5B9)
@@ -34,13 +34,25 @@ def _mix(z):
 
 
 @njit(**HOT_INLINE)
+def counter(seed, key, sample):
+    """The part of a draw's hash that does not depend on its stream (:func:`uniform_at`): a lane
+    drawing several streams at one sample computes it once."""
+    z = uint64(seed) + _GOLDEN * (uint64(key) + uint64(1))
+    return _mix(z) + _GOLDEN * (uint64(sample) + uint64(1))
+
+
+@njit(**HOT_INLINE)
+def uniform_at(counted, stream):
+    """The uniform of stream ``stream`` at the :func:`counter` value ``counted``."""
+    z = _mix(counted ^ (uint64(stream) * _M2))
+    return float(z >> uint64(11)) * _TWO53
+
+
+@njit(**HOT_INLINE)
 def uniform(seed, key, sample, stream):
     """A uniform number in ``[0, 1)`` for integer ``seed``, ``key`` (e.g. the follower), ``sample``
     and ``stream`` (which quantity is drawn)."""
-    z = uint64(seed) + _GOLDEN * (uint64(key) + uint64(1))
-    z = _mix(z) + _GOLDEN * (uint64(sample) + uint64(1))
-    z = _mix(z ^ (uint64(stream) * _M2))
-    return float(z >> uint64(11)) * _TWO53
+    return uniform_at(counter(seed, key, sample), stream)
 
 
 @njit(**HOT_INLINE)

@@ -29,7 +29,7 @@ from ..dynamics import wheel_to_body
 from ..formation import bearing_cos_sin, constraint_violated, parent_in_frame
 from ..jit import HOT, HOT_INLINE
 from ..layout import L, R
-from ..rng import uniform
+from ..rng import counter, uniform_at
 from ..sensing import (
     S_NOISE_D,
     S_NOISE_OMEGA,
@@ -162,14 +162,14 @@ def _quantised(x, q):
 def _noisy(sc, nb, nl, sp):
     """The sensors' report: true values plus Gaussian noise, range and bearing quantised."""
     tau = 2.0 * math.pi
-    for r in range(nl):
-        seed = int(sc[R.noise_seed * L + r])
-        key = r // nb  # the follower: follower-major lanes
-        k = int(sc[R.sample * L + r])
-        sc[R.noise_u1 * L + r] = 1.0 - uniform(seed, key, k, STREAM_RANGE)
-        sc[R.noise_t1 * L + r] = tau * uniform(seed, key, k, STREAM_BEARING)
-        sc[R.noise_u2 * L + r] = 1.0 - uniform(seed, key, k, STREAM_SPEED)
-        sc[R.noise_t2 * L + r] = tau * uniform(seed, key, k, STREAM_TURN)
+    for key in range(nl // nb):  # the follower: follower-major lanes (no division per lane)
+        for t in range(nb):
+            r = key * nb + t
+            c = counter(int(sc[R.noise_seed * L + r]), key, int(sc[R.sample * L + r]))  # once for four streams
+            sc[R.noise_u1 * L + r] = 1.0 - uniform_at(c, STREAM_RANGE)
+            sc[R.noise_t1 * L + r] = tau * uniform_at(c, STREAM_BEARING)
+            sc[R.noise_u2 * L + r] = 1.0 - uniform_at(c, STREAM_SPEED)
+            sc[R.noise_t2 * L + r] = tau * uniform_at(c, STREAM_TURN)
     map_unary(LOG, sc, R.noise_u1 * L, R.noise_u1 * L, nl)
     map_unary(LOG, sc, R.noise_u2 * L, R.noise_u2 * L, nl)
     map_unary(COS, sc, R.noise_t1 * L, R.noise_c1 * L, nl)
