@@ -45,15 +45,17 @@ from numba import njit
 
 from .checks import real
 from .jit import CACHED, HOT_INLINE
-from .rng import uniform
+from .rng import counter, uniform_at
 
 __all__ = ["ChannelConfig", "loss_sequence"]
 
 # Layout of the engine's channel parameter row (ChannelConfig.params).
 (C_LATENCY, C_JITTER, C_SLOTS, C_PERIOD, C_LOSS, C_ENTER, C_LEAVE, C_GILBERT, C_TRIGGER, C_FLOOR) = range(10)
 N_PARAMS = 10
-# Fields of a message in flight (Teams.channel[slot, b, i, :]). Slot-major: the links of a block
-# write (and read) one slot per sample, next to each other; eight fields, one cache line a message.
+# Fields of a message in flight (Teams.channel[slot, b, i, :]), in the slot of the sample it arrives
+# at (modulo the slots): a follower reads one slot a sample, the one arriving now, whatever the
+# jitter. Slot-major: the links of a block read one slot per sample, next to each other; eight
+# fields, one cache line a message.
 MSG_SENT, MSG_ARRIVES, MSG_V, MSG_OMEGA, MSG_PSI, MSG_COS, MSG_SIN = range(7)
 MSG_FIELDS = 8
 # Streams of the counter-based draws.
@@ -123,10 +125,11 @@ def moved(x, x_tx, trigger, floor):
 
 
 @njit(**HOT_INLINE)
-def lost(cp, seed, key, sent, bad):
-    """Whether the message ``sent`` (a sample number) on link ``key`` is lost, and the loss chain's
-    state after it (``bad``: 1.0 in the Gilbert chain's bad state)."""
-    u = uniform(seed, key, sent, STREAM_LOSS)
+def lost(cp, counted, bad):
+    """Whether a message is lost, and the loss chain's state after it (``bad``: 1.0 in the Gilbert
+    chain's bad state); ``counted``: :func:`nmr_env.rng.counter` of ``(seed, link key, sample sent)``,
+    which the message's draws share."""
+    u = uniform_at(counted, STREAM_LOSS)
     if cp[C_GILBERT] == 0.0:
         return u < cp[C_LOSS], 0.0
     now_bad = (u >= cp[C_LEAVE]) if bad > 0.0 else (u < cp[C_ENTER])
@@ -134,11 +137,11 @@ def lost(cp, seed, key, sent, bad):
 
 
 @njit(**HOT_INLINE)
-def arrival(cp, seed, key, sent):
-    """The sample at which the message sent at ``sent`` arrives."""
+def arrival(cp, counted, sent):
+    """The sample at which the message sent at ``sent`` arrives (``counted`` as for :func:`lost`)."""
     extra = 0.0
     if cp[C_JITTER] > 0.0:
-        extra = math.floor(uniform(seed, key, sent, STREAM_JITTER) * (cp[C_JITTER] + 1.0))
+        extra = math.floor(uniform_at(counted, STREAM_JITTER) * (cp[C_JITTER] + 1.0))
     return sent + cp[C_LATENCY] + extra
 
 
@@ -146,7 +149,7 @@ def arrival(cp, seed, key, sent):
 def _losses(cp, seed, key, out):
     bad = 0.0
     for k in range(out.shape[0]):
-        out[k], bad = lost(cp, seed, key, k, bad)
+        out[k], bad = lost(cp, counter(seed, key, k), bad)
 
 
 def loss_sequence(config: ChannelConfig, n: int, seed: int = 0, key: int = 0) -> np.ndarray:

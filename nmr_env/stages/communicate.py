@@ -17,12 +17,11 @@ own, see :func:`communicate` for when to advance it):
 
 from __future__ import annotations
 
-from numba import njit
+from numba import njit, uint64
 
 from ..channel import (
     C_FLOOR,
     C_JITTER,
-    C_LATENCY,
     C_LOSS,
     C_PERIOD,
     C_SLOTS,
@@ -41,6 +40,7 @@ from ..channel import (
 from ..formation import relative_heading
 from ..jit import HOT, HOT_INLINE
 from ..layout import L, R
+from ..rng import counter
 
 __all__ = ["CHANNEL", "FRESH", "IDEAL", "UNTOUCHED", "VARIANTS", "communicate"]
 
@@ -125,6 +125,7 @@ def _link(sc, r, chan, b, cp, key, v, w, psi, c, s, final):
         if not final:
             for q in range(slots):
                 chan[q, b, key, MSG_SENT] = -1.0
+                chan[q, b, key, MSG_ARRIVES] = -1.0
             sc[R.tx_sample * L + r] = k
             sc[R.tx_v * L + r] = v
             sc[R.tx_omega * L + r] = w
@@ -139,52 +140,48 @@ def _link(sc, r, chan, b, cp, key, v, w, psi, c, s, final):
         tr, fl = cp[C_TRIGGER], cp[C_FLOOR]
         due = (moved(v, sc[R.tx_v * L + r], tr, fl) or moved(w, sc[R.tx_omega * L + r], tr, fl)
                or moved(psi, sc[R.tx_psi * L + r], tr, fl))
+    # the message's draws (loss, jitter) share the counter: drawn only on a lossy or jittery link
+    counted = counter(seed, key, int(k)) if cp[C_LOSS] > 0.0 or cp[C_JITTER] > 0.0 else uint64(0)
     gone, bad = False, sc[R.loss_bad * L + r]
     if due and cp[C_LOSS] > 0.0:
-        gone, bad = lost(cp, seed, key, int(k), bad)
+        gone, bad = lost(cp, counted, bad)
     heard = due and not gone
     delayed = slots > 1  # latency or jitter: messages wait in the ring buffer
-    if not final:
-        if due:
-            sc[R.tx_sample * L + r] = k
-            sc[R.tx_v * L + r] = v
-            sc[R.tx_omega * L + r] = w
-            sc[R.tx_psi * L + r] = psi
-            sc[R.loss_bad * L + r] = bad
-            sc[R.n_comm * L + r] += 1.0
-            sc[R.call_comm * L + r] += 1.0
-        if delayed:
-            slot = int(k) % slots
-            chan[slot, b, key, MSG_SENT] = k if heard else -1.0
-            if heard:
-                chan[slot, b, key, MSG_ARRIVES] = arrival(cp, seed, key, int(k))
-                chan[slot, b, key, MSG_V] = v
-                chan[slot, b, key, MSG_OMEGA] = w
-                chan[slot, b, key, MSG_PSI] = psi
-                chan[slot, b, key, MSG_COS] = c
-                chan[slot, b, key, MSG_SIN] = s
+    if not final and due:
+        sc[R.tx_sample * L + r] = k
+        sc[R.tx_v * L + r] = v
+        sc[R.tx_omega * L + r] = w
+        sc[R.tx_psi * L + r] = psi
+        sc[R.loss_bad * L + r] = bad
+        sc[R.n_comm * L + r] += 1.0
+        sc[R.call_comm * L + r] += 1.0
     if not delayed:  # this sample's message, if it was sent and not lost, is heard at once
         if heard:
             _hold(sc, r, v, w, psi, c, s, k)
         return
-    # the newest message that has arrived: sent at k - latency at the latest, k - latency - jitter
-    # at the earliest; an older one arriving late never replaces a newer one
-    held = sc[R.msg_sent * L + r]
-    lat, jit = int(cp[C_LATENCY]), int(cp[C_JITTER])
-    for back in range(lat, lat + jit + 1):
-        sent = k - back
-        if sent <= held:
-            break
-        if back == 0:  # this sample's own message (not stored at the final sample)
-            if heard and arrival(cp, seed, key, int(k)) <= k:
-                _hold(sc, r, v, w, psi, c, s, k)
-                break
-            continue
-        q = int(sent) % slots
-        if chan[q, b, key, MSG_SENT] == sent and chan[q, b, key, MSG_ARRIVES] <= k:
-            _hold(sc, r, chan[q, b, key, MSG_V], chan[q, b, key, MSG_OMEGA], chan[q, b, key, MSG_PSI],
-                  chan[q, b, key, MSG_COS], chan[q, b, key, MSG_SIN], sent)
-            break
+    arrives = arrival(cp, counted, k) if heard else -1.0
+    if heard and arrives <= k:  # no latency and no jitter drawn: the newest message, at once
+        _hold(sc, r, v, w, psi, c, s, k)
+        return
+    if heard and not final:
+        # a message waits in the slot of the sample it arrives at: the messages in flight arrive
+        # within latency + jitter samples of each other, fewer than the slots, so none is overwritten
+        # but by a later one arriving at the same sample, the newer of the two
+        q = int(arrives) % slots
+        chan[q, b, key, MSG_SENT] = k
+        chan[q, b, key, MSG_ARRIVES] = arrives
+        chan[q, b, key, MSG_V] = v
+        chan[q, b, key, MSG_OMEGA] = w
+        chan[q, b, key, MSG_PSI] = psi
+        chan[q, b, key, MSG_COS] = c
+        chan[q, b, key, MSG_SIN] = s
+    # the newest message arriving now, unless a newer one arrived before it: the follower holds the
+    # newest message that has arrived (held, by induction, at every earlier sample)
+    q = int(k) % slots
+    sent = chan[q, b, key, MSG_SENT]
+    if chan[q, b, key, MSG_ARRIVES] == k and sent > sc[R.msg_sent * L + r]:
+        _hold(sc, r, chan[q, b, key, MSG_V], chan[q, b, key, MSG_OMEGA], chan[q, b, key, MSG_PSI],
+              chan[q, b, key, MSG_COS], chan[q, b, key, MSG_SIN], sent)
 
 
 @njit(**HOT)
