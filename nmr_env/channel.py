@@ -114,8 +114,16 @@ class ChannelConfig:
         gilbert = self.burst > 1
         leave = 1.0 / self.burst
         enter = self.loss * leave / (1.0 - self.loss) if gilbert else self.loss
-        return np.array([lat, jit, lat + jit + 1, period, self.loss, enter, leave, 1.0 if gilbert else 0.0,
+        return np.array([lat, jit, ring_slots(lat + jit), period, self.loss, enter, leave, 1.0 if gilbert else 0.0,
                          self.trigger, self.trigger_floor])
+
+
+def ring_slots(delay: int) -> int:
+    """Slots of a link's ring buffer for messages delayed by up to ``delay`` samples: more than
+    ``delay`` (the messages in flight arrive within ``delay`` samples of each other) and a power of
+    two, so that a slot is the sample number masked, not divided (two integer divisions per lane and
+    sample were 30 of the channel stage's 75 ns per lane and sample); 1 for an undelayed link."""
+    return 1 if delay == 0 else 1 << int(delay).bit_length()
 
 
 @njit(**HOT_INLINE)

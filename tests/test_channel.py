@@ -228,3 +228,13 @@ def test_a_non_ideal_world_draws_its_noise_seed_after_everything_else():
 def test_bad_channel_input_names_the_field(channel, match):
     with pytest.raises(ValueError, match=match):
         ScenarioConfig(channel=channel)
+
+
+def test_a_links_ring_has_more_slots_than_its_delay_and_a_power_of_two():
+    from nmr_env.channel import ring_slots
+
+    assert ring_slots(0) == 1  # no delay, no ring
+    for delay in range(1, 300):
+        slots = ring_slots(delay)
+        assert slots > delay and slots & (slots - 1) == 0 and slots <= 2 * delay + 1
+    assert ChannelConfig(latency=0.05, jitter=0.01).params(1e-3)[2] == 64

@@ -160,14 +160,12 @@ def _link(sc, r, chan, b, cp, key, v, w, psi, c, s, final):
             _hold(sc, r, v, w, psi, c, s, k)
         return
     arrives = arrival(cp, counted, k) if heard else -1.0
-    if heard and arrives <= k:  # no latency and no jitter drawn: the newest message, at once
-        _hold(sc, r, v, w, psi, c, s, k)
-        return
-    if heard and not final:
+    at_once = heard and arrives <= k  # no latency and no jitter drawn: the newest message, at once
+    if heard and not final and not at_once:
         # a message waits in the slot of the sample it arrives at: the messages in flight arrive
         # within latency + jitter samples of each other, fewer than the slots, so none is overwritten
         # but by a later one arriving at the same sample, the newer of the two
-        q = int(arrives) % slots
+        q = int(arrives) & (slots - 1)  # a power of two (nmr_env.channel.ring_slots)
         chan[q, b, key, MSG_SENT] = k
         chan[q, b, key, MSG_ARRIVES] = arrives
         chan[q, b, key, MSG_V] = v
@@ -175,13 +173,20 @@ def _link(sc, r, chan, b, cp, key, v, w, psi, c, s, final):
         chan[q, b, key, MSG_PSI] = psi
         chan[q, b, key, MSG_COS] = c
         chan[q, b, key, MSG_SIN] = s
-    # the newest message arriving now, unless a newer one arrived before it: the follower holds the
-    # newest message that has arrived (held, by induction, at every earlier sample)
-    q = int(k) % slots
+    # else the newest message arriving now, unless a newer one arrived before it: the follower holds
+    # the newest message that has arrived (held, by induction, at every earlier sample). Selected,
+    # not branched: whether a message arrives now is a coin toss under jitter, and a mispredicted
+    # branch per lane and sample cost more than the loads
+    q = int(k) & (slots - 1)
     sent = chan[q, b, key, MSG_SENT]
-    if chan[q, b, key, MSG_ARRIVES] == k and sent > sc[R.msg_sent * L + r]:
-        _hold(sc, r, chan[q, b, key, MSG_V], chan[q, b, key, MSG_OMEGA], chan[q, b, key, MSG_PSI],
-              chan[q, b, key, MSG_COS], chan[q, b, key, MSG_SIN], sent)
+    arrived = (chan[q, b, key, MSG_ARRIVES] == k) & (sent > sc[R.msg_sent * L + r])
+    take = at_once | arrived
+    sc[R.v_j * L + r] = (v if at_once else chan[q, b, key, MSG_V]) if take else sc[R.v_j * L + r]
+    sc[R.omega_j * L + r] = (w if at_once else chan[q, b, key, MSG_OMEGA]) if take else sc[R.omega_j * L + r]
+    sc[R.psi_j * L + r] = (psi if at_once else chan[q, b, key, MSG_PSI]) if take else sc[R.psi_j * L + r]
+    sc[R.cos_j * L + r] = (c if at_once else chan[q, b, key, MSG_COS]) if take else sc[R.cos_j * L + r]
+    sc[R.sin_j * L + r] = (s if at_once else chan[q, b, key, MSG_SIN]) if take else sc[R.sin_j * L + r]
+    sc[R.msg_sent * L + r] = (k if at_once else sent) if take else sc[R.msg_sent * L + r]
 
 
 @njit(**HOT)
