@@ -57,6 +57,7 @@ from nmr_env.engine import COLLIDED, RUNNING
 from nmr_env.formation import geometry
 from nmr_env.jit import CACHED
 from nmr_env.named_scenarios import SCENARIOS, overrides
+from nmr_env.rng import counter
 from nmr_env.scenario import Rollout, ScenarioConfig, simulate
 from nmr_env.trigger import TriggerConfig
 
@@ -337,7 +338,7 @@ def _held(cp, seed, key, latency, out):
     delivered[0] = True
     bad = 0.0
     for k in range(1, n):
-        gone, bad = lost(cp, seed, key, k, bad)
+        gone, bad = lost(cp, counter(seed, key, k), bad)
         delivered[k] = not gone
     newest = 0
     for k in range(n):
