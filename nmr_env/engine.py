@@ -64,25 +64,6 @@ from .vecmath import COS, SIN, map_unary
 __all__ = ["BARRIER_EXIT", "COLLIDED", "DIVERGED", "LOG_FIELDS", "RUNNING", "VIOLATED", "Engine", "TaskOptions",
            "team_blocks"]
 
-
-
-def _copy_plans():
-    """Per communicate variant (code), the rows a call copies into a block and out of it
-    (:func:`nmr_env.layout.copy_rows`), as padded ``(variants, rows)`` arrays and their counts.
-    Module constants, which numba compiles in: a bundle's array costs every call its unboxing."""
-    plans = [copy_rows(_communicate.FRESH.get(v, ()), _communicate.UNTOUCHED.get(v, ()))
-             for v in range(len(_communicate.VARIANTS))]
-    out = []
-    for side in (0, 1):
-        rows = np.zeros((len(plans), max(len(p[side]) for p in plans)), dtype=np.int64)
-        for v, p in enumerate(plans):
-            rows[v, :len(p[side])] = p[side]
-        out += [rows, np.array([len(p[side]) for p in plans], dtype=np.int64)]
-    return tuple(out)
-
-
-_ROWS_IN, _N_IN, _ROWS_OUT, _N_OUT = _copy_plans()
-
 # The per-sample log (only written when a log array is passed): field name -> layout row.
 _LOG = (("x", "x"), ("y", "y"), ("psi", "psi"), ("v", "v"), ("omega", "omega"), ("d", "d"), ("phi", "phi"),
         ("z_d", "z_d"), ("z_phi", "z_phi"), ("w_v", "w_v"), ("w_omega", "w_omega"), ("tau_v", "u_v"),
@@ -110,6 +91,8 @@ class World(NamedTuple):
     stop_violation: bool  # a violation of (7)-(8) or a barrier exit ends the episode
     stop_contact: bool  # contact ends the episode
     scaled_trigger: bool  # the agent scales each channel's trigger threshold (th_scale_* rows)
+    rows_in: np.ndarray  # (k,) int64: the persistent rows a call copies into a block (nmr_env.layout.copy_rows)
+    rows_out: np.ndarray  # (m,) int64: those it copies back out
 
 
 class Teams(NamedTuple):
@@ -152,9 +135,8 @@ class Scratch(NamedTuple):
 
 
 @njit(**HOT)
-def _copy_in(b0, nb, teams, sc, ctl, rows, n_rows):
-    """The block's persistent rows ``rows[:n_rows]`` from the teams' arrays (inputs and state; call sums
-    zeroed).
+def _copy_in(b0, nb, teams, sc, ctl, rows):
+    """The block's persistent rows ``rows`` from the teams' arrays (inputs and state; call sums zeroed).
 
     A transpose, row after row: each row of the block is written in lane order while the few
     teams' cache lines it reads from stay in L1 for the next row (lane after lane, every row of a
@@ -162,7 +144,7 @@ def _copy_in(b0, nb, teams, sc, ctl, rows, n_rows):
     lanes, cs = teams.lanes, teams.ctrl_state
     n = lanes.shape[1]
     nl = n * nb
-    for k in range(n_rows):
+    for k in range(rows.shape[0]):
         c = rows[k]
         for i in range(n):
             for t in range(nb):
@@ -181,11 +163,11 @@ def _copy_in(b0, nb, teams, sc, ctl, rows, n_rows):
 
 
 @njit(**HOT)
-def _copy_out(b0, nb, ran, teams, sc, ctl, rows, n_rows):
-    """State and call sums (``rows[:n_rows]``) back to the teams that ran (row after row, as :func:`_copy_in`)."""
+def _copy_out(b0, nb, ran, teams, sc, ctl, rows):
+    """State and call sums (``rows``) back to the teams that ran (row after row, as :func:`_copy_in`)."""
     lanes, cs = teams.lanes, teams.ctrl_state
     n = lanes.shape[1]
-    for k in range(n_rows):
+    for k in range(rows.shape[0]):
         c = rows[k]
         for i in range(n):
             for t in range(nb):
@@ -327,7 +309,7 @@ def advance_block(b0, nb, world, teams, buf, ctrl, track, n_steps, active, log):
     sc, ctl, saved, out = buf
     n = teams.lanes.shape[1]
     nl = nb * n
-    _copy_in(b0, nb, teams, sc, ctl, _ROWS_IN[world.communicate], _N_IN[world.communicate])
+    _copy_in(b0, nb, teams, sc, ctl, world.rows_in)
     ran = np.zeros(nb, dtype=np.bool_)
     done = np.ones(nb, dtype=np.bool_)
     for t in range(nb):
@@ -365,7 +347,7 @@ def advance_block(b0, nb, world, teams, buf, ctrl, track, n_steps, active, log):
         for t in range(nb):
             if not done[t]:
                 teams.step[b0 + t] += 1
-    _copy_out(b0, nb, ran, teams, sc, ctl, _ROWS_OUT[world.communicate], _N_OUT[world.communicate])
+    _copy_out(b0, nb, ran, teams, sc, ctl, world.rows_out)
     return ran
 
 
@@ -403,6 +385,12 @@ def advance_parallel(world, teams, task, scratch, ctrl, track, n_steps, active, 
     fixed by B and n alone, so the result does not depend on the thread count)."""
     for blk in prange(world.blocks.shape[0]):
         _advance_one(blk, world, teams, task, scratch, ctrl, track, n_steps, active, log)
+
+
+def _copy_plan(communicate: int) -> tuple[np.ndarray, np.ndarray]:
+    """The rows a call copies in and out with communicate variant ``communicate`` (a code)."""
+    rows_in, rows_out = copy_rows(_communicate.FRESH.get(communicate, ()), _communicate.UNTOUCHED.get(communicate, ()))
+    return np.array(rows_in, dtype=np.int64), np.array(rows_out, dtype=np.int64)
 
 
 def team_blocks(n_teams: int, n_followers: int) -> np.ndarray:
@@ -521,7 +509,8 @@ class Engine:
                            trigger.params(self.dt), sense_variant, self.sensing.params(),
                            _communicate.VARIANTS.index(communicate), self.channel.params(self.dt), self.dt,
                            2.0 * float(robot_radius), bool(task.terminate_on_violation),
-                           bool(task.terminate_on_collision), bool(task.trigger_action))
+                           bool(task.terminate_on_collision), bool(task.trigger_action),
+                           *_copy_plan(_communicate.VARIANTS.index(communicate)))
         slots = int(self.channel.params(self.dt)[2]) if communicate == "channel" else 1
         self.teams = Teams(np.zeros((B, n, N_PERSISTENT)), np.zeros((B, n, ns)), np.zeros(B, dtype=np.int64),
                            np.zeros(B, dtype=np.int64), np.zeros(B), np.zeros((slots, B, n, MSG_FIELDS)))
