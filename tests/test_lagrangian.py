@@ -1,0 +1,291 @@
+"""PPO-Lagrangian (training.lagrangian): the dual step, the penalised reward on real env steps, the
+run directory and what training.evaluate makes of it, resume, config errors, real training runs."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+import yaml  # noqa: E402
+
+from training import config as C  # noqa: E402
+from training.evaluate import load_model, make_policy, run_episodes  # noqa: E402
+from training.lagrangian import (  # noqa: E402
+    CSV_FILE,
+    CostPenaltyVecEnv,
+    DualState,
+    LagrangianConfig,
+    LagrangianRunConfig,
+    dual_ascent,
+    load_lagrangian_config,
+    multiplier_path_of,
+    read_history,
+    save_lagrangian_config,
+    train,
+)
+from training.train import make_vec_env  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# 0.5 s episodes (25 agent steps, so several end within the run), 2 copies x 4 followers, no expert.
+# cost_margin 0.05: every follower starts past 5% of its bound, so the episodes cost and, with
+# cost_limit 0, the multiplier must rise.
+TINY = {
+    "name": "tiny_lagrangian",
+    "seed": 5,
+    "total_timesteps": 512,
+    "n_envs": 2,
+    "env": {"base_controller": None, "terminate_on_violation": False, "cost_margin": 0.05,
+            "episode_seconds": 0.5, "residual_limit": [150.0, 50.0]},
+    "train_scenarios": [{}, {"position_noise": 0.2}],
+    "ppo": {"n_steps": 32, "batch_size": 64, "n_epochs": 2, "net_arch": [16, 16],
+            "zero_init_residual": False},
+    "eval": {"freq": 256, "n_seeds": 2},
+    "checkpoint_freq": 384,  # mid-rollout (256 agent steps each), after the first dual step
+    "progress_bar": False,
+}
+
+
+def tiny(lagrangian: dict | None = None, **over) -> LagrangianRunConfig:
+    lag = {"cost_limit": 0.0, "lr_lambda": 0.05, **(lagrangian or {})}
+    return LagrangianRunConfig(C.from_dict(C.TrainConfig, {**TINY, **over}), LagrangianConfig(**lag))
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    return train(tiny(), tmp_path_factory.mktemp("lag") / "tiny")
+
+
+# ---------------------------------------------------------------------------
+# the dual step
+# ---------------------------------------------------------------------------
+
+
+def test_multiplier_rises_above_the_limit_and_falls_to_zero_below():
+    cfg = LagrangianConfig(cost_limit=5.0, lr_lambda=0.1)
+    assert dual_ascent(1.0, [8.0, 10.0], cfg) == pytest.approx(1.0 + 0.1 * (9.0 - 5.0))
+    assert dual_ascent(1.0, [1.0, 3.0], cfg) == pytest.approx(1.0 - 0.1 * (5.0 - 2.0))
+    assert dual_ascent(1.0, [5.0], cfg) == 1.0  # at the limit
+    assert dual_ascent(0.2, [0.0, 0.0], cfg) == 0.0  # projected: never below 0
+    assert dual_ascent(0.7, [], cfg) == 0.7  # no episode ended in the rollout: no measurement
+    assert dual_ascent(99.0, [1e6], LagrangianConfig(cost_limit=0.0, lambda_max=100.0)) == 100.0
+    # A run of synthetic rollouts: costs above the limit, then below it.
+    lam, path = 0.0, []
+    for costs in [[20.0, 30.0]] * 5 + [[0.0, 1.0]] * 30:
+        lam = dual_ascent(lam, costs, cfg)
+        path.append(lam)
+    peak = int(np.argmax(path))
+    assert peak == 4 and path[peak] == pytest.approx(5 * 0.1 * 20.0)
+    assert all(b < a for a, b in zip(path[peak:], path[peak + 1:], strict=False) if a > 0)
+    assert path[-1] == 0.0 and min(path) >= 0.0
+
+
+def test_lr_zero_keeps_the_multiplier():
+    cfg = LagrangianConfig(cost_limit=1.0, lr_lambda=0.0, lambda_init=0.3)
+    assert dual_ascent(0.3, [100.0], cfg) == 0.3
+
+
+# ---------------------------------------------------------------------------
+# config errors name the field and the value
+# ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("over", "field", "value"), [
+    ({"cost_limit": -1.0}, "lagrangian.cost_limit", "-1.0"),
+    ({"cost_limit": math.inf}, "lagrangian.cost_limit", "inf"),
+    ({"cost_limit": math.nan}, "lagrangian.cost_limit", "nan"),
+    ({"lr_lambda": -0.01}, "lagrangian.lr_lambda", "-0.01"),
+    ({"lr_lambda": math.inf}, "lagrangian.lr_lambda", "inf"),
+    ({"lambda_max": 0.0}, "lagrangian.lambda_max", "0.0"),
+    ({"lambda_init": 2.0, "lambda_max": 1.0}, "lagrangian.lambda_init", "2.0"),
+    ({"lambda_init": -0.5}, "lagrangian.lambda_init", "-0.5"),
+])
+def test_config_errors_name_the_field(over, field, value):
+    with pytest.raises(C.ConfigError, match=rf"{field} = {value} is invalid"):
+        LagrangianConfig(**{"cost_limit": 1.0, **over})
+
+
+def _write(tmp_path: Path, section) -> Path:
+    doc = {**TINY, "lagrangian": section}
+    path = tmp_path / "run.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+@pytest.mark.parametrize(("section", "message"), [
+    ({"cost_limit": -2.0}, r"lagrangian.cost_limit = -2.0 is invalid"),
+    ({"cost_limit": 1.0, "lr_lambda": "fast"}, r"lagrangian.lr_lambda must be a number, got 'fast'"),
+    ({"cost_limit": 1.0, "lr_lamda": 0.1}, r"unknown key\(s\) \['lagrangian.lr_lamda'\]"),
+    ({"lr_lambda": 0.1}, r"lagrangian: .*cost_limit"),
+])
+def test_config_file_errors_name_the_key(tmp_path, section, message):
+    with pytest.raises(C.ConfigError, match=message):
+        load_lagrangian_config(_write(tmp_path, section))
+
+
+def test_config_file_needs_the_section(tmp_path):
+    path = tmp_path / "plain.yaml"
+    path.write_text(yaml.safe_dump(TINY))
+    with pytest.raises(C.ConfigError, match="no 'lagrangian' section"):
+        load_lagrangian_config(path)
+
+
+def test_config_round_trips_and_the_shipped_one_loads(tmp_path):
+    cfg = tiny({"lambda_max": math.inf})
+    save_lagrangian_config(cfg, tmp_path / "c.yaml")
+    assert load_lagrangian_config(tmp_path / "c.yaml") == cfg
+    shipped = load_lagrangian_config(ROOT / "configs" / "lagrangian" / "ppo_lagrangian.yaml")
+    assert shipped.train.env["base_controller"] is None
+    assert shipped.train.env["terminate_on_violation"] is False
+
+
+def test_dual_state_files_are_checked(tmp_path):
+    state = DualState(0.25, (1.0, 2.5), 640)
+    state.save(tmp_path / "s.json")
+    assert DualState.load(tmp_path / "s.json") == state
+    with pytest.raises(ValueError, match="lam = -1.0 is invalid"):
+        DualState(-1.0)
+    (tmp_path / "bad.json").write_text('{"format": "other", "lambda": 1.0}')
+    with pytest.raises(ValueError, match="format = 'other'"):
+        DualState.load(tmp_path / "bad.json")
+    ckpt = tmp_path / "checkpoints" / "rl_model_256_steps.zip"
+    assert multiplier_path_of(ckpt).name == "rl_model_lagrangian_256_steps.json"
+    assert multiplier_path_of(tmp_path / "model.zip").name == "lagrangian.json"
+
+
+# ---------------------------------------------------------------------------
+# the penalised reward on real env steps
+# ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_wrapper_reward_is_r_minus_lambda_c(batched):
+    cfg = tiny(batched=batched).train
+    raw, wrapped = make_vec_env(cfg), CostPenaltyVecEnv(make_vec_env(cfg), lam=2.5)
+    for venv in (raw, wrapped):
+        venv.seed(11)
+        venv.reset()
+    rng = np.random.default_rng(0)
+    costs, metric_costs, episode_costs = [], [], []
+    for _ in range(25):  # one whole 0.5 s episode
+        act = rng.uniform(-1, 1, (raw.num_envs, 2)).astype(np.float32)
+        raw.step_async(act)
+        wrapped.step_async(act)
+        _, r, d, infos = raw.step_wait()
+        _, r_pen, d_pen, infos_pen = wrapped.step_wait()
+        c = np.array([i["cost"] for i in infos])
+        np.testing.assert_array_equal(r_pen, (r - 2.5 * c).astype(np.float32))
+        np.testing.assert_array_equal(d, d_pen)
+        costs.append(c)
+        for info in infos_pen:
+            if "episode_cost" in info:
+                episode_costs.append(info["episode_cost"])
+                metric_costs.append(info["episode_metrics"]["cost"])
+    assert np.concatenate(costs).max() > 0  # the margin 0.05 makes the steps cost
+    assert len(episode_costs) == raw.num_envs  # every slot ended its episode once
+    np.testing.assert_allclose(episode_costs, metric_costs, rtol=1e-12)  # the env's episode metric
+    np.testing.assert_allclose(episode_costs, np.sum(costs, axis=0), rtol=1e-12)
+    raw.close()
+    wrapped.close()
+
+
+# ---------------------------------------------------------------------------
+# a short real run (CI), its files, and what training.evaluate makes of it
+# ---------------------------------------------------------------------------
+
+
+def test_short_run_moves_lambda_and_writes_the_files(run_dir):
+    for name in ("model.zip", "vecnormalize.npz", "config.yaml", "lagrangian.yaml", "lagrangian.csv",
+                 "lagrangian.json", "train_info.json", "monitor.csv", "evaluations.csv", "best/model.zip"):
+        assert (run_dir / name).exists(), name
+    assert list((run_dir / "checkpoints").glob("rl_model_lagrangian_*_steps.json"))
+    history = read_history(run_dir / CSV_FILE)
+    measured = [r for r in history if r["episodes"] > 0]
+    assert measured and all(r["episode_cost"] > 0 for r in measured)
+    lams = [r["lambda"] for r in history]
+    assert lams[-1] > 0 and lams == sorted(lams)  # cost above the limit 0: lambda only rises
+    assert DualState.load(run_dir / "lagrangian.json").lam == lams[-1]
+    progress = (run_dir / "logs/segment_0/progress.csv").read_text().splitlines()[0].split(",")
+    assert {"lagrangian/lambda", "lagrangian/episode_cost", "lagrangian/cost_limit"} <= set(progress)
+    assert list(run_dir.glob("logs/segment_0/events.out.tfevents.*"))
+    assert C.load_config(run_dir / "config.yaml") == tiny().train
+    assert load_lagrangian_config(run_dir / "lagrangian.yaml") == tiny()
+
+
+def test_run_loads_in_evaluate_without_the_expert(run_dir):
+    cfg, model, vecnorm = load_model(run_dir)
+    policy = make_policy(f"lag={run_dir}")
+    assert policy.env["base_controller"] is None
+    # terminate_on_violation is not part of evaluate's agent interface (AGENT_INTERFACE_KEYS): an
+    # evaluation takes it from its reference config, so a from-scratch policy's own setting is
+    # carried by training.lagrangian_report, not by make_policy.
+    assert "terminate_on_violation" not in policy.env
+    kw = {**C.env_kwargs(cfg), **policy.env}
+    (team, per, _), = run_episodes(kw, policy.act, [3])
+    assert team["length"] == 25 and team["cost"] == pytest.approx(sum(p["cost"] for p in per))
+
+
+def test_resume_restores_lambda(run_dir, tmp_path):
+    ckpt = sorted((run_dir / "checkpoints").glob("rl_model_*_steps.zip"))[0]
+    saved = DualState.load(multiplier_path_of(ckpt))
+    assert saved.lam > 0
+    out = tmp_path / "resumed"
+    out.mkdir()
+    # Continue into a copy of the run's history, with the dual step switched off: every row after
+    # the checkpoint must show the restored multiplier, which a fresh run (lambda_init 0) would not.
+    rows = (run_dir / CSV_FILE).read_text().splitlines()
+    (out / CSV_FILE).write_text("\n".join(rows + ["99999,0,nan,nan,7.0"]) + "\n")  # an abandoned row
+    train(tiny({"lr_lambda": 0.0}, total_timesteps=768, eval={"freq": 0}), out, resume=ckpt)
+    history = read_history(out / CSV_FILE)
+    before = [r for r in history if r["timesteps"] <= saved.timesteps]
+    after = [r for r in history if r["timesteps"] > saved.timesteps]
+    assert before and after and all(r["timesteps"] != 99999 for r in history)
+    assert all(r["lambda"] == saved.lam for r in after)
+    assert DualState.load(out / "lagrangian.json").lam == saved.lam
+
+
+def test_resume_needs_the_multiplier(run_dir, tmp_path):
+    ckpt = sorted((run_dir / "checkpoints").glob("rl_model_*_steps.zip"))[0]
+    other = tmp_path / "plain" / ckpt.name
+    other.parent.mkdir()
+    other.write_bytes(ckpt.read_bytes())
+    with pytest.raises(FileNotFoundError, match="rl_model_lagrangian_.*_steps.json: missing"):
+        train(tiny(eval={"freq": 0}), tmp_path / "out", resume=other)
+    assert not (tmp_path / "out").exists()  # nothing written
+
+
+def test_a_finished_run_is_not_overwritten(run_dir):
+    with pytest.raises(FileExistsError, match="holds a finished run"):
+        train(tiny(), run_dir)
+
+
+def test_lambda_rows_match_the_tensorboard_scalars(run_dir):
+    with open(run_dir / "logs/segment_0/progress.csv") as f:
+        progress = list(csv.DictReader(f))
+    logged = [float(r["lagrangian/lambda"]) for r in progress if r.get("lagrangian/lambda")]
+    assert logged == [r["lambda"] for r in read_history(run_dir / CSV_FILE)]
+
+
+# ---------------------------------------------------------------------------
+# a longer real run
+# ---------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_shipped_config_short_run_raises_lambda_while_cost_exceeds_the_limit(tmp_path):
+    """The shipped config, 150k agent steps (~20 s): the untrained policy's episodes cost far more
+    than the limit, so lambda rises at every measured rollout."""
+    cfg = load_lagrangian_config(ROOT / "configs" / "lagrangian" / "ppo_lagrangian.yaml", total_timesteps=150_000,
+                                 checkpoint_freq=0, progress_bar=False, eval={"freq": 0})
+    history = read_history(train(cfg, tmp_path / "short") / CSV_FILE)
+    measured = [r for r in history if r["episodes"] > 0]
+    assert len(measured) >= 4
+    assert all(r["episode_cost"] > cfg.lagrangian.cost_limit for r in measured)
+    lams = [r["lambda"] for r in measured]
+    assert lams == sorted(lams) and lams[-1] > lams[0] > 0
