@@ -67,7 +67,7 @@ def test_output_schema(evaluation):
     with open(out / "summary.csv") as f:
         assert len(list(csv.DictReader(f))) == len(doc["summary"])
     report = (out / "report.md").read_text()
-    assert "## Target check (issue 4)" in report and "### paper" in report and "### random_init" in report
+    assert "## Target check (issue 11)" in report and "### paper" in report and "### random_init" in report
     for name in ("fig_errors_paper.png", "fig_triggers_paper.png", "fig_trajectories_paper.png",
                  "fig_errors_random_init.png"):
         assert (out / name).exists(), name
@@ -96,9 +96,14 @@ def test_same_seeds_for_every_policy_and_zero_residual_is_expert(evaluation):
 def test_target_check_rows(evaluation):
     _, doc = evaluation
     rows = target_check(doc, "ppo_residual")
-    assert [r["scenario"] for r in rows] == ["paper"]
-    assert rows[0]["rms_zd_reduction"] == pytest.approx(0.0)
-    assert not rows[0]["rms_ok"] and rows[0]["events_ok"] and not rows[0]["return_ok"]
+    # issue 11: the targets apply on every scenario of the evaluation, not a chosen pair
+    assert [r["scenario"] for r in rows] == ["paper", "random_init"]
+    for r in rows:  # the zero-initialised residual is the expert: no reduction, equal events
+        assert r["rms_zd_reduction"] == pytest.approx(0.0) and r["rms_zd_ss_reduction"] == pytest.approx(0.0)
+        assert not r["rms_ok"] and r["events_ok"] and not r["return_ok"] and not r["all_ok"]
+        # equal means are a tie, not dominance, either way
+        assert not r["dominates_expert"] and r["dominated_by"] == () and r["classical_ok"]
+        assert not r["held_out"]
 
 
 def test_confidence_interval():

@@ -144,3 +144,26 @@ def test_the_main_job_refuses_more_sweep_seeds_than_seeds_before_training(capsys
     with pytest.raises(SystemExit):
         main(["--n-seeds", "4", "--sweep-seeds", "5", "--out", "/nonexistent/never"])
     assert "--sweep-seeds 5 is invalid; allowed: 1 .. --n-seeds (4)" in capsys.readouterr().err
+
+
+def test_cost_check_reads_the_limit_and_grades_by_the_interval():
+    from training.report import _cost_section, cost_check
+
+    doc = _doc({("lag", "paper", "cost_per_follower"): (4.0, 0.5), ("lag", "paper", "rms_zd"): (0.05, 0.0),
+                ("expert", "paper", "rms_zd"): (0.1, 0.0),
+                ("lag", "held", "cost_per_follower"): (4.8, 0.5), ("lag", "held", "rms_zd"): (0.2, 0.0),
+                ("expert", "held", "rms_zd"): (0.1, 0.0),
+                ("lag", "tree", "cost_per_follower"): (6.0, nan), ("lag", "tree", "rms_zd"): (0.2, 0.0)},
+               scenarios=("paper", "tree"), policies=("expert", "lag"))
+    doc["meta"]["held_out"] = {"held": {}}
+    with pytest.raises(ValueError, match="'lag' has no cost limit"):
+        cost_check(doc, "lag")
+    doc["meta"]["cost_limits"] = {"lag": 5.0}
+    rows = {r["scenario"]: r for r in cost_check(doc, "lag")}
+    assert list(rows) == ["paper", "tree", "held"]  # named worlds, then the held-out sets
+    assert rows["paper"]["cost_ok"] and rows["paper"]["cost_ci_ok"]
+    assert rows["paper"]["rms_zd_vs_expert"] == pytest.approx(-0.5)
+    assert rows["held"]["cost_ok"] and not rows["held"]["cost_ci_ok"]  # 4.8 + 0.5 > 5
+    assert not rows["tree"]["cost_ok"] and math.isnan(rows["tree"]["rms_zd_vs_expert"])  # no expert row
+    text = "\n".join(_cost_section(doc))
+    assert "within its cost limit on 2 of 3 scenarios (not on tree)" in text

@@ -41,7 +41,12 @@ class BatchedVecEnv(SlotActions, VecEnv):
         first = self.vec_envs[0]
         obs_space = gym.spaces.Box(first.single_observation_space.low[0],
                                    first.single_observation_space.high[0], dtype=np.float32)
-        act_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        dims = {v.single_action_space.shape[-1] for v in self.vec_envs}
+        if len(dims) != 1:
+            raise ValueError(f"all vector envs must have the same action size (2, or 4 with trigger_action), "
+                             f"got {sorted(dims)}")
+        # one follower's action: the residual (2), then the trigger exponents with trigger_action (4)
+        act_space = gym.spaces.Box(-1.0, 1.0, (dims.pop(),), dtype=np.float32)
         self._teams = [v.num_envs for v in self.vec_envs]
         self._team_offsets = np.cumsum([0, *self._teams[:-1]]).tolist()
         self._slot_offsets = [o * self.n_agents for o in self._team_offsets]

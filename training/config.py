@@ -8,6 +8,21 @@ means "default". The ``env`` section is the keyword arguments of
 ``base_controller``, ``residual_limit``, ``decimation``, ``reward``, ``leader``, ...) and is
 validated by building those two configs.
 
+The ``world`` section switches training to procedural worlds (:mod:`nmr_env.worlds`): every
+reset of every env copy draws a new world (leader, plants, disturbances, formation, start) from
+the ranges it gives, from the training seeds only, so the evaluation's held-out worlds are never
+seen::
+
+    world:
+      kind: procedural          # the generator (nmr_env.worlds.WORLD_KINDS)
+      speed: [0.2, 1.5]         # any field of nmr_env.worlds.ProceduralWorldConfig; the others
+      max_curvature: 0.3        # keep their defaults (python -m training.config lists them)
+      param_spread: 0.25
+
+With a world, ``env`` and ``train_scenarios`` may only set what a world leaves alone (the expert,
+the reward, the agent interface, ``sensing``, ``channel``, ...), not a field the world draws
+(:data:`nmr_env.worlds.WORLD_KEYS`).
+
 ``python -m training.config`` prints every field with its docstring.
 """
 
@@ -21,7 +36,7 @@ import math
 import re
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -95,7 +110,11 @@ class PPOConfig:
     log_std_init: float = -1.5
     """Initial log standard deviation of the Gaussian action noise (normalised action units)."""
     zero_init_residual: bool = True
-    """Zero the action head so the initial policy mean is exactly 0 (= the expert)."""
+    """Zero the action head so the initial policy mean is exactly 0 (= the expert; with trigger_action
+    also trigger exponent 0, the expert's own thresholds)."""
+    trigger_log_std_init: float | None = None
+    """Initial log standard deviation of the two trigger exponents (env trigger_action; exponent units,
+    1 = a decade of the threshold); null: log_std_init."""
 
     def __post_init__(self):
         _check(self.learning_rate > 0, "ppo.learning_rate", self.learning_rate, "> 0")
@@ -115,6 +134,8 @@ class PPOConfig:
                self.net_arch, "a non-empty list of positive sizes")
         _check(self.activation in ("tanh", "relu"), "ppo.activation", self.activation, "tanh or relu")
         _check(math.isfinite(self.log_std_init), "ppo.log_std_init", self.log_std_init, "finite")
+        _check(self.trigger_log_std_init is None or math.isfinite(self.trigger_log_std_init),
+               "ppo.trigger_log_std_init", self.trigger_log_std_init, "finite or null")
 
 
 @dataclass(frozen=True)
@@ -179,6 +200,10 @@ class TrainConfig:
     """Keyword arguments of nmr_env.formation_v0.parallel_env shared by every copy."""
     train_scenarios: tuple[Mapping[str, Any], ...] = ({},)
     """Per-copy overrides of env, cycled over the copies (a mixture of training worlds)."""
+    world: Mapping[str, Any] | None = None
+    """Procedural training worlds, ``{kind: procedural, <fields of nmr_env.worlds.ProceduralWorldConfig>}``
+    (a new world at every reset, training seeds only; module docstring); null: the fixed worlds of
+    env and train_scenarios."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO hyper-parameters."""
     normalize: NormalizeConfig = field(default_factory=NormalizeConfig)
@@ -209,6 +234,35 @@ class TrainConfig:
         for i, over in enumerate(self.train_scenarios):
             validate_env_kwargs({**self.env, **over}, f"train_scenarios[{i}]")
         validate_env_kwargs({**self.env, **self.eval.scenario}, "eval.scenario")
+        if self.world is not None:
+            _check(not self.batched, "batched", self.batched,
+                   "false with a world (a batched vector env's teams share one leader track and formation)")
+            validate_world(self.world, self.env, self.train_scenarios)
+
+
+def validate_world(world: Mapping[str, Any], env: Mapping[str, Any],
+                   train_scenarios: Sequence[Mapping[str, Any]]) -> None:
+    """Check the ``world`` section and that every copy's env keyword arguments fit it (no field the
+    world sets); an error names the key (``world.speed``, ``train_scenarios[1]``) and the value."""
+    from nmr_env.worlds import make_world_config
+
+    from .worlds import check_world_env
+
+    try:
+        config = make_world_config(_plain(dict(world)))
+    except ValueError as e:
+        raise ConfigError(f"world: {_world_key(str(e))}") from None
+    for i, over in enumerate(train_scenarios):
+        where = "env" if not over else f"train_scenarios[{i}]"
+        try:
+            check_world_env(config, {k: _plain(v) for k, v in {**env, **over}.items()})
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"world with {where}: {e}") from None
+
+
+def _world_key(message: str) -> str:
+    """``ProceduralWorldConfig.speed ...`` as the YAML key ``world.speed ...``."""
+    return message.replace("ProceduralWorldConfig.", "world.")
 
 
 def validate_env_kwargs(kwargs: Mapping[str, Any], where: str) -> None:

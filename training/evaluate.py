@@ -21,17 +21,24 @@ any controller name     registered in :mod:`nmr_env.registry` (``computed_torque
 :data:`CLASSICAL` are the classical baselines every evaluation of a learned policy includes (the
 command line's default), and ``--lambda-sweep`` adds the expert at other relative thresholds
 ``lambda`` of its trigger (:func:`lambda_sweep`, policies ``expert_lam<lambda>``), so that the
-fixed relative rule is a curve on the error-events plane of the report, not one point.
+fixed relative rule is a curve on the error-events plane of the report, not one point. A learned
+policy that chooses its trigger (``trigger_action``) is also evaluated with its trigger entries
+held at the constants of ``--trigger-sweep`` (:func:`fixed_trigger_sweep`, policies
+``<name>_fixed<s>``): its own residual under fixed thresholds, the curve its learned trigger
+has to beat at the same error.
 
 Every policy sees the same scenarios with the same seeds, and the same reward weights (those
 of ``--config``, default the residual model's), so returns are comparable; only the agent
-interface (expert, trigger, residual limit, decimation) comes from each policy.
+interface (expert, trigger, residual limit, decimation, trigger action) comes from each policy.
 
-The suite (:data:`SCENARIOS`, from :mod:`nmr_env.named_scenarios`): the paper scenario, two other
-leaders, +-20% plant parameters, wheel disturbances and randomised initial poses, then 100 ms
-latency, 30% loss, bursty loss, noisy sensing, a mixed fleet and a seven-robot tree. Episodes of
-one (policy, scenario) pair run in lockstep, so a learned policy is queried once per agent step
-for all seeds.
+The suite (:data:`SUITE`): the named worlds (:data:`SCENARIOS`, from
+:mod:`nmr_env.named_scenarios`): the paper scenario, two other leaders, +-20% plant parameters,
+wheel disturbances and randomised initial poses, then 100 ms latency, 30% loss, bursty loss, noisy
+sensing, a mixed fleet and a seven-robot tree; then the held-out procedural set :data:`HELD_OUT`
+(:class:`HeldOutWorlds`: one world of :func:`nmr_env.worlds.held_out_worlds` per seed, worlds no
+training run draws), which results and report keep apart from the named worlds. Episodes of one
+(policy, scenario) pair run in lockstep, so a learned policy is queried once per agent step for all
+seeds.
 
 With ``--video`` the first seed's episode of each (policy, scenario) is also rendered headless
 (matplotlib Agg) at the env's ``render_fps`` into ``OUT/videos/<policy>__<scenario>.mp4``
@@ -47,7 +54,7 @@ import math
 import re
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -57,18 +64,24 @@ from nmr_env.env import EnvConfig, FormationEnv
 from nmr_env.formation import FormationSpec
 from nmr_env.formation_v0 import parallel_env
 from nmr_env.named_scenarios import SCENARIOS as NAMED_SCENARIOS
+from nmr_env.worlds import HELD_OUT_SEEDS, ProceduralWorldConfig, held_out_worlds
 
 from .config import MAX_SEED, TrainConfig, env_kwargs, from_dict, load_config
 
 __all__ = [
     "AGENT_INTERFACE_KEYS",
     "CLASSICAL",
+    "HELD_OUT",
     "LAMBDA_SWEEP",
     "SCENARIOS",
+    "SUITE",
+    "TRIGGER_SWEEP",
     "EpisodeRecording",
     "EpisodeResult",
+    "HeldOutWorlds",
     "Policy",
     "evaluate_suite",
+    "fixed_trigger_sweep",
     "frame_steps",
     "gif_bytes",
     "lambda_sweep",
@@ -89,15 +102,52 @@ SCENARIOS: dict[str, dict[str, Any]] = {name: NAMED_SCENARIOS[name] for name in 
     "paper", "circle", "figure_eight", "plant_pm20", "disturbance", "random_init",
     "latency_100ms", "loss_30", "bursty_loss", "noisy_sensing", "mixed_fleet", "tree_7")}
 
+HELD_OUT = "procedural"
+"""The held-out procedural set's name among an evaluation's scenarios (:class:`HeldOutWorlds`)."""
+SUITE = (*SCENARIOS, HELD_OUT)
+"""Every scenario of a full evaluation: the named worlds, then the held-out procedural set."""
+
+
+@dataclass(frozen=True)
+class HeldOutWorlds:
+    """The held-out procedural set as one evaluation scenario: the episode of the evaluation's k-th
+    seed runs held-out world ``first + k`` (:func:`nmr_env.worlds.held_out_worlds`: world seed
+    ``HELD_OUT_SEEDS.start + first + k``, never a training world). So an evaluation with 20 seeds
+    meets 20 worlds, one episode each, every policy the same ones, and its means and intervals are
+    over worlds."""
+
+    config: ProceduralWorldConfig = field(default_factory=ProceduralWorldConfig)
+    """The distribution the worlds are drawn from (the generator's defaults, which training's
+    ``world: {kind: procedural}`` also uses)."""
+    first: int = 0
+    """Index of the first held-out world."""
+
+    def worlds(self, n: int) -> list[dict[str, Any]]:
+        """The ``ScenarioConfig`` fields of the first ``n`` worlds, one per evaluation seed."""
+        return list(held_out_worlds(self.config, n, self.first).values())
+
+    def describe(self, n: int) -> dict[str, Any]:
+        """What a results file records of the set: the generator, its ranges and the world seeds."""
+        start = HELD_OUT_SEEDS.start + self.first
+        return {"kind": "procedural", "world_seeds": [start, start + n - 1],
+                "config": json.loads(json.dumps(asdict(self.config)))}
+
+
 # EnvConfig fields that define how an agent acts and sees; they come from the policy's own
 # training config. The reward weights come from the evaluation's reference config instead.
 AGENT_INTERFACE_KEYS = ("base_controller", "residual_limit", "decimation", "trigger", "tau_max",
-                        "obs_k_d", "obs_k_phi", "v_scale", "omega_scale", "tau_scale")
+                        "obs_k_d", "obs_k_phi", "v_scale", "omega_scale", "tau_scale", "trigger_action",
+                        "observe_channel")
 
 # Team metrics reported (SPEC section 6 names, plus the derived event total).
 REPORT_METRICS = ("return", "rms_zd", "rms_zphi", "events", "saving_paper", "saving_per_channel",
                   "violations", "max_zd_ratio", "max_zphi_ratio", "min_inter_event_s", "energy",
-                  "length")
+                  "length", "rms_zd_ss", "rms_zphi_ss", "events_ss", "settling_s", "cost", "cost_per_follower")
+"""The ``_ss`` metrics are those of the steady state (from ``ScenarioConfig.steady_after``, 2 s) and
+``settling_s`` the time the transient takes (:mod:`nmr_env.metrics`): every episode starts at
+``|z_d| = 0.4 m``, which dominates the whole-episode RMS. ``cost`` is the team's episode safety cost
+(summed over followers), ``cost_per_follower`` its mean per follower, the unit of a PPO-Lagrangian
+run's ``cost_limit`` (:mod:`training.lagrangian`)."""
 
 Act = Callable[[np.ndarray], np.ndarray]
 
@@ -114,6 +164,9 @@ class Policy:
     env: dict[str, Any]
     act: Act | None = None
     model_dir: Path | None = None
+    cost_limit: float | None = None
+    """A PPO-Lagrangian model's limit on the mean episode cost per follower (its ``lagrangian.yaml``);
+    the report checks it on every scenario."""
 
 
 @dataclass
@@ -166,13 +219,27 @@ def load_model(model_dir: str | Path):
     return cfg, model, stats.vecnormalize()
 
 
+MIN_BATCH = 64
+"""Rows of the smallest batch an SB3 policy is queried with (:func:`sb3_act` pads to it)."""
+
+
 def sb3_act(model, vecnorm=None) -> Act:
-    """Deterministic actions of an SB3 model, observations normalised with its saved statistics."""
+    """Deterministic actions of an SB3 model, observations normalised with its saved statistics.
+
+    A batch of fewer than :data:`MIN_BATCH` rows is padded to it: torch's CPU matrix product rounds
+    a row differently in batches of under 16 rows than in larger ones (measured with torch 2.13),
+    and a trigger threshold turns a last-bit change of a command into a different event sequence,
+    so without the padding an evaluation's numbers would depend on how many seeds run in lockstep
+    (the README's 9127, the report's 9078 and a rerun's 9109 events of one deterministic episode).
+    """
 
     def act(obs: np.ndarray) -> np.ndarray:
         if vecnorm is not None:
             obs = vecnorm.normalize_obs(obs)
-        return model.predict(obs, deterministic=True)[0]
+        m = obs.shape[0]
+        if m < MIN_BATCH:
+            obs = np.concatenate([obs, np.zeros((MIN_BATCH - m, *obs.shape[1:]), dtype=obs.dtype)])
+        return model.predict(obs, deterministic=True)[0][:m]
 
     return act
 
@@ -225,10 +292,63 @@ def lambda_sweep(lams: Iterable[float]) -> list[Policy]:
     return policies
 
 
+TRIGGER_SWEEP = (-1.0, -0.5, 0.5, 1.0)
+"""Constant trigger exponents at which a learned trigger policy is also evaluated
+(``--trigger-sweep``, :func:`fixed_trigger_sweep`): the same residual under a fixed threshold factor
+``10**s`` (0.1 to 10), i.e. the relative rule with ``lambda`` and ``lambda2`` both scaled."""
+
+FIXED_NAME = "_fixed"
+"""Infix of a fixed-trigger point's name: ``ppo_trigger_fixed0.5`` is ``ppo_trigger`` with both
+trigger exponents held at 0.5."""
+
+
+def fixed_trigger_sweep(policy: Policy, exponents: Iterable[float]) -> list[Policy]:
+    """``policy`` (a learned policy with ``trigger_action``) with its trigger entries replaced by each
+    constant exponent: its own residual under the relative rule at a fixed threshold factor.
+
+    The learned trigger answers "at the same error, fewer updates than the relative rule?" only
+    against a rule that runs beside the *same* controller: the expert's lambda sweep has the
+    expert's error, these points have the learned residual's.
+    """
+    if not policy.env.get("trigger_action"):
+        raise ValueError(f"policy {policy.name!r} does not choose its trigger (trigger_action is off); "
+                         "a fixed-trigger sweep needs a policy trained with trigger_action")
+    if policy.act is None:
+        raise ValueError(f"policy {policy.name!r} has no action function to sweep")
+    points, seen = [], set()
+    for s in exponents:
+        if isinstance(s, bool) or not isinstance(s, (int, float)) or not (math.isfinite(s) and -1.0 <= s <= 1.0):
+            raise ValueError(f"trigger sweep exponent {s!r} is invalid; allowed: a number in [-1, 1]")
+        name = f"{policy.name}{FIXED_NAME}{s:g}"
+        if name in seen:
+            raise ValueError(f"trigger sweep exponent {s!r} is given twice")
+        seen.add(name)
+        points.append(Policy(name, dict(policy.env), _with_trigger(policy.act, float(s)), policy.model_dir))
+    return points
+
+
+def _with_trigger(act: Act, exponent: float) -> Act:
+    def fixed(obs: np.ndarray) -> np.ndarray:
+        out = np.array(act(obs), dtype=np.float32)
+        out[:, 2:] = exponent
+        return out
+
+    return fixed
+
+
 def _learned(name: str, path: str | Path) -> Policy:
     cfg, model, vecnorm = load_model(path)
     iface = {k: v for k, v in env_kwargs(cfg).items() if k in AGENT_INTERFACE_KEYS}
-    return Policy(name, iface, sb3_act(model, vecnorm), Path(path))
+    return Policy(name, iface, sb3_act(model, vecnorm), Path(path), _cost_limit(Path(path)))
+
+
+def _cost_limit(model_dir: Path) -> float | None:
+    """The cost limit of a PPO-Lagrangian run directory (None for a plain training run)."""
+    from .lagrangian import CONFIG_FILE, load_lagrangian_config
+
+    if not (model_dir / CONFIG_FILE).exists():
+        return None
+    return load_lagrangian_config(model_dir / CONFIG_FILE).lagrangian.cost_limit
 
 
 def make_policy(spec: str, model_dir: str | Path | None = None) -> Policy:
@@ -265,14 +385,18 @@ def make_policy(spec: str, model_dir: str | Path | None = None) -> Policy:
 
 def run_episodes(kwargs: Mapping[str, Any], act: Act | None, seeds: Sequence[int],
                  trace_first: bool = False,
-                 record: EpisodeRecording | None = None) -> list[tuple[dict, list[dict], dict | None]]:
-    """One episode per seed of ``parallel_env(**kwargs)``, all stepped in lockstep.
+                 record: EpisodeRecording | None = None,
+                 worlds: Sequence[Mapping[str, Any]] | None = None) -> list[tuple[dict, list[dict], dict | None]]:
+    """One episode per seed of ``parallel_env(**kwargs)``, all stepped in lockstep; ``worlds``
+    (one per seed) adds each episode's own scenario fields (a procedural world each).
 
     Returns, per seed, ``(team metrics + return/length, follower metrics, trace or None)``;
     the trace (first seed only) holds per-agent-step time, errors, events, torques and poses.
     ``record`` captures the first seed's episode for a video (:func:`write_video`).
     """
-    envs = [parallel_env(**kwargs) for _ in seeds]
+    if worlds is not None and len(worlds) != len(seeds):
+        raise ValueError(f"worlds has {len(worlds)} entries for {len(seeds)} seeds; give one world per seed")
+    envs = [parallel_env(**{**kwargs, **(worlds[k] if worlds is not None else {})}) for k in range(len(seeds))]
     agents = envs[0].possible_agents
     n = len(agents)
     obs = [env.reset(seed=int(s))[0] for env, s in zip(envs, seeds, strict=True)]
@@ -282,13 +406,14 @@ def run_episodes(kwargs: Mapping[str, Any], act: Act | None, seeds: Sequence[int
     lengths = np.zeros(len(seeds), dtype=int)
     live = list(range(len(seeds)))
     trace = _new_trace(envs[0]) if trace_first else None
-    zero = np.zeros((n, 2), dtype=np.float32)
+    dim = envs[0].action_space(agents[0]).shape[0]  # 2, or 4 with trigger_action
+    zero = np.zeros((n, dim), dtype=np.float32)
     while live:
         if act is None:
             actions = [zero] * len(live)
         else:
             stacked = np.concatenate([np.stack([obs[k][a] for a in agents]) for k in live])
-            out = np.asarray(act(stacked), dtype=np.float32).reshape(len(live), n, 2)
+            out = np.asarray(act(stacked), dtype=np.float32).reshape(len(live), n, dim)
             actions = list(out)
         still = []
         for k, a_k in zip(live, actions, strict=True):
@@ -309,7 +434,7 @@ def run_episodes(kwargs: Mapping[str, Any], act: Act | None, seeds: Sequence[int
     for k, env in enumerate(envs):
         per, team = env.episode_metrics()
         team = {**team, "events": team["n_v"] + team["n_omega"], "return": float(returns[k].mean()),
-                "length": int(lengths[k])}
+                "length": int(lengths[k]), "cost_per_follower": team["cost"] / len(per)}
         results.append((team, per, _finish_trace(trace) if k == 0 and trace is not None else None))
         env.close()
     return results
@@ -342,24 +467,27 @@ def _finish_trace(trace) -> dict[str, np.ndarray]:
 
 def evaluate_suite(
     policies: Sequence[Policy],
-    scenarios: Mapping[str, Mapping[str, Any]],
+    scenarios: Mapping[str, Mapping[str, Any] | HeldOutWorlds],
     seeds: Sequence[int],
     reference_env: Mapping[str, Any],
     progress: bool = True,
     video_dir: Path | None = None,
 ) -> list[EpisodeResult]:
     """Every policy on every scenario with the same seeds; the first seed's episode is traced
-    and, with ``video_dir``, written to ``video_dir/<policy>__<scenario>.mp4`` (:func:`video_name`)."""
+    and, with ``video_dir``, written to ``video_dir/<policy>__<scenario>.mp4`` (:func:`video_name`).
+
+    A scenario is ``ScenarioConfig`` overrides, or a :class:`HeldOutWorlds` set (one world per seed)."""
     reward_keys = {k: v for k, v in reference_env.items()
                    if k in EnvConfig.__dataclass_fields__ and k not in AGENT_INTERFACE_KEYS}
+    worlds = {name: scen.worlds(len(seeds)) for name, scen in scenarios.items() if isinstance(scen, HeldOutWorlds)}
     results = []
     for policy in policies:
         for sname, scen in scenarios.items():
             t0 = time.perf_counter()
-            kwargs = {**reward_keys, **dict(scen), **policy.env}
+            kwargs = {**reward_keys, **({} if sname in worlds else dict(scen)), **policy.env}
             rec = EpisodeRecording() if video_dir is not None else None
-            for seed, (team, per, trace) in zip(seeds, run_episodes(kwargs, policy.act, seeds, trace_first=True,
-                                                                      record=rec), strict=True):
+            episodes = run_episodes(kwargs, policy.act, seeds, trace_first=True, record=rec, worlds=worlds.get(sname))
+            for seed, (team, per, trace) in zip(seeds, episodes, strict=True):
                 results.append(EpisodeResult(policy.name, sname, int(seed), team, per, trace))
             if progress:
                 mine = [r.team for r in results if r.policy == policy.name and r.scenario == sname]
@@ -611,13 +739,16 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
                   scenarios: Sequence[str] | None = None, config: str | None = None,
                   plots: bool = True, training_runs: Mapping[str, Path] | None = None,
                   extra: str = "", video: bool = False, lambda_sweep_values: Sequence[float] = (),
-                  sweep_seeds: int | None = None) -> dict:
+                  sweep_seeds: int | None = None, trigger_sweep_values: Sequence[float] = ()) -> dict:
     """Evaluate, write results under ``out`` and the markdown report (used by training.main);
     with ``video``, also ``out/videos/<policy>__<scenario>.mp4`` of each first seed's episode.
 
-    ``lambda_sweep_values`` adds the expert at those trigger thresholds (:func:`lambda_sweep`), on
-    the first ``sweep_seeds`` of the seeds (default: all ``n_seeds``); the results' ``meta`` names
-    them under ``sweeps``.
+    ``scenarios`` are names of :data:`SUITE` (default all: the named worlds and the held-out
+    procedural set :data:`HELD_OUT`, which the results' ``meta`` describes under ``held_out``).
+    ``lambda_sweep_values`` adds the expert at those trigger thresholds (:func:`lambda_sweep`) and
+    ``trigger_sweep_values`` every learned trigger policy at those fixed exponents
+    (:func:`fixed_trigger_sweep`), both on the first ``sweep_seeds`` of the seeds (default: all
+    ``n_seeds``); the results' ``meta`` names them under ``sweeps``.
     """
     import torch
 
@@ -629,38 +760,54 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
     _check_count("sweep_seeds", sweep_seeds, 1, n_seeds)
     if not policies and not lambda_sweep_values:
         raise ValueError("policies is empty; name at least one (e.g. expert)")
-    names = list(SCENARIOS) if not scenarios else list(scenarios)
-    unknown = [s for s in names if s not in SCENARIOS]
+    names = list(SUITE) if not scenarios else list(scenarios)
+    unknown = [s for s in names if s not in SUITE]
     if unknown:
-        raise ValueError(f"unknown scenario(s) {unknown}; known: {list(SCENARIOS)}")
+        raise ValueError(f"unknown scenario(s) {unknown}; known: {list(SUITE)}")
     sweep = lambda_sweep(lambda_sweep_values)
     torch.set_num_threads(1)  # small MLPs: one thread is several times faster than two
     pols = [make_policy(p, model) for p in policies]
-    clash = sorted({p.name for p in pols} & {p.name for p in sweep})
+    triggered = [p for p in pols if p.env.get("trigger_action")] if trigger_sweep_values else []
+    fixed = {p.name: fixed_trigger_sweep(p, trigger_sweep_values) for p in triggered}
+    swept = sweep + [q for points in fixed.values() for q in points]
+    clash = sorted({p.name for p in pols} & {p.name for p in swept})
     if clash:
-        raise ValueError(f"policy name(s) {clash} are also lambda-sweep points; drop them from the policies")
+        raise ValueError(f"policy name(s) {clash} are also sweep points; drop them from the policies")
     ref = reference_config(config, pols)
     seeds = list(range(first_seed, first_seed + n_seeds))
-    print(f"evaluating {[p.name for p in pols + sweep]} on {names}, seeds {first_seed}..{seeds[-1]}"
-          + (f" ({sweep_seeds} for the lambda sweep)" if sweep else ""), flush=True)
+    print(f"evaluating {[p.name for p in pols + swept]} on {names}, seeds {first_seed}..{seeds[-1]}"
+          + (f" ({sweep_seeds} for the sweeps)" if swept else ""), flush=True)
     t0 = time.perf_counter()
     out = Path(out)
-    scens = {s: SCENARIOS[s] for s in names}
+    scens: dict[str, Mapping[str, Any] | HeldOutWorlds] = {
+        s: HeldOutWorlds() if s == HELD_OUT else SCENARIOS[s] for s in names}
     results = evaluate_suite(pols, scens, seeds, env_kwargs(ref), video_dir=out / "videos" if video else None)
     t_sweep = time.perf_counter()
-    results += evaluate_suite(sweep, scens, seeds[:sweep_seeds], env_kwargs(ref))
-    meta = {"policies": [p.name for p in pols + sweep], "scenarios": scens,
+    results += evaluate_suite(swept, scens, seeds[:sweep_seeds], env_kwargs(ref))
+    meta = {"policies": [p.name for p in pols + swept],
+            "scenarios": {s: v for s, v in scens.items() if not isinstance(v, HeldOutWorlds)},
+            "held_out": {s: v.describe(n_seeds) for s, v in scens.items() if isinstance(v, HeldOutWorlds)},
             "seeds": seeds, "reward": _reward_weights(env_kwargs(ref)),
             "models": {p.name: str(p.model_dir) for p in pols if p.model_dir is not None},
+            "cost_limits": {p.name: p.cost_limit for p in pols if p.cost_limit is not None},
             "wall_s": time.perf_counter() - t0}
+    sweeps = {}
     if sweep:
         # the expert's own point (lambda 0.01) joins its curve when it was evaluated
         points = {p.name: p.env["trigger"]["lam"] for p in sweep}
         if "expert" in meta["policies"]:
             points["expert"] = _expert_lambda()
-        meta["sweeps"] = {"expert": {"parameter": "trigger.lam", "seeds": seeds[:sweep_seeds],
-                                     "points": dict(sorted(points.items(), key=lambda kv: kv[1])),
-                                     "wall_s": time.perf_counter() - t_sweep}}
+        sweeps["expert"] = {"parameter": "trigger.lam", "seeds": seeds[:sweep_seeds],
+                            "points": dict(sorted(points.items(), key=lambda kv: kv[1]))}
+    for name, points in fixed.items():
+        # the exponents of the fixed points; the learned trigger itself is drawn apart from its curve
+        values = {q.name: float(q.name[len(name) + len(FIXED_NAME):]) for q in points}
+        sweeps[name] = {"parameter": "fixed trigger exponent", "seeds": seeds[:sweep_seeds],
+                        "points": dict(sorted(values.items(), key=lambda kv: kv[1]))}
+    if sweeps:
+        for entry in sweeps.values():
+            entry["wall_s"] = time.perf_counter() - t_sweep
+        meta["sweeps"] = sweeps
     doc = write_results(results, out, meta)
     runs = dict(training_runs or {})
     runs.update({p.name: p.model_dir for p in pols if p.model_dir is not None and p.name not in runs})
@@ -719,7 +866,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--n-seeds", type=int_in(1), default=20, help="episodes per scenario (>= 20 for the report)")
     p.add_argument("--first-seed", type=int_in(0, MAX_SEED), default=100_000, help="first evaluation seed (held out)")
-    p.add_argument("--scenarios", default=None, help=f"comma-separated subset of {list(SCENARIOS)}")
+    p.add_argument("--scenarios", default=None,
+                   help=f"comma-separated subset of {list(SUITE)} (default all; {HELD_OUT!r} is the held-out "
+                        "procedural set, one world per seed)")
     p.add_argument("--config", default=None, help="config whose reward weights score every policy")
     p.add_argument("--no-plots", action="store_true", help="skip the matplotlib figures")
     p.add_argument("--video", action="store_true",
@@ -727,12 +876,16 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--lambda-sweep", type=float_list, default=LAMBDA_SWEEP,
                    help="comma-separated trigger thresholds lambda of the expert's sweep ('' for none; "
                         f"default {','.join(f'{v:g}' for v in LAMBDA_SWEEP)})")
+    p.add_argument("--trigger-sweep", type=float_list, default=TRIGGER_SWEEP,
+                   help="comma-separated fixed trigger exponents at which each learned trigger policy is also "
+                        f"evaluated ('' for none; default {','.join(f'{v:g}' for v in TRIGGER_SWEEP)})")
     p.add_argument("--sweep-seeds", type=int_in(1), default=None,
-                   help="seeds of the lambda sweep, the first of the evaluation's (default: all)")
+                   help="seeds of the sweeps, the first of the evaluation's (default: all)")
     a = p.parse_args(argv)
     evaluate_main([s for s in a.policies.split(",") if s], a.out, a.model, a.n_seeds, a.first_seed,
                   a.scenarios.split(",") if a.scenarios else None, a.config, not a.no_plots, video=a.video,
-                  lambda_sweep_values=a.lambda_sweep, sweep_seeds=a.sweep_seeds)
+                  lambda_sweep_values=a.lambda_sweep, sweep_seeds=a.sweep_seeds,
+                  trigger_sweep_values=a.trigger_sweep)
 
 
 if __name__ == "__main__":

@@ -8,10 +8,13 @@
    report`` loses nothing; ``--force`` replaces it instead);
 2. evaluate the classical baselines (:data:`training.evaluate.CLASSICAL`: ``expert``,
    ``expert_continuous``, ``computed_torque``, ``computed_torque_ff``, ``paper_tuned``), the
-   policy just trained (``ppo_residual``) and, when it exists, the shipped larger-budget policy
-   (``ppo_residual_shipped``, ``--shipped DIR``) on the scenario suite with ``--n-seeds`` seeds,
-   and the expert's lambda sweep (:data:`training.evaluate.LAMBDA_SWEEP`, on the first
-   ``--sweep-seeds`` of them, default all);
+   policy just trained (``ppo_residual``) and, when they exist, the shipped policies of
+   ``models/`` (:data:`SHIPPED`: the larger-budget residual ``ppo_residual_shipped``, the learned
+   trigger ``ppo_trigger``, the safe from-scratch ``ppo_lagrangian``; ``--shipped-dir DIR`` for
+   another directory) on the whole suite (the named worlds and the held-out procedural set) with
+   ``--n-seeds`` seeds, the expert's lambda sweep (:data:`training.evaluate.LAMBDA_SWEEP`) and the
+   learned trigger at fixed exponents (:data:`training.evaluate.TRIGGER_SWEEP`), both on the first
+   ``--sweep-seeds`` of them;
 3. write ``OUT/report.md`` (tables, the issue's target check, the error-events plane with its
    dominance table, figures) beside CSV/JSON.
 """
@@ -25,14 +28,20 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .config import load_config
-from .evaluate import CLASSICAL, LAMBDA_SWEEP, evaluate_main, int_in
+from .evaluate import CLASSICAL, LAMBDA_SWEEP, TRIGGER_SWEEP, evaluate_main, int_in
 from .train import train
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = ROOT / "configs" / "ppo_residual.yaml"
-DEFAULT_SHIPPED = ROOT / "models" / "ppo_residual"
+DEFAULT_SHIPPED = ROOT / "models"
+SHIPPED = {"ppo_residual_shipped": "ppo_residual", "ppo_trigger": "ppo_trigger", "ppo_lagrangian": "ppo_lagrangian"}
+"""Evaluation name -> directory under ``--shipped-dir`` of the shipped policies the main job evaluates."""
 # Fits the 10-minute budget of the main job on 2 cores together with the evaluation.
 DEFAULT_BUDGET = 1_500_000
+# The sweeps' seeds: on the deterministic named worlds one seed is every seed, on the randomised
+# ones and the held-out set 5 keep the sweeps' share of the 10 minutes small (python -m
+# training.evaluate --sweep-seeds 20 for the full curves, as docs/results has).
+DEFAULT_SWEEP_SEEDS = 5
 
 
 def main(argv: Sequence[str] | None = None) -> Path:
@@ -42,19 +51,17 @@ def main(argv: Sequence[str] | None = None) -> Path:
     p.add_argument("--total-timesteps", type=int_in(1), default=DEFAULT_BUDGET,
                    help="training budget in agent steps")
     p.add_argument("--n-seeds", type=int_in(1), default=20, help="evaluation seeds per scenario")
-    # All seeds by default: on the randomised scenarios a sweep on fewer seeds would be compared
-    # with the others' means over other episodes. Measured cost: 28 s per 10 seeds (2 cores).
     p.add_argument("--sweep-seeds", type=int_in(1), default=None,
-                   help="seeds of the expert's lambda sweep, the first of the evaluation's (default and at most "
-                        "--n-seeds)")
-    p.add_argument("--shipped", default=str(DEFAULT_SHIPPED),
-                   help="larger-budget model directory, also evaluated when it exists")
+                   help="seeds of the lambda and trigger sweeps, the first of the evaluation's (default "
+                        f"{DEFAULT_SWEEP_SEEDS}, at most --n-seeds)")
+    p.add_argument("--shipped-dir", default=str(DEFAULT_SHIPPED),
+                   help=f"directory of the shipped policies {list(SHIPPED.values())}, each evaluated when it exists")
     p.add_argument("--force", action="store_true", help="overwrite the training run of an earlier job in OUT/train")
     p.add_argument("--no-progress-bar", action="store_true", help="disable the progress bar")
     a = p.parse_args(argv)
     if a.sweep_seeds is not None and a.sweep_seeds > a.n_seeds:
         p.error(f"--sweep-seeds {a.sweep_seeds} is invalid; allowed: 1 .. --n-seeds ({a.n_seeds})")
-    sweep_seeds = a.n_seeds if a.sweep_seeds is None else a.sweep_seeds
+    sweep_seeds = min(DEFAULT_SWEEP_SEEDS, a.n_seeds) if a.sweep_seeds is None else a.sweep_seeds
     out = Path(a.out)
     t0 = time.perf_counter()
 
@@ -67,17 +74,18 @@ def main(argv: Sequence[str] | None = None) -> Path:
 
     policies = [*CLASSICAL, f"ppo_residual={run}"]
     runs = {"ppo_residual": run}
-    shipped = Path(a.shipped)
-    if (shipped / "model.zip").exists():
-        policies.append(f"ppo_residual_shipped={shipped}")
-        runs["ppo_residual_shipped"] = shipped
+    for name, sub in SHIPPED.items():
+        shipped = Path(a.shipped_dir) / sub
+        if (shipped / "model.zip").exists():
+            policies.append(f"{name}={shipped}")
+            runs[name] = shipped
     extra = (f"Main job: `{cfg.name}` trained for {info['timesteps']} agent steps in "
              f"{info['wall_s']:.0f} s ({info['agent_steps_per_s']:.0f} agent-steps/s end to end, "
              f"{info['slots']} slots, seed {cfg.seed}); job started {time.strftime('%Y-%m-%d %H:%M')}. "
              f"Reproduce: `python -m training.main --out {out} --total-timesteps {a.total_timesteps} "
              f"--n-seeds {a.n_seeds} --sweep-seeds {sweep_seeds}`.")
     evaluate_main(policies, out, n_seeds=a.n_seeds, config=a.config, training_runs=runs, extra=extra,
-                  lambda_sweep_values=LAMBDA_SWEEP, sweep_seeds=sweep_seeds)
+                  lambda_sweep_values=LAMBDA_SWEEP, sweep_seeds=sweep_seeds, trigger_sweep_values=TRIGGER_SWEEP)
     print(f"main job done in {time.perf_counter() - t0:.0f} s: {out / 'report.md'}", flush=True)
     return out
 

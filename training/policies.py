@@ -16,27 +16,44 @@ import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
-__all__ = ["ACTIVATIONS", "ResidualActorCriticPolicy"]
+__all__ = ["ACTIVATIONS", "RESIDUAL_DIM", "ResidualActorCriticPolicy"]
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU}
 
 
-class ResidualActorCriticPolicy(ActorCriticPolicy):
-    """``ActorCriticPolicy`` with ``zero_init_residual``: the action head's last layer zeroed."""
+RESIDUAL_DIM = 2
+"""Action entries of the residual torque; an agent that chooses its trigger (``EnvConfig.trigger_action``)
+has two more, the threshold exponents, after them."""
 
-    def __init__(self, *args: Any, zero_init_residual: bool = True, **kwargs: Any):
-        # _build runs inside the parent constructor and reads this flag.
+
+class ResidualActorCriticPolicy(ActorCriticPolicy):
+    """``ActorCriticPolicy`` with ``zero_init_residual``: the action head's last layer zeroed.
+
+    With four action entries (the env's ``trigger_action``) the zeroed head also outputs exponent 0
+    for both trigger thresholds, a factor ``10**0 = 1``: the untrained policy is the expert with its
+    own trigger rule. ``trigger_log_std_init`` sets the initial exploration noise of those two
+    entries apart from the residual's (``log_std_init``): the residual explores in torque, where
+    0.08 of a 100 N m limit is already large, the exponents in decades of the threshold.
+    """
+
+    def __init__(self, *args: Any, zero_init_residual: bool = True, trigger_log_std_init: float | None = None,
+                 **kwargs: Any):
+        # _build runs inside the parent constructor and reads these.
         self.zero_init_residual = zero_init_residual
+        self.trigger_log_std_init = trigger_log_std_init
         super().__init__(*args, **kwargs)
 
     def _build(self, lr_schedule) -> None:
         super()._build(lr_schedule)
-        if self.zero_init_residual:
-            with torch.no_grad():
+        with torch.no_grad():
+            if self.zero_init_residual:
                 self.action_net.weight.zero_()
                 self.action_net.bias.zero_()
+            if self.trigger_log_std_init is not None and self.log_std.shape[0] > RESIDUAL_DIM:
+                self.log_std[RESIDUAL_DIM:] = self.trigger_log_std_init
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data["zero_init_residual"] = self.zero_init_residual
+        data["trigger_log_std_init"] = self.trigger_log_std_init
         return data

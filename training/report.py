@@ -2,15 +2,17 @@
 
 Written by :func:`write_report` into the evaluation directory:
 
-- ``report.md``: per-scenario tables of every policy, the target check of each learned
-  policy against ``expert`` (RMS z_d at least 40% lower, no more trigger events, zero
-  violations, better return), and the figures;
+- ``report.md``: the target check of each learned policy (:func:`target_check`), the error-events
+  plane with its dominance tables, per-scenario tables of every policy (the whole-episode RMS
+  errors beside the steady state's, the settling time and the events after the transient), the
+  named worlds and the held-out procedural set in separate sections, and the figures;
 - ``fig_errors_<scenario>.png``: z_d and z_phi of every follower over time (first seed),
   expert vs the learned policies;
 - ``fig_triggers_<scenario>.png``: cumulative trigger events over time;
 - ``fig_trajectories_<scenario>.png``: leader and follower paths, expert vs learned;
 - ``fig_pareto_<scenario>.png``: every policy on the error-events plane (x: trigger events, y: RMS
-  z_d; the expert's lambda sweep as a line), beside the dominance table of :func:`dominance`;
+  z_d; each sweep -- the expert's lambda, a learned trigger's fixed exponents -- as a line), beside
+  the dominance table of :func:`dominance`;
 - ``fig_training_<run>.png``: training curves (monitor returns, periodic evaluation).
 
 Dominance on the error-events plane (:func:`dominance`): policy A dominates B on a scenario when
@@ -34,23 +36,28 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PARETO_AXES", "TABLE_METRICS", "Dominance", "ParetoPoint", "dominance", "pareto_points", "target_check",
-           "write_report"]
+__all__ = ["CLASSICAL_NAMES", "PARETO_AXES", "TABLE_METRICS", "Dominance", "ParetoPoint", "all_scenarios",
+           "cost_check", "dominance", "pareto_points", "target_check", "write_report"]
 
-# (metric, column title, format)
+# (metric, column title, format): the whole-episode figures, each steady-state one beside it
 TABLE_METRICS = (
     ("return", "return", "{:.2f}"),
     ("rms_zd", "RMS z_d [m]", "{:.4f}"),
+    ("rms_zd_ss", "RMS z_d, t ≥ 2 s [m]", "{:.4f}"),
     ("rms_zphi", "RMS z_phi [rad]", "{:.4f}"),
+    ("rms_zphi_ss", "RMS z_phi, t ≥ 2 s [rad]", "{:.4f}"),
     ("events", "trigger events", "{:.0f}"),
-    ("saving_paper", "saving_paper", "{:.3f}"),
-    ("saving_per_channel", "saving_per_channel", "{:.3f}"),
+    ("events_ss", "events, t ≥ 2 s", "{:.0f}"),
+    ("settling_s", "settling [s]", "{:.2f}"),
     ("violations", "violations", "{:.2f}"),
+    ("cost_per_follower", "cost / follower", "{:.2f}"),
     ("max_zd_ratio", "max \\|z_d\\|/kb_d", "{:.3f}"),
     ("energy", "energy [N²m²s]", "{:.3g}"),
 )
-RMS_TARGET = 0.40  # issue 4: RMS z_d at least 40% lower than the expert's
-TARGET_SCENARIOS = ("paper", "plant_pm20")
+RMS_TARGET = 0.40  # issue 11: RMS z_d (whole episode and steady state) at least 40% below the expert's
+CLASSICAL_NAMES = ("expert", "expert_continuous", "computed_torque", "computed_torque_ff", "paper_tuned")
+"""The classical baselines of :data:`training.evaluate.CLASSICAL` (repeated: the report reads results files
+and does not import the evaluation); the expert's lambda-sweep points count as classical too."""
 PARETO_AXES = ("events", "rms_zd")
 """The error-events plane: x = trigger events (both channels, all followers), y = RMS z_d [m]."""
 
@@ -67,27 +74,147 @@ def _index(summary: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str, str], M
     return {(r["policy"], r["scenario"], r["metric"]): r for r in summary}
 
 
+def all_scenarios(meta: Mapping[str, Any]) -> list[str]:
+    """The scenarios of an evaluation: the named worlds, then the held-out sets (``meta["held_out"]``)."""
+    return [*meta["scenarios"], *meta.get("held_out", {})]
+
+
+def _classical(meta: Mapping[str, Any]) -> list[str]:
+    sweep = _sweep_points(meta, "expert")
+    return [p for p in meta["policies"] if p in CLASSICAL_NAMES or p in sweep]
+
+
 def target_check(doc: Mapping[str, Any], learned: str, expert: str = "expert") -> list[dict[str, Any]]:
-    """Per target scenario: the four criteria of issue 4 for ``learned`` vs ``expert``."""
+    """Per scenario (named and held out), the targets of issue 11 for ``learned`` against ``expert``.
+
+    Residual targets: RMS z_d of the whole episode and of the steady state both at least 40% below
+    the expert's (``rms_ok``, ``rms_ss_ok``), no more trigger events (``events_ok``), zero violations,
+    a higher return, and no classical baseline (:data:`CLASSICAL_NAMES` and the expert's lambda
+    sweep) that dominates it (``classical_ok``; ``dominated_by`` names them). Trigger target:
+    ``dominates_expert``, strictly lower mean RMS z_d and strictly fewer mean events. ``all_ok`` is
+    the residual targets together.
+    """
     idx = _index(doc["summary"])
+    meta = doc["meta"]
+    classical = [p for p in _classical(meta) if p != learned]
     rows = []
-    for scen in TARGET_SCENARIOS:
+    for scen in all_scenarios(meta):
         if (learned, scen, "rms_zd") not in idx or (expert, scen, "rms_zd") not in idx:
             continue
 
         def m(pol, metric, scen=scen):
-            return idx[(pol, scen, metric)]["mean"]
+            row = idx.get((pol, scen, metric))
+            return math.nan if row is None else row["mean"]
 
-        reduction = 1.0 - m(learned, "rms_zd") / m(expert, "rms_zd")
-        rows.append({
+        mine = ParetoPoint(learned, m(learned, "events"), 0.0, m(learned, "rms_zd"), 0.0)
+        by = [c for c in classical if (c, scen, "rms_zd") in idx
+              and ParetoPoint(c, m(c, "events"), 0.0, m(c, "rms_zd"), 0.0).dominates(mine)]
+        row = {
             "scenario": scen,
-            "rms_zd_reduction": reduction,
-            "rms_ok": reduction >= RMS_TARGET,
+            "held_out": scen in meta.get("held_out", {}),
+            "rms_zd_reduction": 1.0 - m(learned, "rms_zd") / m(expert, "rms_zd"),
+            "rms_zd_ss_reduction": 1.0 - m(learned, "rms_zd_ss") / m(expert, "rms_zd_ss"),
+            "events_ratio": m(learned, "events") / m(expert, "events"),
+            "return_gain": m(learned, "return") - m(expert, "return"),
+            "dominated_by": tuple(by),
+        }
+        row.update({
+            "rms_ok": row["rms_zd_reduction"] >= RMS_TARGET,
+            "rms_ss_ok": row["rms_zd_ss_reduction"] >= RMS_TARGET,
             "events_ok": m(learned, "events") <= m(expert, "events"),
             "violations_ok": m(learned, "violations") == 0,
             "return_ok": m(learned, "return") > m(expert, "return"),
+            "classical_ok": not by,
+            "dominates_expert": (m(learned, "rms_zd") < m(expert, "rms_zd")
+                                 and m(learned, "events") < m(expert, "events")),
         })
+        row["all_ok"] = all(row[k] for k in ("rms_ok", "rms_ss_ok", "events_ok", "violations_ok", "return_ok",
+                                             "classical_ok"))
+        rows.append(row)
     return rows
+
+
+def cost_check(doc: Mapping[str, Any], policy: str, expert: str = "expert") -> list[dict[str, Any]]:
+    """Per scenario, a PPO-Lagrangian ``policy``'s mean episode cost per follower against its limit
+    (``doc["meta"]["cost_limits"]``) and its RMS z_d against ``expert``'s (NaN without the expert).
+
+    ``cost_ok`` is the mean within the limit; ``cost_ci_ok`` also its 95% interval's upper end, so a
+    mean just under the limit over a few seeds is told apart from one that holds on every episode.
+    """
+    limit = doc["meta"].get("cost_limits", {}).get(policy)
+    if limit is None:
+        raise ValueError(f"policy {policy!r} has no cost limit in the evaluation (not a PPO-Lagrangian model)")
+    idx = _index(doc["summary"])
+    rows = []
+    for scen in all_scenarios(doc["meta"]):
+        cost = idx.get((policy, scen, "cost_per_follower"))
+        if cost is None:
+            continue
+        mine, ref = idx.get((policy, scen, "rms_zd")), idx.get((expert, scen, "rms_zd"))
+        ci = cost["ci95"] if math.isfinite(cost["ci95"]) else 0.0
+        rows.append({"scenario": scen, "cost": cost["mean"], "cost_ci95": cost["ci95"], "limit": limit,
+                     "cost_ok": cost["mean"] <= limit, "cost_ci_ok": cost["mean"] + ci <= limit,
+                     "rms_zd": mine["mean"] if mine else math.nan,
+                     "rms_zd_vs_expert": (mine["mean"] / ref["mean"] - 1.0) if mine and ref else math.nan})
+    return rows
+
+
+def _cost_section(doc: Mapping[str, Any]) -> list[str]:
+    limits = doc["meta"].get("cost_limits", {})
+    if not limits:
+        return []
+    yes = {True: "yes", False: "**no**"}
+    lines = ["## Cost limit check (PPO-Lagrangian)", "",
+             "A PPO-Lagrangian policy's mean episode safety cost per follower (`cost_per_follower`: the steps past "
+             "`cost_margin` of the barrier bounds, plus 1 per violation, `nmr_env.cost`) against the `cost_limit` it "
+             "was trained with, and its RMS z_d against the expert's, on every scenario.", "",
+             "| policy | scenario | cost per follower | limit | within (mean) | within (95% upper) | RMS z_d [m] "
+             "| RMS z_d vs expert |", "|---|---|---|---|---|---|---|---|"]
+    verdicts = []
+    for pol in limits:
+        rows = cost_check(doc, pol)
+        for r in rows:
+            lines.append(f"| `{pol}` | {r['scenario']} | {_fmt(r['cost'], r['cost_ci95'], '{:.2f}')} | "
+                         f"{r['limit']:g} | {yes[r['cost_ok']]} | {yes[r['cost_ci_ok']]} | {r['rms_zd']:.4f} | "
+                         f"{_pct(r['rms_zd_vs_expert'])} |")
+        missed = [r["scenario"] for r in rows if not r["cost_ok"]]
+        verdicts.append(f"- `{pol}`: within its cost limit on {len(rows) - len(missed)} of {len(rows)} scenarios"
+                        + (f" (not on {', '.join(missed)})" if missed else "") + ".")
+    return lines + [""] + verdicts + [""]
+
+
+def _target_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]:
+    yes = {True: "yes", False: "**no**"}
+    lines = ["## Target check (issue 11)", "",
+             "Against `expert`, per scenario, the held-out procedural set last. Residual targets: RMS z_d at least "
+             "40% lower over the whole episode and in the steady state (t ≥ 2 s), no more trigger events, zero "
+             "violations, a higher return, and no classical baseline (the five of `CLASSICAL` and the expert's λ "
+             "sweep) that dominates it on the error-events plane. Trigger target: dominates the expert (strictly "
+             "lower mean RMS z_d and strictly fewer mean events).", "",
+             "| policy | scenario | RMS z_d vs expert | steady RMS z_d vs expert | events vs expert | zero violations "
+             "| return − expert | dominated by (classical) | residual targets | dominates expert |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    verdicts = []
+    for pol in learned:
+        rows = target_check(doc, pol)
+        for r in rows:
+            by = ", ".join(f"`{c}`" for c in r["dominated_by"]) or "none"
+            lines.append(f"| `{pol}` | {r['scenario']} | {_pct(-r['rms_zd_reduction'])} | "
+                         f"{_pct(-r['rms_zd_ss_reduction'])} | {_pct(r['events_ratio'] - 1)} | "
+                         f"{yes[r['violations_ok']]} | {r['return_gain']:+.1f} | {by} | {yes[r['all_ok']]} | "
+                         f"{yes[r['dominates_expert']]} |")
+        if rows:
+            missed = [r["scenario"] for r in rows if not r["all_ok"]]
+            under = [r["scenario"] for r in rows if not r["dominates_expert"]]
+            verdicts.append(f"- `{pol}`: residual targets met on {len(rows) - len(missed)} of {len(rows)} scenarios"
+                            + (f" (not on {', '.join(missed)})" if missed else "")
+                            + f"; dominates the expert on {len(rows) - len(under)} of {len(rows)}"
+                            + (f" (not on {', '.join(under)})" if under else "") + ".")
+    return lines + [""] + verdicts + [""]
+
+
+def _pct(x: float) -> str:
+    return "-" if not math.isfinite(x) else f"{100 * x:+.1f}%".replace("-", "−")
 
 
 # ---------------------------------------------------------------------------
@@ -140,8 +267,8 @@ class Dominance:
 def pareto_points(doc: Mapping[str, Any], scenario: str) -> list[ParetoPoint]:
     """The policies of an evaluation ``doc`` on ``scenario``'s error-events plane, in the order of
     ``doc["meta"]["policies"]``; a policy without finite means of both metrics is left out."""
-    if scenario not in doc["meta"]["scenarios"]:
-        raise ValueError(f"scenario {scenario!r} is not in the evaluation; it has {list(doc['meta']['scenarios'])}")
+    if scenario not in all_scenarios(doc["meta"]):
+        raise ValueError(f"scenario {scenario!r} is not in the evaluation; it has {all_scenarios(doc['meta'])}")
     idx = _index(doc["summary"])
     points = []
     for pol in doc["meta"]["policies"]:
@@ -163,15 +290,16 @@ def dominance(points: Sequence[ParetoPoint]) -> list[Dominance]:
     return out
 
 
-def _sweep_points(meta: Mapping[str, Any]) -> dict[str, float]:
-    """Policy name -> swept value of the expert's lambda sweep (empty without one)."""
-    return dict(meta.get("sweeps", {}).get("expert", {}).get("points", {}))
+def _sweep_points(meta: Mapping[str, Any], owner: str = "expert") -> dict[str, float]:
+    """Policy name -> swept value of ``owner``'s sweep (empty without one): the expert's lambda sweep,
+    or a learned trigger policy's fixed exponents."""
+    return dict(meta.get("sweeps", {}).get(owner, {}).get("points", {}))
 
 
 def _pareto_section(doc: Mapping[str, Any]) -> list[str]:
     meta = doc["meta"]
-    scenarios = list(meta["scenarios"])
-    sweep = meta.get("sweeps", {}).get("expert")
+    scenarios = all_scenarios(meta)
+    sweeps = meta.get("sweeps", {})
     lines = ["## Error-events plane (Pareto)", "",
              "x = trigger events, y = RMS z_d, per scenario (`fig_pareto_<scenario>.png`). A policy *dominates* "
              "another when both its mean RMS z_d and its mean events are strictly lower; equal means (a tie) are "
@@ -179,10 +307,16 @@ def _pareto_section(doc: Mapping[str, Any]) -> list[str]:
              "least one of the two metrics (or are unknown, with one seed), so that more seeds could undo it. "
              "Means are compared unrounded: on a deterministic scenario an RMS z_d lower by 0.00001 m counts, "
              "so read the margins in the tables."]
-    if sweep:
+    for owner, sweep in sweeps.items():
         pts = ", ".join(f"{v:g}" for v in sweep["points"].values())
-        lines[-1] += (f" The expert's λ sweep (`expert_lam<λ>`, λ = {pts}; only the trigger's λ changes, the "
-                      f"controller keeps its own) ran on {len(sweep['seeds'])} of the {len(meta['seeds'])} seeds")
+        if owner == "expert":
+            lines[-1] += (f" The expert's λ sweep (`expert_lam<λ>`, λ = {pts}; only the trigger's λ changes, the "
+                          "controller keeps its own)")
+        else:
+            lines[-1] += (f" `{owner}` with its trigger exponents held fixed (`{owner}_fixed<s>`, s = {pts}: its own "
+                          "residual under the relative rule with both thresholds scaled by 10^s, the curve its "
+                          "learned trigger is measured against at the same error)")
+        lines[-1] += f" ran on {len(sweep['seeds'])} of the {len(meta['seeds'])} seeds"
         lines[-1] += ("." if len(sweep["seeds"]) == len(meta["seeds"]) else
                       " (the first ones): on the randomised scenarios its means and intervals are over fewer "
                       "episodes than the other policies'.")
@@ -208,6 +342,24 @@ def _pareto_section(doc: Mapping[str, Any]) -> list[str]:
     return lines + [""]
 
 
+def _swept(meta: Mapping[str, Any]) -> set[str]:
+    """The policies that are points of a sweep (not the sweep's owner)."""
+    return {name for owner, sweep in meta.get("sweeps", {}).items() for name in sweep.get("points", {})
+            if name != owner}
+
+
+def _scenario_table(idx: Mapping[tuple[str, str, str], Mapping[str, Any]], policies: Sequence[str],
+                    scen: str) -> list[str]:
+    lines = ["| policy | " + " | ".join(t for _, t, _ in TABLE_METRICS) + " |", "|---|" + "---|" * len(TABLE_METRICS)]
+    for pol in policies:
+        cells = []
+        for metric, _, fmt in TABLE_METRICS:
+            r = idx.get((pol, scen, metric))
+            cells.append(_fmt(r["mean"], r["ci95"], fmt) if r else "-")
+        lines.append(f"| `{pol}` | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def write_report(out: Path, doc: Mapping[str, Any], results: Sequence[Any] | None = None,
                  plots: bool = True, training_runs: Mapping[str, Path] | None = None,
                  extra: str = "") -> Path:
@@ -225,43 +377,41 @@ def write_report(out: Path, doc: Mapping[str, Any], results: Sequence[Any] | Non
         "Team metrics (SPEC §6): RMS over followers and samples, events = n_v + n_omega summed "
         "over followers, return = per-follower episode return with one set of reward weights "
         f"for every policy: `{meta.get('reward', {})}`. Scenarios without randomisation "
-        "(paper, circle, figure_eight) give the same episode for every seed.",
+        "(paper, circle, figure_eight) give the same episode for every seed. Every episode starts "
+        "with the same transient (|z_d| = 0.4 m on the named worlds), which dominates the whole-episode "
+        "RMS: the tables give the steady state's beside it (t ≥ 2 s, `ScenarioConfig.steady_after`), "
+        "the settling time (after which the normalised error stays below 10% of its initial value) and "
+        "the events after the transient.",
         "",
     ]
     if extra:
         lines += [extra, ""]
-    learned = [p for p in policies if p.startswith("ppo")]
+    # a PPO-Lagrangian policy has the cost targets, not the residual's
+    learned = [p for p in policies if p.startswith("ppo") and p not in _swept(meta)
+               and p not in meta.get("cost_limits", {})]
     if learned and "expert" in policies:
-        lines += ["## Target check (issue 4)", "",
-                  "| policy | scenario | RMS z_d reduction vs expert | ≥ 40% | events ≤ expert | "
-                  "zero violations | return > expert |", "|---|---|---|---|---|---|---|"]
-        for pol in learned:
-            for r in target_check(doc, pol):
-                yes = {True: "yes", False: "**no**"}
-                lines.append(f"| `{pol}` | {r['scenario']} | {100 * r['rms_zd_reduction']:.1f}% | "
-                             f"{yes[r['rms_ok']]} | {yes[r['events_ok']]} | {yes[r['violations_ok']]} | "
-                             f"{yes[r['return_ok']]} |")
-        lines.append("")
+        lines += _target_section(doc, learned)
+    lines += _cost_section(doc)
     lines += _pareto_section(doc)
     if plots:
-        for scen in meta["scenarios"]:
-            fig = _plot_pareto(out / f"fig_pareto_{scen}.png", pareto_points(doc, scen), _sweep_points(meta), scen)
+        sweeps = {owner: _sweep_points(meta, owner) for owner in meta.get("sweeps", {})}
+        for scen in all_scenarios(meta):
+            fig = _plot_pareto(out / f"fig_pareto_{scen}.png", pareto_points(doc, scen), sweeps, scen)
             lines.append(f"![{fig.stem}]({fig.name})")
         lines.append("")
-    lines += ["## Results by scenario", ""]
+    lines += ["## Results by scenario: the named worlds", ""]
     for scen, over in meta["scenarios"].items():
-        lines += [f"### {scen} `{over}`", "",
-                  "| policy | " + " | ".join(t for _, t, _ in TABLE_METRICS) + " |",
-                  "|---|" + "---|" * len(TABLE_METRICS)]
-        for pol in policies:
-            cells = []
-            for metric, _, fmt in TABLE_METRICS:
-                r = idx.get((pol, scen, metric))
-                cells.append(_fmt(r["mean"], r["ci95"], fmt) if r else "-")
-            lines.append(f"| `{pol}` | " + " | ".join(cells) + " |")
-        lines.append("")
+        lines += [f"### {scen} `{over}`", ""] + _scenario_table(idx, policies, scen)
+    for scen, held in meta.get("held_out", {}).items():
+        first, last = held["world_seeds"]
+        lines += [f"## Held-out procedural worlds: {scen}", "",
+                  f"One world per seed: the episode of seed k runs held-out world k (world seeds {first}..{last} of "
+                  "`nmr_env.worlds.HELD_OUT_SEEDS`, which no training run draws), drawn from the generator's ranges "
+                  f"`{held['config']}`. Means and intervals are over worlds.", "",
+                  f"### {scen} (held out)", ""] + _scenario_table(idx, policies, scen)
     if plots and results is not None:
-        figs = plot_all(out, results, policies, list(meta["scenarios"]), training_runs or {})
+        figs = plot_all(out, results, [p for p in policies if p not in _swept(meta)], all_scenarios(meta),
+                        training_runs or {})
         if figs:
             lines += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figs] + [""]
     path = out / "report.md"
@@ -365,9 +515,11 @@ def _plot_trajectories(path: Path, tr: Mapping[str, Mapping[str, np.ndarray]], s
     return _save(fig, path)
 
 
-def _plot_pareto(path: Path, points: Sequence[ParetoPoint], sweep: Mapping[str, float], scen: str) -> Path:
-    """Every policy at (mean events, mean RMS z_d) with its 95% intervals as error bars, the
-    expert's lambda sweep as a line in lambda order, the Pareto front as a dashed staircase."""
+def _plot_pareto(path: Path, points: Sequence[ParetoPoint], sweeps: Mapping[str, Mapping[str, float]],
+                 scen: str) -> Path:
+    """Every policy at (mean events, mean RMS z_d) with its 95% intervals as error bars, each sweep
+    (owner -> {point name: swept value}) as a line in the order of its values, the Pareto front as a
+    dashed staircase."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -375,14 +527,22 @@ def _plot_pareto(path: Path, points: Sequence[ParetoPoint], sweep: Mapping[str, 
 
     fig, ax = plt.subplots(figsize=(8, 5.2))
     by_name = {p.policy: p for p in points}
-    curve = [by_name[name] for name in sorted((n for n in sweep if n in by_name), key=sweep.get)]
-    if curve:
-        ax.plot([p.events for p in curve], [p.rms_zd for p in curve], "-o", color="0.45", ms=4, lw=1.2,
-                label="expert, λ sweep (labels: λ)", zorder=2)
-        for k, p in enumerate(curve):  # labels above and below in turn: neighbours sit close on a log axis
-            ax.annotate(f"{sweep[p.policy]:g}", (p.events, p.rms_zd), textcoords="offset points",
-                        xytext=(3, 5 if k % 2 == 0 else -11), fontsize=7, color="0.3")
-    others = [p for p in points if p.policy not in sweep or p.policy == "expert"]
+    swept = set()
+    for k, (owner, sweep) in enumerate(sweeps.items()):
+        curve = [by_name[name] for name in sorted((n for n in sweep if n in by_name), key=sweep.get)]
+        swept |= {p.policy for p in curve if p.policy != owner}
+        if not curve:
+            continue
+        color = ("0.45", "tab:olive", "tab:cyan")[k % 3]
+        label = ("expert, λ sweep (labels: λ)" if owner == "expert"
+                 else f"{owner}, fixed trigger exponent (labels: s)")
+        ax.plot([p.events for p in curve], [p.rms_zd for p in curve], "-o", color=color, ms=4, lw=1.2,
+                label=label, zorder=2)
+        for j, p in enumerate(curve):  # labels above and below in turn: neighbours sit close on a log axis
+            if p.policy != owner:
+                ax.annotate(f"{sweep[p.policy]:g}", (p.events, p.rms_zd), textcoords="offset points",
+                            xytext=(3, 5 if j % 2 == 0 else -11), fontsize=7, color=color)
+    others = [p for p in points if p.policy not in swept]
     for k, p in enumerate(others):
         ax.errorbar(p.events, p.rms_zd, xerr=_bar(p.events_ci), yerr=_bar(p.rms_zd_ci), fmt="s", ms=6,
                     color=f"C{k % 10}", capsize=3, label=p.policy, zorder=3)

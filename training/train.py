@@ -3,7 +3,8 @@
 ``python -m training.train --config configs/ppo_residual.yaml [--total-timesteps N] [--out DIR] [--resume CKPT]
 [--force]``
 
-Pipeline: ``n_envs`` copies of the PettingZoo env -> :class:`training.vec_adapter.PettingZooVecEnv`
+Pipeline: ``n_envs`` copies of the PettingZoo env (of a new procedural world at every reset with
+``world``) -> :class:`training.vec_adapter.PettingZooVecEnv`
 (one slot per follower) -> ``VecMonitor`` (episode returns for the training curves) ->
 ``VecNormalize`` -> SB3 ``PPO`` with :class:`training.policies.ResidualActorCriticPolicy`.
 
@@ -62,6 +63,7 @@ from .run_files import (
     write_atomic,
 )
 from .vec_adapter import PettingZooVecEnv
+from .worlds import procedural_env
 
 if TYPE_CHECKING:
     from .evaluate import EpisodeRecording
@@ -73,9 +75,13 @@ __all__ = ["EpisodeMetricsCallback", "FixedSeedEvalCallback", "check_device", "l
 def make_vec_env(cfg: TrainConfig, n_envs: int | None = None) -> PettingZooVecEnv | BatchedVecEnv:
     """``n_envs`` env copies (copy c uses ``train_scenarios[c % len]``) as one SB3 VecEnv.
 
-    With ``cfg.batched`` the copies of each scenario are the teams of one batched vector env.
+    With ``cfg.world`` every copy draws a procedural world at each reset
+    (:class:`training.worlds.ProceduralFormationEnv`); with ``cfg.batched`` the copies of each
+    scenario are the teams of one batched vector env.
     """
     n = cfg.n_envs if n_envs is None else n_envs
+    if cfg.world is not None:
+        return PettingZooVecEnv([partial(procedural_env, cfg.world, **env_kwargs(cfg, copy=c)) for c in range(n)])
     if not cfg.batched:
         return PettingZooVecEnv([partial(parallel_env, **env_kwargs(cfg, copy=c)) for c in range(n)])
     k = len(cfg.train_scenarios)
@@ -127,6 +133,7 @@ def _policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
         "activation_fn": ACTIVATIONS[cfg.ppo.activation],
         "log_std_init": cfg.ppo.log_std_init,
         "zero_init_residual": cfg.ppo.zero_init_residual,
+        "trigger_log_std_init": cfg.ppo.trigger_log_std_init,
     }
 
 

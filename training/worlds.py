@@ -11,25 +11,17 @@ copies of a vector env (seeds ``s + c``) run different ones. The agents, their s
 expert are those of every world (the world config fixes the number of followers and the
 topology).
 
-Hook into training (the lead engineer's part; names as they would read):
+In training: the ``world`` section of a :class:`training.config.TrainConfig` (validated with
+:func:`check_world_env` for ``env`` and every ``{**env, **train_scenarios[i]}``, rejected with
+``batched: true``), and :func:`training.train.make_vec_env` builds each copy with
+:func:`procedural_env`::
 
-- ``training/config.py``: a ``TrainConfig`` field ``world: Mapping[str, Any] | None = None``
-  ("Procedural worlds, ``{kind: procedural, <ProceduralWorldConfig fields>}``; null: the fixed
-  worlds of env/train_scenarios"), validated in ``__post_init__`` with
-  :func:`check_world_env` for ``env`` and every ``{**env, **train_scenarios[i]}`` (a
-  ``ValueError`` becomes ``ConfigError(f"world: {e}")``), and rejected with ``batched: true``.
-- ``training/train.py`` ``make_vec_env``: with ``cfg.world``, the copies are
-  ``PettingZooVecEnv([partial(procedural_env, cfg.world, **env_kwargs(cfg, copy=c)) for c in range(n)])``.
-- YAML::
-
-      world:
-        kind: procedural
-        speed: [0.2, 1.5]
-        max_curvature: 0.3
-        param_spread: 0.25
-        # ... any field of nmr_env.worlds.ProceduralWorldConfig; the rest keep their defaults
-      env: {base_controller: paper, residual_limit: [100.0, 10.0], decimation: 20}
-      train_scenarios: [{}]     # entries may not set a field the world sets (WORLD_KEYS)
+    world:
+      kind: procedural
+      speed: [0.2, 1.5]         # any field of nmr_env.worlds.ProceduralWorldConfig; the rest keep
+      max_curvature: 0.3        # their defaults
+    env: {base_controller: paper, residual_limit: [100.0, 10.0], decimation: 20}
+    train_scenarios: [{}]       # entries may not set a field the world sets (WORLD_KEYS)
 
 The batched path (``FormationVectorEnv``) cannot take per-reset worlds: its teams share one
 leader track and one formation (``Engine.reset_team`` writes ``Engine.formation`` to every
