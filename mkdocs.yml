@@ -85,6 +85,8 @@ nav:
   - Results:
       - results/README.md
       - results/report.md
+      - Trigger-inflation ablation: results/ablation/README.md
+      - Ablation report: results/ablation/report.md
       - MARL (TorchRL): results/marl/README.md
       - MARL table: results/marl/table.md
   - Benchmarks:
@@ -94,6 +96,7 @@ nav:
       - Redesign vs 5826a79: benchmarks/redesign_vs_5826a79.md
       - Redesign vs 5826a79 (padded): benchmarks/redesign_vs_5826a79_padded.md
       - Channel and sensing: benchmarks/channel.md
+      - Ideal channel vs 5800e7f: benchmarks/channel_ideal_vs_5800e7f.md
   - Robustness of the expert: robustness/README.md
   - API reference:
       - nmr_env: api/nmr_env.md
@@ -110,6 +113,7 @@ nav:
       - nmr_env.channel: api/nmr_env.channel.md
       - nmr_env.sensing: api/nmr_env.sensing.md
       - nmr_env.named_scenarios: api/nmr_env.named_scenarios.md
+      - nmr_env.worlds: api/nmr_env.worlds.md
       - nmr_env.state: api/nmr_env.state.md
       - nmr_env.scenario: api/nmr_env.scenario.md
       - nmr_env.dynamics: api/nmr_env.dynamics.md
@@ -119,3 +123,5 @@ nav:
       - training.train: api/training.train.md
       - training.evaluate: api/training.evaluate.md
       - training.config: api/training.config.md
+      - training.worlds: api/training.worlds.md
+      - training.lagrangian: api/training.lagrangian.md

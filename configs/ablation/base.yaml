@@ -1,6 +1,6 @@
-# PPO residual on the paper expert, trained on procedural worlds (issue 11: generalisation).
-# python -m training.train --config configs/ppo_residual_procedural.yaml --total-timesteps 6000000
-name: ppo_residual_procedural
+# Trigger-inflation ablation (issue 11), 1.5M agent steps each; docs/results/ablation/README.md.
+# python -m training.train --config configs/ablation/base.yaml --total-timesteps 1500000 --out runs/ablation/base
+name: abl_base
 seed: 0
 total_timesteps: 6000000
 n_envs: 6
