@@ -1,23 +1,22 @@
 # PPO residual on the paper expert: the main job's config and the shipped policy's.
 # Shipped policy: python -m training.train --config configs/ppo_residual.yaml --total-timesteps 6000000
-# Procedural training worlds (issue 11: generalisation; evaluation uses held-out worlds and seeds 100000+)
-# and a smoothness weight on the residual's change between agent steps against the trigger inflation
-# (chosen by the ablation in docs/results/ablation/).
+# One env copy per training world (cycled); evaluation uses other seeds (100000+).
 name: ppo_residual
 seed: 0
 total_timesteps: 6000000
 n_envs: 6
-# a new procedural world (nmr_env.worlds) at every reset of every copy, training seeds only; the
-# generator's default ranges, which the evaluation's held-out procedural set also uses
-world:
-  kind: procedural
 env:
   base_controller: paper
   residual_limit: [100.0, 10.0]
   decimation: 20
-  reward: {error: 20.0, barrier: 0.1, trigger: 0.01, effort: 0.001, violation: 200.0, smoothness: 10.0}
+  reward: {error: 20.0, barrier: 0.1, trigger: 0.01, effort: 0.001, violation: 200.0}
 train_scenarios:
   - {}
+  - {param_spread: 0.2}
+  - {position_noise: 0.3, heading_noise: 0.15}
+  - {disturbance_amplitude: 5.0, disturbance_random: true}
+  - {leader: circle}
+  - {leader: figure_eight}
 ppo:
   learning_rate: 3.0e-4
   lr_schedule: linear

@@ -125,3 +125,28 @@ def test_policy_and_scenario_names(zero_model):
     assert {"paper", "circle", "figure_eight", "plant_pm20", "disturbance", "random_init"} <= set(SCENARIOS)
     with pytest.raises(ValueError, match="unknown scenario"):
         evaluate_main(["expert"], zero_model / "x", n_seeds=1, scenarios=["mars"])
+
+
+def test_scoring_reward_drops_the_shaping_terms():
+    # the shipped residual trains with a smoothness term; a from-scratch policy's action is the whole
+    # torque, so the evaluation scores every policy without it (and keeps the task terms as given)
+    from training.config import TrainConfig, from_dict
+    from training.evaluate import SHAPING_TERMS, scoring_env
+
+    cfg = from_dict(TrainConfig, {"env": {"reward": {"error": 5.0, "smoothness": 10.0, "comm": 0.5}}})
+    reward = scoring_env(cfg)["reward"]
+    assert SHAPING_TERMS == ("smoothness",)
+    assert reward["smoothness"] == 0.0 and reward["error"] == 5.0 and reward["comm"] == 0.5
+    assert reward["trigger"] == 0.01  # defaults filled in
+
+
+def test_worker_processes_give_the_serial_results(zero_model, tmp_path):
+    # two spawned workers rebuild each policy and sweep point; every episode must equal the serial run's
+    kw = {"n_seeds": 2, "scenarios": ["random_init", "procedural"], "plots": False, "lambda_sweep_values": [0.05]}
+    pols = ["expert", f"ppo_residual={zero_model}"]
+    serial = evaluate_main(pols, tmp_path / "serial", **kw)
+    parallel = evaluate_main(pols, tmp_path / "parallel", workers=2, **kw)
+    assert parallel["episodes"] == serial["episodes"] and parallel["summary"] == serial["summary"]
+    assert [e["policy"] for e in parallel["episodes"]][::4] == ["expert", "ppo_residual", "expert_lam0.05"]
+    with pytest.raises(ValueError, match=r"workers = 0 is invalid"):
+        evaluate_main(pols, tmp_path / "x", workers=0, **kw)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from training.report import Dominance, ParetoPoint, dominance, pareto_points
@@ -167,3 +168,22 @@ def test_cost_check_reads_the_limit_and_grades_by_the_interval():
     assert not rows["tree"]["cost_ok"] and math.isnan(rows["tree"]["rms_zd_vs_expert"])  # no expert row
     text = "\n".join(_cost_section(doc))
     assert "within its cost limit on 2 of 3 scenarios (not on tree)" in text
+
+
+def test_trigger_usage_counts_steps_at_the_bound():
+    from types import SimpleNamespace
+
+    from training.report import _trigger_section, trigger_usage
+
+    act = np.zeros((10, 4, 4))
+    act[:, :, 2] = 1.5  # clipped to 1: at the bound
+    act[:5, :, 3] = 0.95
+    traced = SimpleNamespace(policy="trig", scenario="paper", seed=1, trace={"action": act})
+    residual = SimpleNamespace(policy="res", scenario="paper", seed=1, trace={"action": np.zeros((10, 4, 2))})
+    fixed = SimpleNamespace(policy="trig_fixed1", scenario="paper", seed=1, trace={"action": act})
+    rows = trigger_usage([traced, residual, fixed, SimpleNamespace(policy="x", scenario="paper", seed=1, trace=None)],
+                         skip=["trig_fixed1"])
+    assert [(r["policy"], r["at_bound"]) for r in rows] == [("trig", (1.0, 0.5))]
+    assert rows[0]["mean"] == pytest.approx((1.0, 0.475))
+    meta = {"sweeps": {"trig": {"points": {"trig_fixed1": 1.0}}}}
+    assert "| `trig` | paper | 100.0% | 50.0% | +1.000 | +0.475 |" in "\n".join(_trigger_section([traced, fixed], meta))

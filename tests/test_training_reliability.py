@@ -223,7 +223,8 @@ def test_a_run_writes_no_pickles(run):
             assert {"obs_mean", "obs_var", "obs_count", "ret_var", "clip_obs", "norm_obs"} <= set(z.files)
 
 
-@pytest.mark.parametrize("model", ["run", "models/ppo_residual", "models/ppo_scratch"])
+@pytest.mark.parametrize("model", ["run", *sorted(f"models/{d.name}" for d in (ROOT / "models").iterdir()
+                                                   if (d / "model.zip").exists())])
 def test_loading_a_model_directory_never_unpickles(run, model, monkeypatch):
     import cloudpickle
 

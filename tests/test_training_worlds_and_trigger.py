@@ -64,7 +64,7 @@ def test_world_section_errors_name_the_key(over, message):
 
 
 def test_shipped_world_configs_draw_procedural_worlds():
-    for name in ("ppo_trigger", "ppo_residual"):
+    for name in ("ppo_trigger", "ppo_residual_procedural"):
         cfg = C.load_config(ROOT / "configs" / f"{name}.yaml")
         assert cfg.world == {"kind": "procedural"} and not cfg.batched
     assert C.load_config(ROOT / "configs" / "ppo_trigger.yaml").env["trigger_action"] is True

@@ -28,7 +28,8 @@ held at the constants of ``--trigger-sweep`` (:func:`fixed_trigger_sweep`, polic
 has to beat at the same error.
 
 Every policy sees the same scenarios with the same seeds, and the same reward weights (those
-of ``--config``, default the residual model's), so returns are comparable; only the agent
+of ``--config``, default the residual model's, without the shaping terms :data:`SHAPING_TERMS`), so
+returns are comparable; only the agent
 interface (expert, trigger, residual limit, decimation, trigger action) comes from each policy.
 
 The suite (:data:`SUITE`): the named worlds (:data:`SCENARIOS`, from
@@ -74,6 +75,7 @@ __all__ = [
     "HELD_OUT",
     "LAMBDA_SWEEP",
     "SCENARIOS",
+    "SHAPING_TERMS",
     "SUITE",
     "TRIGGER_SWEEP",
     "EpisodeRecording",
@@ -89,6 +91,7 @@ __all__ = [
     "make_policy",
     "mean_ci95",
     "run_episodes",
+    "scoring_env",
     "summarize",
     "video_frames",
     "video_name",
@@ -723,8 +726,23 @@ def _jsonable(d: Mapping[str, Any]) -> dict[str, Any]:
 # ---------------------------------------------------------------------------
 
 
+SHAPING_TERMS = ("smoothness",)
+"""Reward terms that shape training but are not the task: the evaluation scores every policy with
+them at 0 (:func:`scoring_env`). The smoothness term penalises the change of the *normalised action*:
+a residual's is a small correction, a from-scratch policy's is the whole torque, so scoring with
+it would charge the from-scratch policies for controlling at all."""
+
+
+def scoring_env(reference: TrainConfig) -> dict[str, Any]:
+    """The env keyword arguments every policy is scored with: the reference config's, its reward
+    without the :data:`SHAPING_TERMS`."""
+    kwargs = env_kwargs(reference)
+    reward = {**_reward_weights(kwargs), **dict.fromkeys(SHAPING_TERMS, 0.0)}
+    return {**kwargs, "reward": reward}
+
+
 def reference_config(path: str | Path | None, policies: Sequence[Policy]) -> TrainConfig:
-    """The config whose reward weights every policy is scored with."""
+    """The config whose reward weights (without :data:`SHAPING_TERMS`) every policy is scored with."""
     if path:
         return load_config(path)
     for p in policies:
@@ -739,7 +757,8 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
                   scenarios: Sequence[str] | None = None, config: str | None = None,
                   plots: bool = True, training_runs: Mapping[str, Path] | None = None,
                   extra: str = "", video: bool = False, lambda_sweep_values: Sequence[float] = (),
-                  sweep_seeds: int | None = None, trigger_sweep_values: Sequence[float] = ()) -> dict:
+                  sweep_seeds: int | None = None, trigger_sweep_values: Sequence[float] = (),
+                  workers: int = 1) -> dict:
     """Evaluate, write results under ``out`` and the markdown report (used by training.main);
     with ``video``, also ``out/videos/<policy>__<scenario>.mp4`` of each first seed's episode.
 
@@ -748,7 +767,8 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
     ``lambda_sweep_values`` adds the expert at those trigger thresholds (:func:`lambda_sweep`) and
     ``trigger_sweep_values`` every learned trigger policy at those fixed exponents
     (:func:`fixed_trigger_sweep`), both on the first ``sweep_seeds`` of the seeds (default: all
-    ``n_seeds``); the results' ``meta`` names them under ``sweeps``.
+    ``n_seeds``); the results' ``meta`` names them under ``sweeps``. ``workers`` > 1 runs the
+    policies and sweep points in that many processes (:func:`_run_jobs`), with the same results.
     """
     import torch
 
@@ -758,6 +778,7 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
     _check_count("first_seed", first_seed, 0, MAX_SEED + 1 - n_seeds)  # every seed <= MAX_SEED
     sweep_seeds = n_seeds if sweep_seeds is None else sweep_seeds
     _check_count("sweep_seeds", sweep_seeds, 1, n_seeds)
+    _check_count("workers", workers, 1, 256)
     if not policies and not lambda_sweep_values:
         raise ValueError("policies is empty; name at least one (e.g. expert)")
     names = list(SUITE) if not scenarios else list(scenarios)
@@ -781,13 +802,23 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
     out = Path(out)
     scens: dict[str, Mapping[str, Any] | HeldOutWorlds] = {
         s: HeldOutWorlds() if s == HELD_OUT else SCENARIOS[s] for s in names}
-    results = evaluate_suite(pols, scens, seeds, env_kwargs(ref), video_dir=out / "videos" if video else None)
-    t_sweep = time.perf_counter()
-    results += evaluate_suite(swept, scens, seeds[:sweep_seeds], env_kwargs(ref))
+    scoring = scoring_env(ref)
+    video_dir = out / "videos" if video else None
+    if workers == 1:
+        results = evaluate_suite(pols, scens, seeds, scoring, video_dir=video_dir)
+        t_sweep = time.perf_counter()
+        results += evaluate_suite(swept, scens, seeds[:sweep_seeds], scoring)
+    else:
+        jobs = [_Job(("policy", spec, model), seeds, video_dir) for spec in policies]
+        jobs += [_Job(("lambda", lam), seeds[:sweep_seeds]) for lam in lambda_sweep_values]
+        jobs += [_Job(("fixed", spec, model, float(s)), seeds[:sweep_seeds])
+                 for spec, p in zip(policies, pols, strict=True) if p.name in fixed for s in trigger_sweep_values]
+        results = _run_jobs(jobs, scens, scoring, workers)
+        t_sweep = t0  # the sweeps ran beside the policies
     meta = {"policies": [p.name for p in pols + swept],
             "scenarios": {s: v for s, v in scens.items() if not isinstance(v, HeldOutWorlds)},
             "held_out": {s: v.describe(n_seeds) for s, v in scens.items() if isinstance(v, HeldOutWorlds)},
-            "seeds": seeds, "reward": _reward_weights(env_kwargs(ref)),
+            "seeds": seeds, "reward": _reward_weights(scoring),
             "models": {p.name: str(p.model_dir) for p in pols if p.model_dir is not None},
             "cost_limits": {p.name: p.cost_limit for p in pols if p.cost_limit is not None},
             "wall_s": time.perf_counter() - t0}
@@ -816,11 +847,62 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
     return doc
 
 
+@dataclass(frozen=True)
+class _Job:
+    """One policy (or sweep point) of an evaluation for a worker process, by what rebuilds it:
+    ``("policy", spec, model_dir)``, ``("lambda", lam)`` or ``("fixed", spec, model_dir, exponent)``."""
+
+    what: tuple
+    seeds: Sequence[int]
+    video_dir: Path | None = None
+
+    def policy(self) -> Policy:
+        kind, *args = self.what
+        if kind == "policy":
+            return make_policy(*args)
+        if kind == "lambda":
+            return lambda_sweep(args)[0]
+        spec, model_dir, exponent = args
+        return fixed_trigger_sweep(make_policy(spec, model_dir), [exponent])[0]
+
+
+def _run_job(job: _Job, scenarios: Mapping[str, Any], scoring: Mapping[str, Any]) -> list[EpisodeResult]:
+    import torch
+
+    torch.set_num_threads(1)
+    return evaluate_suite([job.policy()], scenarios, job.seeds, scoring, video_dir=job.video_dir)
+
+
+def _run_jobs(jobs: Sequence[_Job], scenarios: Mapping[str, Any], scoring: Mapping[str, Any],
+              workers: int) -> list[EpisodeResult]:
+    """The jobs' episodes in job order, ``workers`` processes at a time.
+
+    Each worker rebuilds its policy from the job (a loaded SB3 model does not cross processes) and
+    runs it as :func:`evaluate_suite` would; an episode depends only on the policy, the scenario and
+    the seed (:func:`sb3_act` pads small batches, so not on which episodes share a batch), so the
+    results equal a serial evaluation's. Processes are spawned, not forked: a fork of a process whose
+    torch or numba thread pools have started can hang.
+    """
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        done = pool.map(_run_job, jobs, [scenarios] * len(jobs), [scoring] * len(jobs))
+        return [r for chunk in done for r in chunk]
+
+
 def _expert_lambda() -> float:
     """The relative threshold of ``expert``'s trigger (the rule's default: the paper's 0.01)."""
     from nmr_env.trigger import TriggerConfig
 
     return TriggerConfig(**ALIASES["expert"]["trigger"]).lam
+
+
+def default_workers() -> int:
+    """The cores this process may run on (its affinity), the default number of evaluation workers."""
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 def _check_count(name: str, value: int, low: int, high: int) -> None:
@@ -881,11 +963,14 @@ def main(argv: Sequence[str] | None = None) -> None:
                         f"evaluated ('' for none; default {','.join(f'{v:g}' for v in TRIGGER_SWEEP)})")
     p.add_argument("--sweep-seeds", type=int_in(1), default=None,
                    help="seeds of the sweeps, the first of the evaluation's (default: all)")
+    p.add_argument("--workers", type=int_in(1), default=default_workers(),
+                   help=f"processes that evaluate policies side by side (default {default_workers()}: the cores "
+                        "this process may use; results do not depend on it)")
     a = p.parse_args(argv)
     evaluate_main([s for s in a.policies.split(",") if s], a.out, a.model, a.n_seeds, a.first_seed,
                   a.scenarios.split(",") if a.scenarios else None, a.config, not a.no_plots, video=a.video,
                   lambda_sweep_values=a.lambda_sweep, sweep_seeds=a.sweep_seeds,
-                  trigger_sweep_values=a.trigger_sweep)
+                  trigger_sweep_values=a.trigger_sweep, workers=a.workers)
 
 
 if __name__ == "__main__":

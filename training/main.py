@@ -10,7 +10,8 @@
    ``expert_continuous``, ``computed_torque``, ``computed_torque_ff``, ``paper_tuned``), the
    policy just trained (``ppo_residual``) and, when they exist, the shipped policies of
    ``models/`` (:data:`SHIPPED`: the larger-budget residual ``ppo_residual_shipped``, the learned
-   trigger ``ppo_trigger``, the safe from-scratch ``ppo_lagrangian``; ``--shipped-dir DIR`` for
+   trigger ``ppo_trigger``, the safe from-scratch ``ppo_lagrangian``, the residual trained on
+   procedural worlds ``ppo_residual_procedural``; ``--shipped-dir DIR`` for
    another directory) on the whole suite (the named worlds and the held-out procedural set) with
    ``--n-seeds`` seeds, the expert's lambda sweep (:data:`training.evaluate.LAMBDA_SWEEP`) and the
    learned trigger at fixed exponents (:data:`training.evaluate.TRIGGER_SWEEP`), both on the first
@@ -28,13 +29,14 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .config import load_config
-from .evaluate import CLASSICAL, LAMBDA_SWEEP, TRIGGER_SWEEP, evaluate_main, int_in
+from .evaluate import CLASSICAL, LAMBDA_SWEEP, TRIGGER_SWEEP, default_workers, evaluate_main, int_in
 from .train import train
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = ROOT / "configs" / "ppo_residual.yaml"
 DEFAULT_SHIPPED = ROOT / "models"
-SHIPPED = {"ppo_residual_shipped": "ppo_residual", "ppo_trigger": "ppo_trigger", "ppo_lagrangian": "ppo_lagrangian"}
+SHIPPED = {"ppo_residual_shipped": "ppo_residual", "ppo_residual_procedural": "ppo_residual_procedural",
+           "ppo_trigger": "ppo_trigger", "ppo_lagrangian": "ppo_lagrangian"}
 """Evaluation name -> directory under ``--shipped-dir`` of the shipped policies the main job evaluates."""
 # Fits the 10-minute budget of the main job on 2 cores together with the evaluation.
 DEFAULT_BUDGET = 1_500_000
@@ -56,6 +58,8 @@ def main(argv: Sequence[str] | None = None) -> Path:
                         f"{DEFAULT_SWEEP_SEEDS}, at most --n-seeds)")
     p.add_argument("--shipped-dir", default=str(DEFAULT_SHIPPED),
                    help=f"directory of the shipped policies {list(SHIPPED.values())}, each evaluated when it exists")
+    p.add_argument("--workers", type=int_in(1), default=default_workers(),
+                   help=f"evaluation processes (default {default_workers()}: the cores this process may use)")
     p.add_argument("--force", action="store_true", help="overwrite the training run of an earlier job in OUT/train")
     p.add_argument("--no-progress-bar", action="store_true", help="disable the progress bar")
     a = p.parse_args(argv)
@@ -85,7 +89,8 @@ def main(argv: Sequence[str] | None = None) -> Path:
              f"Reproduce: `python -m training.main --out {out} --total-timesteps {a.total_timesteps} "
              f"--n-seeds {a.n_seeds} --sweep-seeds {sweep_seeds}`.")
     evaluate_main(policies, out, n_seeds=a.n_seeds, config=a.config, training_runs=runs, extra=extra,
-                  lambda_sweep_values=LAMBDA_SWEEP, sweep_seeds=sweep_seeds, trigger_sweep_values=TRIGGER_SWEEP)
+                  lambda_sweep_values=LAMBDA_SWEEP, sweep_seeds=sweep_seeds, trigger_sweep_values=TRIGGER_SWEEP,
+                  workers=a.workers)
     print(f"main job done in {time.perf_counter() - t0:.0f} s: {out / 'report.md'}", flush=True)
     return out
 

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["CLASSICAL_NAMES", "PARETO_AXES", "TABLE_METRICS", "Dominance", "ParetoPoint", "all_scenarios",
-           "cost_check", "dominance", "pareto_points", "target_check", "write_report"]
+           "cost_check", "dominance", "pareto_points", "target_check", "trigger_usage", "write_report"]
 
 # (metric, column title, format): the whole-episode figures, each steady-state one beside it
 TABLE_METRICS = (
@@ -181,6 +181,46 @@ def _cost_section(doc: Mapping[str, Any]) -> list[str]:
         verdicts.append(f"- `{pol}`: within its cost limit on {len(rows) - len(missed)} of {len(rows)} scenarios"
                         + (f" (not on {', '.join(missed)})" if missed else "") + ".")
     return lines + [""] + verdicts + [""]
+
+
+TRIGGER_BOUND = 0.9
+"""An exponent at or above this counts as at the upper bound (threshold x10**0.9 = x7.9 or more)."""
+
+
+def trigger_usage(results: Sequence[Any], skip: Sequence[str] = ()) -> list[dict[str, Any]]:
+    """For each (policy, scenario) whose traced episode (the first seed) has the trigger exponents in
+    its actions (``trigger_action``), the share of agent steps with each channel's exponent at the
+    upper bound (>= :data:`TRIGGER_BOUND`, after the env's clip to [-1, 1]) and its mean; policies in
+    ``skip`` (the fixed-exponent sweep points) are left out."""
+    rows = []
+    for r in results:
+        trace = getattr(r, "trace", None)
+        if r.policy in skip or trace is None or np.asarray(trace.get("action")).ndim != 3:
+            continue
+        action = np.clip(np.asarray(trace["action"]), -1.0, 1.0)
+        if action.shape[-1] != 4:
+            continue
+        exps = action[..., 2:].reshape(-1, 2)
+        rows.append({"policy": r.policy, "scenario": r.scenario, "seed": r.seed,
+                     "at_bound": tuple(float(x) for x in (exps >= TRIGGER_BOUND).mean(0)),
+                     "mean": tuple(float(x) for x in exps.mean(0))})
+    return rows
+
+
+def _trigger_section(results: Sequence[Any] | None, meta: Mapping[str, Any]) -> list[str]:
+    rows = trigger_usage(results or [], skip=sorted(_swept(meta)))
+    if not rows:
+        return []
+    lines = ["## The learned trigger's exponents", "",
+             f"Share of agent steps whose threshold exponent is at the upper bound (≥ {TRIGGER_BOUND:g}: thresholds "
+             f"×{10 ** TRIGGER_BOUND:.1f} to ×10) and the mean exponent, per channel (v, ω), in the traced episode "
+             "(the first seed) of each policy that chooses its trigger.", "",
+             "| policy | scenario | at bound, v | at bound, ω | mean exponent, v | mean exponent, ω |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| `{r['policy']}` | {r['scenario']} | {100 * r['at_bound'][0]:.1f}% | "
+                     f"{100 * r['at_bound'][1]:.1f}% | {r['mean'][0]:+.3f} | {r['mean'][1]:+.3f} |")
+    return lines + [""]
 
 
 def _target_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]:
@@ -399,6 +439,7 @@ def write_report(out: Path, doc: Mapping[str, Any], results: Sequence[Any] | Non
             fig = _plot_pareto(out / f"fig_pareto_{scen}.png", pareto_points(doc, scen), sweeps, scen)
             lines.append(f"![{fig.stem}]({fig.name})")
         lines.append("")
+    lines += _trigger_section(results, meta)
     lines += ["## Results by scenario: the named worlds", ""]
     for scen, over in meta["scenarios"].items():
         lines += [f"### {scen} `{over}`", ""] + _scenario_table(idx, policies, scen)
