@@ -56,6 +56,7 @@ import re
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -809,9 +810,9 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
         t_sweep = time.perf_counter()
         results += evaluate_suite(swept, scens, seeds[:sweep_seeds], scoring)
     else:
-        jobs = [_Job(("policy", spec, model), seeds, video_dir) for spec in policies]
-        jobs += [_Job(("lambda", lam), seeds[:sweep_seeds]) for lam in lambda_sweep_values]
-        jobs += [_Job(("fixed", spec, model, float(s)), seeds[:sweep_seeds])
+        jobs = [_Job(partial(make_policy, spec, model), seeds, video_dir) for spec in policies]
+        jobs += [_Job(partial(_lambda_point, lam), seeds[:sweep_seeds]) for lam in lambda_sweep_values]
+        jobs += [_Job(partial(_fixed_point, spec, model, float(s)), seeds[:sweep_seeds])
                  for spec, p in zip(policies, pols, strict=True) if p.name in fixed for s in trigger_sweep_values]
         results = _run_jobs(jobs, scens, scoring, workers)
         t_sweep = t0  # the sweeps ran beside the policies
@@ -849,39 +850,38 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
 
 @dataclass(frozen=True)
 class _Job:
-    """One policy (or sweep point) of an evaluation for a worker process, by what rebuilds it:
-    ``("policy", spec, model_dir)``, ``("lambda", lam)`` or ``("fixed", spec, model_dir, exponent)``."""
+    """One policy (or sweep point) of an evaluation for a worker process: a picklable call that
+    rebuilds it (a loaded SB3 model does not cross processes) and its seeds."""
 
-    what: tuple
+    build: Callable[[], Policy]
     seeds: Sequence[int]
     video_dir: Path | None = None
 
-    def policy(self) -> Policy:
-        kind, *args = self.what
-        if kind == "policy":
-            return make_policy(*args)
-        if kind == "lambda":
-            return lambda_sweep(args)[0]
-        spec, model_dir, exponent = args
-        return fixed_trigger_sweep(make_policy(spec, model_dir), [exponent])[0]
+
+def _lambda_point(lam: float) -> Policy:
+    return lambda_sweep([lam])[0]
+
+
+def _fixed_point(spec: str, model_dir: str | Path | None, exponent: float) -> Policy:
+    return fixed_trigger_sweep(make_policy(spec, model_dir), [exponent])[0]
 
 
 def _run_job(job: _Job, scenarios: Mapping[str, Any], scoring: Mapping[str, Any]) -> list[EpisodeResult]:
     import torch
 
     torch.set_num_threads(1)
-    return evaluate_suite([job.policy()], scenarios, job.seeds, scoring, video_dir=job.video_dir)
+    return evaluate_suite([job.build()], scenarios, job.seeds, scoring, video_dir=job.video_dir)
 
 
 def _run_jobs(jobs: Sequence[_Job], scenarios: Mapping[str, Any], scoring: Mapping[str, Any],
               workers: int) -> list[EpisodeResult]:
     """The jobs' episodes in job order, ``workers`` processes at a time.
 
-    Each worker rebuilds its policy from the job (a loaded SB3 model does not cross processes) and
-    runs it as :func:`evaluate_suite` would; an episode depends only on the policy, the scenario and
-    the seed (:func:`sb3_act` pads small batches, so not on which episodes share a batch), so the
-    results equal a serial evaluation's. Processes are spawned, not forked: a fork of a process whose
-    torch or numba thread pools have started can hang.
+    Each worker rebuilds its policy from the job and runs it as :func:`evaluate_suite` would; an
+    episode depends only on the policy, the scenario and the seed (:func:`sb3_act` pads small
+    batches, so not on which episodes share a batch), so the results equal a serial evaluation's.
+    Processes are spawned, not forked: a fork of a process whose torch or numba thread pools have
+    started can hang.
     """
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
