@@ -67,7 +67,7 @@ def test_output_schema(evaluation):
     with open(out / "summary.csv") as f:
         assert len(list(csv.DictReader(f))) == len(doc["summary"])
     report = (out / "report.md").read_text()
-    assert "## Target check (issue 4)" in report and "### paper" in report and "### random_init" in report
+    assert "## Target check (issue 11)" in report and "### paper" in report and "### random_init" in report
     for name in ("fig_errors_paper.png", "fig_triggers_paper.png", "fig_trajectories_paper.png",
                  "fig_errors_random_init.png"):
         assert (out / name).exists(), name
@@ -96,9 +96,14 @@ def test_same_seeds_for_every_policy_and_zero_residual_is_expert(evaluation):
 def test_target_check_rows(evaluation):
     _, doc = evaluation
     rows = target_check(doc, "ppo_residual")
-    assert [r["scenario"] for r in rows] == ["paper"]
-    assert rows[0]["rms_zd_reduction"] == pytest.approx(0.0)
-    assert not rows[0]["rms_ok"] and rows[0]["events_ok"] and not rows[0]["return_ok"]
+    # issue 11: the targets apply on every scenario of the evaluation, not a chosen pair
+    assert [r["scenario"] for r in rows] == ["paper", "random_init"]
+    for r in rows:  # the zero-initialised residual is the expert: no reduction, equal events
+        assert r["rms_zd_reduction"] == pytest.approx(0.0) and r["rms_zd_ss_reduction"] == pytest.approx(0.0)
+        assert not r["rms_ok"] and r["events_ok"] and not r["return_ok"] and not r["all_ok"]
+        # equal means are a tie, not dominance, either way
+        assert not r["dominates_expert"] and r["dominated_by"] == () and r["classical_ok"]
+        assert not r["held_out"]
 
 
 def test_confidence_interval():
@@ -120,3 +125,28 @@ def test_policy_and_scenario_names(zero_model):
     assert {"paper", "circle", "figure_eight", "plant_pm20", "disturbance", "random_init"} <= set(SCENARIOS)
     with pytest.raises(ValueError, match="unknown scenario"):
         evaluate_main(["expert"], zero_model / "x", n_seeds=1, scenarios=["mars"])
+
+
+def test_scoring_reward_drops_the_shaping_terms():
+    # the shipped residual trains with a smoothness term; a from-scratch policy's action is the whole
+    # torque, so the evaluation scores every policy without it (and keeps the task terms as given)
+    from training.config import TrainConfig, from_dict
+    from training.evaluate import SHAPING_TERMS, scoring_env
+
+    cfg = from_dict(TrainConfig, {"env": {"reward": {"error": 5.0, "smoothness": 10.0, "comm": 0.5}}})
+    reward = scoring_env(cfg)["reward"]
+    assert SHAPING_TERMS == ("smoothness",)
+    assert reward["smoothness"] == 0.0 and reward["error"] == 5.0 and reward["comm"] == 0.5
+    assert reward["trigger"] == 0.01  # defaults filled in
+
+
+def test_worker_processes_give_the_serial_results(zero_model, tmp_path):
+    # two spawned workers rebuild each policy and sweep point; every episode must equal the serial run's
+    kw = {"n_seeds": 2, "scenarios": ["random_init", "procedural"], "plots": False, "lambda_sweep_values": [0.05]}
+    pols = ["expert", f"ppo_residual={zero_model}"]
+    serial = evaluate_main(pols, tmp_path / "serial", **kw)
+    parallel = evaluate_main(pols, tmp_path / "parallel", workers=2, **kw)
+    assert parallel["episodes"] == serial["episodes"] and parallel["summary"] == serial["summary"]
+    assert [e["policy"] for e in parallel["episodes"]][::4] == ["expert", "ppo_residual", "expert_lam0.05"]
+    with pytest.raises(ValueError, match=r"workers = 0 is invalid"):
+        evaluate_main(pols, tmp_path / "x", workers=0, **kw)
