@@ -17,6 +17,7 @@ import yaml  # noqa: E402
 from training import config as C  # noqa: E402
 from training.evaluate import load_model, make_policy, run_episodes  # noqa: E402
 from training.lagrangian import (  # noqa: E402
+    CSV_FIELDS,
     CSV_FILE,
     CostPenaltyVecEnv,
     DualState,
@@ -222,10 +223,8 @@ def test_run_loads_in_evaluate_without_the_expert(run_dir):
     cfg, model, vecnorm = load_model(run_dir)
     policy = make_policy(f"lag={run_dir}")
     assert policy.env["base_controller"] is None
-    # terminate_on_violation is not part of evaluate's agent interface (AGENT_INTERFACE_KEYS): an
-    # evaluation takes it from its reference config, so a from-scratch policy's own setting is
-    # carried by training.lagrangian_report, not by make_policy.
-    assert "terminate_on_violation" not in policy.env
+    # a from-scratch policy trained past violations is scored that way (AGENT_INTERFACE_KEYS)
+    assert cfg.env["terminate_on_violation"] is False and policy.env["terminate_on_violation"] is False
     kw = {**C.env_kwargs(cfg), **policy.env}
     (team, per, _), = run_episodes(kw, policy.act, [3])
     assert team["length"] == 25 and team["cost"] == pytest.approx(sum(p["cost"] for p in per))
@@ -289,3 +288,15 @@ def test_shipped_config_short_run_raises_lambda_while_cost_exceeds_the_limit(tmp
     assert all(r["episode_cost"] > cfg.lagrangian.cost_limit for r in measured)
     lams = [r["lambda"] for r in measured]
     assert lams == sorted(lams) and lams[-1] > lams[0] > 0
+
+
+def test_resume_history_drops_the_update_the_checkpoint_does_not_have(tmp_path):
+    # a checkpoint at a rollout's last step is written before that rollout's dual update (SB3 calls
+    # on_step before on_rollout_end): its row goes, the resumed run redoes the update
+    from training.lagrangian import _csv_line, _keep_history
+
+    path = tmp_path / CSV_FILE
+    path.write_bytes(b"".join(_csv_line(r) for r in [CSV_FIELDS, [256, 8, 3.0, -5.0, 0.5], [512, 8, 2.0, -4.0, 0.4],
+                                                      [768, 8, 1.0, -3.0, 0.3]]))
+    _keep_history(path, 512)
+    assert [r["timesteps"] for r in read_history(path)] == [256.0]

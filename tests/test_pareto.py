@@ -187,3 +187,21 @@ def test_trigger_usage_counts_steps_at_the_bound():
     assert rows[0]["mean"] == pytest.approx((1.0, 0.475))
     meta = {"sweeps": {"trig": {"points": {"trig_fixed1": 1.0}}}}
     assert "| `trig` | paper | 100.0% | 50.0% | +1.000 | +0.475 |" in "\n".join(_trigger_section([traced, fixed], meta))
+
+
+def test_the_report_knows_the_evaluations_classical_baselines():
+    # report.py repeats evaluate.CLASSICAL (it reads results files without importing the evaluation)
+    from training.evaluate import CLASSICAL
+    from training.report import CLASSICAL_NAMES
+
+    assert tuple(CLASSICAL_NAMES) == tuple(CLASSICAL)
+
+
+def test_a_sweep_on_fewer_seeds_is_not_a_classical_baseline_of_the_target_check():
+    from training.report import _classical
+
+    meta = {"policies": ["expert", "expert_lam0.2", "ppo"], "seeds": [1, 2],
+            "sweeps": {"expert": {"seeds": [1], "points": {"expert_lam0.2": 0.2, "expert": 0.01}}}}
+    assert _classical(meta) == ["expert"]
+    meta["sweeps"]["expert"]["seeds"] = [1, 2]
+    assert _classical(meta) == ["expert", "expert_lam0.2"]

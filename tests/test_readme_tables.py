@@ -145,11 +145,12 @@ def test_the_committed_report_tables_agree_with_the_results_file(summary):
     doc, index = summary
     report = (ROOT / "docs" / "results" / "report.md").read_text()
     checked = 0
-    for scen in doc["meta"]["scenarios"]:
+    scenarios = [*doc["meta"]["scenarios"], *doc["meta"].get("held_out", {})]  # the held-out set's table too
+    for scen in scenarios:
         section = report.split(f"### {scen} ", 1)[1].split("\n### ", 1)[0]
         for pol in doc["meta"]["policies"]:
             cells = [_fmt(index[(pol, scen, m)]["mean"], index[(pol, scen, m)]["ci95"], fmt) for m, _, fmt in
                      TABLE_METRICS]
             assert f"| `{pol}` | " + " | ".join(cells) + " |" in section, (scen, pol)
             checked += 1
-    assert checked == len(doc["meta"]["scenarios"]) * len(doc["meta"]["policies"]) >= 30
+    assert checked == len(scenarios) * len(doc["meta"]["policies"]) >= 30

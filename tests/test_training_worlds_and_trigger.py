@@ -56,6 +56,7 @@ TINY = {
         ({"env": {**TINY["env"], "episode_seconds": 2.0}}, r"world with env: .*episode_seconds.* procedural world"),
         ({"batched": True}, r"batched = True is invalid; allowed: false with a world"),
         ({"ppo": {**TINY["ppo"], "trigger_log_std_init": math.nan}}, "ppo.trigger_log_std_init"),
+        ({"env": {**TINY["env"], "trigger_action": False}}, r"ppo.trigger_log_std_init = -0.5 is invalid; allowed: nu"),
     ],
 )
 def test_world_section_errors_name_the_key(over, message):
@@ -113,6 +114,7 @@ def test_actions_do_not_depend_on_the_batch_size(run_dir):
     alone = np.concatenate([act(obs[k:k + 1]) for k in range(4)])
     np.testing.assert_array_equal(alone, act(obs[:4]))
     np.testing.assert_array_equal(act(obs[:4]), act(obs[:MIN_BATCH])[:4])
+    np.testing.assert_array_equal(act(obs[:4]), act(obs)[:4])  # a batch above the padding, not padded
 
 
 def test_held_out_set_is_one_world_per_seed_outside_training():

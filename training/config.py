@@ -234,6 +234,9 @@ class TrainConfig:
         for i, over in enumerate(self.train_scenarios):
             validate_env_kwargs({**self.env, **over}, f"train_scenarios[{i}]")
         validate_env_kwargs({**self.env, **self.eval.scenario}, "eval.scenario")
+        _check(self.ppo.trigger_log_std_init is None or bool(self.env.get("trigger_action")),
+               "ppo.trigger_log_std_init", self.ppo.trigger_log_std_init,
+               "null unless env.trigger_action is true (without it the policy has no trigger entries)")
         if self.world is not None:
             _check(not self.batched, "batched", self.batched,
                    "false with a world (a batched vector env's teams share one leader track and formation)")

@@ -141,7 +141,9 @@ class HeldOutWorlds:
 # training config. The reward weights come from the evaluation's reference config instead.
 AGENT_INTERFACE_KEYS = ("base_controller", "residual_limit", "decimation", "trigger", "tau_max",
                         "obs_k_d", "obs_k_phi", "v_scale", "omega_scale", "tau_scale", "trigger_action",
-                        "observe_channel")
+                        "observe_channel", "terminate_on_violation")
+"""``terminate_on_violation`` is the policy's too: a from-scratch policy trained to continue past a
+violation and pay its cost is scored that way, not with an episode cut at the first violation."""
 
 # Team metrics reported (SPEC section 6 names, plus the derived event total).
 REPORT_METRICS = ("return", "rms_zd", "rms_zphi", "events", "saving_paper", "saving_per_channel",
@@ -234,7 +236,7 @@ def sb3_act(model, vecnorm=None) -> Act:
     a row differently in batches of under 16 rows than in larger ones (measured with torch 2.13),
     and a trigger threshold turns a last-bit change of a command into a different event sequence,
     so without the padding an evaluation's numbers would depend on how many seeds run in lockstep
-    (the README's 9127, the report's 9078 and a rerun's 9109 events of one deterministic episode).
+    (one deterministic episode of the earlier shipped residual gave 9127, 9078 and 9109 events).
     """
 
     def act(obs: np.ndarray) -> np.ndarray:
@@ -815,7 +817,7 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
         jobs += [_Job(partial(_fixed_point, spec, model, float(s)), seeds[:sweep_seeds])
                  for spec, p in zip(policies, pols, strict=True) if p.name in fixed for s in trigger_sweep_values]
         results = _run_jobs(jobs, scens, scoring, workers)
-        t_sweep = t0  # the sweeps ran beside the policies
+        t_sweep = None
     meta = {"policies": [p.name for p in pols + swept],
             "scenarios": {s: v for s, v in scens.items() if not isinstance(v, HeldOutWorlds)},
             "held_out": {s: v.describe(n_seeds) for s, v in scens.items() if isinstance(v, HeldOutWorlds)},
@@ -833,12 +835,13 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
                             "points": dict(sorted(points.items(), key=lambda kv: kv[1]))}
     for name, points in fixed.items():
         # the exponents of the fixed points; the learned trigger itself is drawn apart from its curve
-        values = {q.name: float(q.name[len(name) + len(FIXED_NAME):]) for q in points}
+        values = {q.name: float(s) for q, s in zip(points, trigger_sweep_values, strict=True)}
         sweeps[name] = {"parameter": "fixed trigger exponent", "seeds": seeds[:sweep_seeds],
                         "points": dict(sorted(values.items(), key=lambda kv: kv[1]))}
     if sweeps:
-        for entry in sweeps.values():
-            entry["wall_s"] = time.perf_counter() - t_sweep
+        if t_sweep is not None:  # with workers the sweeps run beside the policies: no time of their own
+            for entry in sweeps.values():
+                entry["wall_s"] = time.perf_counter() - t_sweep
         meta["sweeps"] = sweeps
     doc = write_results(results, out, meta)
     runs = dict(training_runs or {})

@@ -388,9 +388,11 @@ def read_history(path: str | Path) -> list[dict[str, float]]:
 
 
 def _keep_history(path: Path, start: int) -> None:
-    """A resumed run's ``lagrangian.csv``: the rows up to the checkpoint (an abandoned continuation's
-    later rows go)."""
-    rows = [r for r in read_history(path) if r["timesteps"] <= start] if path.exists() else []
+    """A resumed run's ``lagrangian.csv``: the rows before the checkpoint (an abandoned continuation's
+    later rows go). A checkpoint at the last step of a rollout is written before that rollout's dual
+    update (SB3 calls ``on_step`` before ``on_rollout_end``), so the row at ``start`` records an
+    update the checkpoint's multiplier does not have: it goes too, and the resumed run redoes it."""
+    rows = [r for r in read_history(path) if r["timesteps"] < start] if path.exists() else []
     lines = [_csv_line(CSV_FIELDS)] + [_csv_line([int(r["timesteps"]), int(r["episodes"]), r["episode_cost"],
                                                   r["task_return"], r["lambda"]]) for r in rows]
     write_atomic(path, b"".join(lines))

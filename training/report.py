@@ -80,8 +80,11 @@ def all_scenarios(meta: Mapping[str, Any]) -> list[str]:
 
 
 def _classical(meta: Mapping[str, Any]) -> list[str]:
-    sweep = _sweep_points(meta, "expert")
-    return [p for p in meta["policies"] if p in CLASSICAL_NAMES or p in sweep]
+    """The classical baselines, and the expert's lambda-sweep points when the sweep ran on every seed
+    (on fewer, a point's means are over other episodes than a learned policy's: not comparable)."""
+    sweep = meta.get("sweeps", {}).get("expert", {})
+    same_seeds = list(sweep.get("seeds", [])) == list(meta["seeds"])
+    return [p for p in meta["policies"] if p in CLASSICAL_NAMES or (same_seeds and p in sweep.get("points", {}))]
 
 
 def target_check(doc: Mapping[str, Any], learned: str, expert: str = "expert") -> list[dict[str, Any]]:
@@ -166,7 +169,8 @@ def _cost_section(doc: Mapping[str, Any]) -> list[str]:
     yes = {True: "yes", False: "**no**"}
     lines = ["## Cost limit check (PPO-Lagrangian)", "",
              "A PPO-Lagrangian policy's mean episode safety cost per follower (`cost_per_follower`: the steps past "
-             "`cost_margin` of the barrier bounds, plus 1 per violation, `nmr_env.cost`) against the `cost_limit` it "
+             "`cost_margin` of the barrier bounds, plus the steps in contact, plus 1 per violation, `nmr_env.cost`) "
+             "against the `cost_limit` it "
              "was trained with, and its RMS z_d against the expert's, on every scenario.", "",
              "| policy | scenario | cost per follower | limit | within (mean) | within (95% upper) | RMS z_d [m] "
              "| RMS z_d vs expert |", "|---|---|---|---|---|---|---|---|"]
