@@ -97,6 +97,7 @@ nav:
       - Redesign vs 5826a79 (padded): benchmarks/redesign_vs_5826a79_padded.md
       - Channel and sensing: benchmarks/channel.md
       - Ideal channel vs 5800e7f: benchmarks/channel_ideal_vs_5800e7f.md
+      - Ideal channel vs 5800e7f (as first merged): benchmarks/channel_ideal_vs_5800e7f_at_cdea908.md
   - Robustness of the expert: robustness/README.md
   - API reference:
       - nmr_env: api/nmr_env.md
