@@ -54,11 +54,19 @@ def test_output_schema(evaluation):
     assert set(row) == {"policy", "scenario", "metric", "mean", "ci95", "n"}
     assert len(doc["summary"]) == 3 * 2 * len(REPORT_METRICS)
     ep = doc["episodes"][0]
-    assert set(ep) == {"policy", "scenario", "seed", "team", "followers"}
+    assert set(ep) == {"policy", "scenario", "seed", "team"}
     for key in ("n_v", "n_omega", "saving_paper", "saving_per_channel", "rms_zd", "rms_zphi",
                 "violations", "energy", "return", "events"):
         assert key in ep["team"], key
-    assert len(ep["followers"]) == 4 and "iae_zd" in ep["followers"][0]
+    import gzip
+
+    with gzip.open(out / "followers.csv.gz", "rt", newline="") as f:
+        followers = list(csv.DictReader(f))
+    assert len(followers) == 4 * len(doc["episodes"]) and "iae_zd" in followers[0]
+    first = [r for r in followers if (r["policy"], r["scenario"], int(r["seed"])) ==
+             (ep["policy"], ep["scenario"], ep["seed"])]
+    assert [int(r["follower"]) for r in first] == [1, 2, 3, 4]
+    assert sum(int(float(r["n_v"])) for r in first) == ep["team"]["n_v"]
     on_disk = json.loads((out / "results.json").read_text())
     assert on_disk["summary"] == json.loads(json.dumps(doc["summary"]))
     with open(out / "episodes.csv") as f:

@@ -684,8 +684,17 @@ def summarize(results: Sequence[EpisodeResult]) -> list[dict[str, Any]]:
 
 
 def write_results(results: Sequence[EpisodeResult], out: Path, meta: Mapping[str, Any]) -> dict:
-    """``episodes.csv``, ``summary.csv``, ``results.json`` and ``traces.npz`` under ``out``."""
+    """``episodes.csv``, ``summary.csv``, ``results.json``, ``followers.csv.gz`` and ``traces.npz``
+    under ``out``.
+
+    ``results.json`` holds the meta, the summary and every episode's team metrics on one line; the
+    per-follower metrics of every episode are ``followers.csv.gz`` (one row per episode and follower):
+    a full evaluation has thousands of episodes, and their followers' 27 metrics each in JSON were
+    most of a 26 MB file.
+    """
     import csv
+    import gzip
+    import io
 
     out.mkdir(parents=True, exist_ok=True)
     summary = summarize(results)
@@ -702,11 +711,19 @@ def write_results(results: Sequence[EpisodeResult], out: Path, meta: Mapping[str
         "meta": dict(meta),
         "metrics": list(REPORT_METRICS),
         "summary": summary,
-        "episodes": [{"policy": r.policy, "scenario": r.scenario, "seed": r.seed,
-                      "team": _jsonable(r.team), "followers": [_jsonable(p) for p in r.followers]}
+        "episodes": [{"policy": r.policy, "scenario": r.scenario, "seed": r.seed, "team": _jsonable(r.team)}
                      for r in results],
     }
-    (out / "results.json").write_text(json.dumps(doc, indent=1, allow_nan=True))
+    (out / "results.json").write_text(json.dumps(doc, separators=(",", ":"), allow_nan=True))
+    keys = sorted({k for r in results for p in r.followers for k in p})
+    text = io.StringIO()
+    w = csv.writer(text)
+    w.writerow(["policy", "scenario", "seed", "follower", *keys])
+    for r in results:
+        for i, p in enumerate(_jsonable(p) for p in r.followers):
+            w.writerow([r.policy, r.scenario, r.seed, i + 1, *(p.get(k, "") for k in keys)])
+    # mtime 0: the same evaluation gives the same bytes
+    (out / "followers.csv.gz").write_bytes(gzip.compress(text.getvalue().encode(), mtime=0))
     traces = {f"{r.policy}/{r.scenario}/{k}": v for r in results if r.trace is not None
               for k, v in r.trace.items()}
     np.savez_compressed(out / "traces.npz", **traces)
