@@ -50,7 +50,6 @@ so its cost stops there: a from-scratch agent should set it false and pay for th
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import json
@@ -84,6 +83,7 @@ from .train import (
     check_device,
     load_ppo,
     make_vec_env,
+    run_arguments,
     save_run,
     wrap,
 )
@@ -502,15 +502,8 @@ def train(cfg: LagrangianRunConfig, out: str | Path, resume: str | Path | None =
 
 
 def main(argv: Sequence[str] | None = None) -> Path:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--config", required=True, help="YAML run config: TrainConfig keys and a 'lagrangian' section")
-    p.add_argument("--total-timesteps", type=int, default=None, help="override total_timesteps")
-    p.add_argument("--seed", type=int, default=None, help="override seed")
-    p.add_argument("--out", default=None, help="output directory (default runs/<name>)")
-    p.add_argument("--resume", default=None, help="checkpoint .zip to continue from (into its own run's --out)")
-    p.add_argument("--force", action="store_true", help="overwrite a finished run in --out")
-    p.add_argument("--no-progress-bar", action="store_true", help="disable the progress bar")
-    a = p.parse_args(argv)
+    a = run_arguments(__doc__.split("\n")[0],
+                      "YAML run config: TrainConfig keys and a 'lagrangian' section").parse_args(argv)
     cfg = load_lagrangian_config(a.config, total_timesteps=a.total_timesteps, seed=a.seed)
     if a.no_progress_bar:
         cfg = replace(cfg, train=replace(cfg.train, progress_bar=False))

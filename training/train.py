@@ -69,7 +69,7 @@ if TYPE_CHECKING:
     from .evaluate import EpisodeRecording
 
 __all__ = ["EpisodeMetricsCallback", "FixedSeedEvalCallback", "check_device", "load_ppo", "make_vec_env",
-           "train"]
+           "run_arguments", "train"]
 
 
 def make_vec_env(cfg: TrainConfig, n_envs: int | None = None) -> PettingZooVecEnv | BatchedVecEnv:
@@ -635,16 +635,21 @@ def _versions() -> dict[str, str]:
             "pettingzoo": pettingzoo.__version__, "numpy": np.__version__}
 
 
-def main(argv: Sequence[str] | None = None) -> Path:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--config", required=True, help="YAML run config (see python -m training.config)")
+def run_arguments(description: str, config_help: str) -> argparse.ArgumentParser:
+    """The command line of a training run (``training.train``, ``training.lagrangian``)."""
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--config", required=True, help=config_help)
     p.add_argument("--total-timesteps", type=int, default=None, help="override total_timesteps")
     p.add_argument("--seed", type=int, default=None, help="override seed")
     p.add_argument("--out", default=None, help="output directory (default runs/<name>)")
     p.add_argument("--resume", default=None, help="checkpoint .zip to continue from (into its own run's --out)")
     p.add_argument("--force", action="store_true", help="overwrite a finished run in --out")
     p.add_argument("--no-progress-bar", action="store_true", help="disable the progress bar")
-    a = p.parse_args(argv)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> Path:
+    a = run_arguments(__doc__.split("\n")[0], "YAML run config (see python -m training.config)").parse_args(argv)
     cfg = load_config(a.config, total_timesteps=a.total_timesteps, seed=a.seed)
     if a.no_progress_bar:
         cfg = replace(cfg, progress_bar=False)
