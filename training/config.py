@@ -394,16 +394,21 @@ def to_dict(cfg: Any) -> dict[str, Any]:
     return plain(cfg)
 
 
-def load_config(path: str | Path, **overrides: Any) -> TrainConfig:
-    """Load a YAML run config; keyword ``overrides`` replace top-level keys (e.g. total_timesteps)."""
-    path = Path(path)
+def read_yaml_mapping(path: Path) -> dict[str, Any]:
+    """The top-level mapping of a YAML config file, or a ConfigError naming the file."""
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: not valid YAML: {e}") from None
     if not isinstance(data, Mapping):
         raise ConfigError(f"{path}: the top level must be a mapping, got {type(data).__name__}")
-    data = {**data, **{k: v for k, v in overrides.items() if v is not None}}
+    return dict(data)
+
+
+def load_config(path: str | Path, **overrides: Any) -> TrainConfig:
+    """Load a YAML run config; keyword ``overrides`` replace top-level keys (e.g. total_timesteps)."""
+    path = Path(path)
+    data = {**read_yaml_mapping(path), **{k: v for k, v in overrides.items() if v is not None}}
     try:
         return from_dict(TrainConfig, data)
     except ConfigError as e:

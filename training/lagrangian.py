@@ -69,7 +69,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-from .config import ConfigError, TrainConfig, from_dict, save_config, to_dict
+from .config import ConfigError, TrainConfig, _check, from_dict, read_yaml_mapping, save_config, to_dict
 from .run_files import write_atomic
 from .train import (
     EpisodeMetricsCallback,
@@ -79,13 +79,12 @@ from .train import (
     _clear_run,
     _resume_stats,
     _versions,
-    build_model,
     check_device,
     load_ppo,
     make_vec_env,
+    model_for,
     run_arguments,
     save_run,
-    wrap,
 )
 
 __all__ = [
@@ -119,8 +118,7 @@ _CHECKPOINT = re.compile(r"(.*)_(\d+)_steps\.zip")
 
 
 def _require(ok: bool, key: str, value: Any, allowed: str) -> None:
-    if not ok:
-        raise ConfigError(f"lagrangian.{key} = {value!r} is invalid; allowed: {allowed}")
+    _check(ok, f"lagrangian.{key}", value, allowed)
 
 
 def _number(v: Any) -> bool:
@@ -168,13 +166,7 @@ class LagrangianRunConfig:
 def load_lagrangian_config(path: str | Path, **overrides: Any) -> LagrangianRunConfig:
     """Read a run config; keyword ``overrides`` replace top-level training keys (``total_timesteps``)."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise ConfigError(f"{path}: not valid YAML: {e}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: the top level must be a mapping, got {type(data).__name__}")
-    data = dict(data)
+    data = read_yaml_mapping(path)
     if "lagrangian" not in data:
         raise ConfigError(f"{path}: no 'lagrangian' section (it needs at least lagrangian.cost_limit)")
     section = data.pop("lagrangian")
@@ -442,15 +434,7 @@ def train(cfg: LagrangianRunConfig, out: str | Path, resume: str | Path | None =
     save_config(tc, out / "config.yaml")
     save_lagrangian_config(cfg, out / CONFIG_FILE)
     penalty = CostPenaltyVecEnv(base, cfg.lagrangian.lambda_init)
-    if resume is not None:
-        venv = wrap(penalty, tc, out / f"monitor_resume_{int(time.time())}.csv")
-        if stats is not None:
-            stats.apply_to(venv)
-        model = load_ppo(resume, tc, venv.observation_space, venv.action_space, env=venv, device=tc.device)
-        venv.seed(tc.seed + model.num_timesteps)  # fresh episodes, still reproducible
-    else:
-        venv = wrap(penalty, tc, out / "monitor.csv")
-        model = build_model(tc, venv)
+    venv, model = model_for(penalty, tc, out, resume, stats)
     start = model.num_timesteps
     _keep_history(out / CSV_FILE, start)
     model.set_logger(configure(str(out / "logs" / f"segment_{start}"), ["csv", "tensorboard"]))

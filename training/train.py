@@ -69,7 +69,7 @@ if TYPE_CHECKING:
     from .evaluate import EpisodeRecording
 
 __all__ = ["EpisodeMetricsCallback", "FixedSeedEvalCallback", "check_device", "load_ppo", "make_vec_env",
-           "run_arguments", "train"]
+           "model_for", "run_arguments", "train"]
 
 
 def make_vec_env(cfg: TrainConfig, n_envs: int | None = None) -> PettingZooVecEnv | BatchedVecEnv:
@@ -577,15 +577,7 @@ def train(cfg: TrainConfig, out: str | Path, resume: str | Path | None = None, f
         _clear_run(out)
     out.mkdir(parents=True, exist_ok=True)
     save_config(cfg, out / "config.yaml")
-    if resume is not None:
-        venv = wrap(base, cfg, out / f"monitor_resume_{int(time.time())}.csv")
-        if stats is not None:
-            stats.apply_to(venv)
-        model = load_ppo(resume, cfg, venv.observation_space, venv.action_space, env=venv, device=cfg.device)
-        venv.seed(cfg.seed + model.num_timesteps)  # fresh episodes, still reproducible
-    else:
-        venv = wrap(base, cfg, out / "monitor.csv")
-        model = build_model(cfg, venv)
+    venv, model = model_for(base, cfg, out, resume, stats)
     start = model.num_timesteps
     model.set_logger(configure(str(out / "logs" / f"segment_{start}"), ["csv", "tensorboard"]))
 
@@ -633,6 +625,20 @@ def _versions() -> dict[str, str]:
     return {"python": platform.python_version(), "torch": torch.__version__,
             "stable_baselines3": stable_baselines3.__version__, "gymnasium": gymnasium.__version__,
             "pettingzoo": pettingzoo.__version__, "numpy": np.__version__}
+
+
+def model_for(base, cfg: TrainConfig, out: Path, resume: Path | None, stats) -> tuple[Any, PPO]:
+    """The wrapped env (monitor, normalisation) over ``base`` and the model: a new one, or the
+    checkpoint ``resume`` with its statistics ``stats``, on fresh but reproducible episodes."""
+    if resume is None:
+        venv = wrap(base, cfg, out / "monitor.csv")
+        return venv, build_model(cfg, venv)
+    venv = wrap(base, cfg, out / f"monitor_resume_{int(time.time())}.csv")
+    if stats is not None:
+        stats.apply_to(venv)
+    model = load_ppo(resume, cfg, venv.observation_space, venv.action_space, env=venv, device=cfg.device)
+    venv.seed(cfg.seed + model.num_timesteps)
+    return venv, model
 
 
 def run_arguments(description: str, config_help: str) -> argparse.ArgumentParser:
