@@ -21,10 +21,9 @@ Euler this is stable for any ``dt / delta``.
 
 from __future__ import annotations
 
-import math
-
 from numba import njit
 
+from nmr_env import detmath
 from nmr_env.jit import CACHED, HOT_INLINE
 
 __all__ = ["filter_decay", "filter_rate", "filter_step"]
@@ -39,7 +38,7 @@ def filter_rate(h, alpha, delta):
 @njit(**CACHED)
 def filter_decay(delta, dt):
     """``exp(-dt / delta)``: the factor by which ``h - alpha`` shrinks over one held sample."""
-    return math.exp(-dt / delta)
+    return detmath.exp(-dt / delta)
 
 
 @njit(**HOT_INLINE)

@@ -27,11 +27,10 @@ wrapper for tests and plots.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
+from nmr_env import detmath
 from nmr_env.jit import CACHED, HOT, HOT_INLINE
 from nmr_env.vecmath import exp4
 
@@ -63,8 +62,8 @@ SIGMA_PAPER_PRINTED = 1.0
 # |kappa| <= FACTORED_MAX so that none overflows (exp(2.5 * 280) ~ 1e304). Beyond the clip every
 # grade but the saturated one is below 1e-300, as the definitions give.
 FACTORED_MAX = 280.0
-_E2 = math.exp(-2.0)
-_E75 = math.exp(7.5)
+_E2 = detmath.exp(-2.0)
+_E75 = detmath.exp(7.5)
 
 
 @njit(**HOT_INLINE)

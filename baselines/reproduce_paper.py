@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from nmr_env.detmath import log_array
 from nmr_env.dynamics import RobotParams
 from nmr_env.engine import BARRIER_EXIT, DIVERGED, LOG_FIELDS, RUNNING, VIOLATED, Engine
 from nmr_env.formation import F_DCOL, F_DCON, F_KBD, F_KBPHI, F_PHICON
@@ -300,6 +301,15 @@ def _printed_law_unconstrained(scenario: ScenarioConfig) -> dict[str, Any]:
             "peak_abs_w_v_before_stop": float(np.nanmax(w_v))}
 
 
+def _slope(x: np.ndarray, y: np.ndarray) -> float:
+    """Least-squares slope of ``y`` over ``x`` from exactly rounded sums (``math.fsum``): the same
+    bits on every machine, where a LAPACK fit's depend on the build and the CPU."""
+    xm = math.fsum(x) / x.size
+    ym = math.fsum(y) / y.size
+    dx = x - xm
+    return math.fsum(dx * (y - ym)) / math.fsum(dx * dx)
+
+
 def printed_law_study(scenario: ScenarioConfig, rollout: Rollout) -> dict[str, Any]:
     """The adaptive law as printed (``+sigma G``): when the run ends and how fast ``w`` grows.
 
@@ -308,7 +318,7 @@ def printed_law_study(scenario: ScenarioConfig, rollout: Rollout) -> dict[str, A
     """
     env = np.maximum.accumulate(np.abs(rollout.log["w_v"]).max(axis=1))
     fit = (rollout.t >= 6.0) & (rollout.t <= 11.0)
-    rate = float(np.polyfit(rollout.t[fit], np.log(env[fit]), 1)[0]) if fit.sum() > 10 else None
+    rate = _slope(rollout.t[fit], log_array(env[fit])) if fit.sum() > 10 else None
     return {
         "engine_run": {"status": STATUS_NAMES.get(rollout.status, str(rollout.status)),
                        "stopped_at_s": rollout.n_samples * scenario.dt,

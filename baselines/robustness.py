@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from nmr_env import detmath
 from nmr_env.channel import ChannelConfig, lost
 from nmr_env.checks import integer, real
 from nmr_env.engine import COLLIDED, RUNNING
@@ -367,7 +368,7 @@ def held_samples(world: ScenarioConfig, noise_seed: int, key: int) -> np.ndarray
 
 @njit(**CACHED)
 def _first_order(e, rate, dt, out):
-    a = math.exp(-rate * dt)
+    a = detmath.exp(-rate * dt)
     b = (1.0 - a) / rate
     s = 0.0
     for k in range(e.shape[0]):

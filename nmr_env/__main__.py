@@ -3,6 +3,7 @@
     python -m nmr_env layout [FILE]      the engine's layout (into FILE between its markers)
     python -m nmr_env observation        the observation table of the env's docstring
     python -m nmr_env warmup             compile (or load) the kernels a first user touches
+    python -m nmr_env selftest           this machine's trajectories against the committed hashes
 """
 
 from __future__ import annotations
@@ -14,8 +15,12 @@ from .observation import observation_table
 
 
 def main(argv: list[str]) -> None:
-    if not argv or argv[0] not in ("layout", "observation", "warmup"):
+    if not argv or argv[0] not in ("layout", "observation", "warmup", "selftest"):
         raise SystemExit(__doc__)
+    if argv[0] == "selftest":
+        from .selftest import main as selftest
+
+        raise SystemExit(selftest(argv[1:]))
     if argv[0] == "warmup":
         from .warmup import warm_up
 

@@ -32,6 +32,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 from numba import njit
 
+from . import detmath
 from .jit import CACHED, HOT, HOT_INLINE
 
 __all__ = [
@@ -216,7 +217,8 @@ def derivative_cs(cos_psi, sin_psi, w1, w2, tau1, tau2, p):
 @njit(**CACHED)
 def derivative(psi, w1, w2, tau1, tau2, p):
     """Right-hand side of eq. 1 at heading ``psi`` for a plant row ``p`` (see :func:`derivative_cs`)."""
-    return derivative_cs(math.cos(psi), math.sin(psi), w1, w2, tau1, tau2, p)
+    s, c = detmath.sincos(psi)
+    return derivative_cs(c, s, w1, w2, tau1, tau2, p)
 
 
 # An RK4 stage turns the heading by delta = h psi_dot, a few milliradians: up to SERIES_MAX the
@@ -241,8 +243,7 @@ def rotate(cos_a, sin_a, delta):
     ``SERIES_MAX``, ``math`` beyond."""
     if abs(delta) <= SERIES_MAX:
         return rotate_series(cos_a, sin_a, delta)
-    cd = math.cos(delta)
-    sd = math.sin(delta)
+    sd, cd = detmath.sincos(delta)
     return cos_a * cd - sin_a * sd, sin_a * cd + cos_a * sd
 
 
@@ -302,7 +303,8 @@ def rk4(state, c0, s0, tau1, tau2, p, dt):
 def rk4_step(s, tau1, tau2, p, dt):
     """Advance one robot state row ``s`` in place by one RK4 step (:func:`rk4`) for a plant row ``p``."""
     psi = s[2]
-    s[0], s[1], s[2], s[3], s[4] = rk4((s[0], s[1], psi, s[3], s[4]), math.cos(psi), math.sin(psi), tau1, tau2,
+    sn, cs = detmath.sincos(psi)
+    s[0], s[1], s[2], s[3], s[4] = rk4((s[0], s[1], psi, s[3], s[4]), cs, sn, tau1, tau2,
                                        p, dt)
 
 

@@ -59,7 +59,7 @@ from .stages.communicate import communicate
 from .stages.control import control, measure_fixed, measurement
 from .stages.integrate import integrate, shaking
 from .stages.sense import BARRIER_EXIT, COLLIDED, DIVERGED, RUNNING, VIOLATED, proximity, sense
-from .vecmath import COS, SIN, map_unary
+from .vecmath import map_sincos
 
 __all__ = ["BARRIER_EXIT", "COLLIDED", "DIVERGED", "LOG_FIELDS", "RUNNING", "VIOLATED", "Engine", "TaskOptions",
            "team_blocks"]
@@ -198,8 +198,7 @@ def _start_sample(b0, nb, n, done, final, step, t0, track, dt, sc):
         sc[R.lead_psi * L + t] = track[row, 2]
         sc[R.lead_v * L + t] = track[row, 3]
         sc[R.lead_omega * L + t] = track[row, 4]
-    map_unary(COS, sc, R.lead_psi * L, R.lead_cos * L, nb)
-    map_unary(SIN, sc, R.lead_psi * L, R.lead_sin * L, nb)
+    map_sincos(sc, R.lead_psi * L, R.lead_sin * L, R.lead_cos * L, nb)
     for t in range(nb):
         b = b0 + t
         alive = not done[t]

@@ -15,6 +15,7 @@ from pettingzoo import ParallelEnv
 from . import engine as E
 from .checks import real, reals
 from .controller import Controller
+from .detmath import exp_array
 from .layout import R
 from .metrics import summarize
 from .named_scenarios import scenario as named_scenario
@@ -24,6 +25,8 @@ from .reward import REWARD_TERMS, RewardWeights
 from .scenario import ScenarioConfig
 from .state import state_space, team_state
 from .trigger import TriggerConfig
+
+_LN10 = 2.302585092994046
 
 __all__ = ["OBSERVATION_FIELDS", "EnvConfig", "FormationEnv", "RewardWeights", "resolve_controller"]
 
@@ -240,7 +243,7 @@ def apply_actions(engine: E.Engine, act: np.ndarray, limits: np.ndarray) -> None
     np.multiply(act[..., :2], limits, out=view)
     if act.shape[-1] == ACTION_DIM_TRIGGER:
         scale = engine.view("trigger_scale")
-        scale[0 if act.ndim == 2 else slice(None)] = np.power(10.0, act[..., 2:])
+        scale[0 if act.ndim == 2 else slice(None)] = exp_array(act[..., 2:] * _LN10)  # 10**a, the same bits everywhere
 
 
 def episode_reward_terms(engine: E.Engine, b: int) -> list[dict[str, float]]:

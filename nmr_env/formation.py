@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from . import detmath
 from .checks import reals
 from .jit import CACHED, HOT, HOT_INLINE
 
@@ -110,7 +111,7 @@ def relative_pose(xi, yi, psii, cos_i, sin_i, xj, yj, psij, cos_j, sin_j):
     steps with the ``atan2`` of four followers in one call).
     """
     xt, yt, d = parent_in_frame(xi, yi, cos_i, sin_i, xj, yj)
-    phi = math.atan2(yt, xt)
+    phi = detmath.atan2(yt, xt)
     gamma, cp, sp, cg, sg = bearing_terms(phi, xt, yt, d, psii, cos_i, sin_i, psij, cos_j, sin_j)
     return d, phi, gamma, cp, sp, cg, sg
 
@@ -118,17 +119,19 @@ def relative_pose(xi, yi, psii, cos_i, sin_i, xj, yj, psij, cos_j, sin_j):
 @njit(**CACHED)
 def relative_geometry(xi, yi, psii, xj, yj, psij):
     """``(d, phi, gamma)`` of follower i with respect to its parent j (eqs. 4-6)."""
-    d, phi, gamma, _, _, _, _ = relative_pose(
-        xi, yi, psii, math.cos(psii), math.sin(psii), xj, yj, psij, math.cos(psij), math.sin(psij)
-    )
+    sin_i, cos_i = detmath.sincos(psii)
+    sin_j, cos_j = detmath.sincos(psij)
+    d, phi, gamma, _, _, _, _ = relative_pose(xi, yi, psii, cos_i, sin_i, xj, yj, psij, cos_j, sin_j)
     return d, phi, gamma
 
 
 @njit(**CACHED)
 def error_rates(d, phi, gamma, v, omega, v_j):
     """``(z_d_dot, z_phi_dot)`` of eqs. (12)-(13)."""
-    zd_dot = -v * math.cos(phi) + v_j * math.cos(gamma)
-    zphi_dot = -omega + (v * math.sin(phi) - v_j * math.sin(gamma)) / d
+    sp, cp = detmath.sincos(phi)
+    sg, cg = detmath.sincos(gamma)
+    zd_dot = -v * cp + v_j * cg
+    zphi_dot = -omega + (v * sp - v_j * sg) / d
     return zd_dot, zphi_dot
 
 
@@ -138,7 +141,7 @@ def barrier_value(z, kb):
     gap = kb * kb - z * z
     if gap <= 0.0:
         return math.inf
-    return 0.5 * math.log(kb * kb / gap)
+    return 0.5 * detmath.log(kb * kb / gap)
 
 
 @njit(**HOT_INLINE)
@@ -157,7 +160,7 @@ def blf_ratio(z_d, kb_d, z_phi, kb_phi, limit):
 @njit(**HOT)
 def blf_limit(cap):
     """The BLF ratio ``kb^2 / (kb^2 - z^2)`` at which ``V = log(ratio) / 2`` reaches ``cap``."""
-    return math.exp(2.0 * cap)
+    return detmath.exp(2.0 * cap)
 
 
 @njit(**HOT)
@@ -166,7 +169,7 @@ def blf_capped_sum(z_d, kb_d, z_phi, kb_phi, cap):
     barrier term), with one logarithm instead of two when neither term is capped."""
     q, uncapped = blf_ratio(z_d, kb_d, z_phi, kb_phi, blf_limit(cap))
     if uncapped:
-        return 0.5 * math.log(q)
+        return 0.5 * detmath.log(q)
     return min(barrier_value(z_d, kb_d), cap) + min(barrier_value(z_phi, kb_phi), cap)
 
 
@@ -369,7 +372,7 @@ class FormationSpec:
         pos = np.zeros((self.n_followers + 1, 2))
         for i in self.topological_order():
             r = self._rows[i - 1]
-            pos[i] = pos[self.parents[i - 1]] - r[F_DDES] * np.array([math.cos(r[F_PHIDES]), math.sin(r[F_PHIDES])])
+            pos[i] = pos[self.parents[i - 1]] - r[F_DDES] * np.array(detmath.sincos(r[F_PHIDES])[::-1])
         return pos
 
     def check_spacing(self, contact: float) -> None:
@@ -436,7 +439,7 @@ def place_behind(
     for i in spec.topological_order():
         # psi0 + 0.0 is psi0 exactly: the paper's poses are unchanged
         along = leader_pose[2] + spec.rows[i - 1, F_PHIDES]
-        back = -np.array([math.cos(along), math.sin(along)])
+        back = -np.array(detmath.sincos(along)[::-1])
         poses[i, :2] = poses[spec.parents[i - 1], :2] + spacing[i - 1] * back
         poses[i, 2] = headings[i - 1]
     return poses

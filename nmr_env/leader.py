@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .checks import real
+from .detmath import atan2, atan2_array, cos_array, hypot_array, sin_array, sincos
 
 __all__ = [
     "LEADER_COLUMNS",
@@ -69,9 +70,9 @@ class PaperLeader(Leader):
     def _sample(self, t):
         a = self.amplitude
         z = np.zeros_like(t)
+        s, c = sin_array(t), cos_array(t)
         return np.stack(
-            [a * np.sin(t), a * np.sin(t), z + math.pi / 4, math.sqrt(2) * a * np.cos(t), z,
-             -math.sqrt(2) * a * np.sin(t)],
+            [a * s, a * s, z + math.pi / 4, math.sqrt(2) * a * c, z, -math.sqrt(2) * a * s],
             axis=1,
         )
 
@@ -92,7 +93,7 @@ class CircleLeader(Leader):
         th = w * t
         z = np.zeros_like(t)
         return np.stack(
-            [self.radius * np.cos(th), self.radius * np.sin(th), th + math.pi / 2,
+            [self.radius * cos_array(th), self.radius * sin_array(th), th + math.pi / 2,
              z + self.speed, z + w, z],
             axis=1,
         )
@@ -108,18 +109,20 @@ class FigureEightLeader(Leader):
     wy: float = 0.2
 
     def _sample(self, t):
-        xd = self.ax * self.wx * np.cos(self.wx * t)
-        yd = self.ay * self.wy * np.cos(self.wy * t)
-        xdd = -self.ax * self.wx**2 * np.sin(self.wx * t)
-        ydd = -self.ay * self.wy**2 * np.sin(self.wy * t)
-        v = np.hypot(xd, yd)
+        sx, cx = sin_array(self.wx * t), cos_array(self.wx * t)
+        sy, cy = sin_array(self.wy * t), cos_array(self.wy * t)
+        xd = self.ax * self.wx * cx
+        yd = self.ay * self.wy * cy
+        xdd = -self.ax * self.wx**2 * sx
+        ydd = -self.ay * self.wy**2 * sy
+        v = hypot_array(xd, yd)
         if np.any(v < 1e-9):
             raise ValueError("figure-eight parameters give a zero-speed point (heading undefined)")
-        psi = self._continuous_heading(t, np.arctan2(yd, xd))
+        psi = self._continuous_heading(t, atan2_array(yd, xd))
         omega = (xd * ydd - yd * xdd) / v**2
         v_dot = (xd * xdd + yd * ydd) / v
         return np.stack(
-            [self.ax * np.sin(self.wx * t), self.ay * np.sin(self.wy * t), psi, v, omega, v_dot],
+            [self.ax * sx, self.ay * sy, psi, v, omega, v_dot],
             axis=1,
         )
 
@@ -131,10 +134,10 @@ class FigureEightLeader(Leader):
         step = 2.0 * math.pi / max(abs(self.wx), abs(self.wy)) / 200.0
         lo, hi = min(float(t.min()), 0.0), max(float(t.max()), 0.0)
         grid = np.concatenate([-np.arange(0.0, -lo + step, step)[::-1], np.arange(step, hi + step, step)])
-        ref = np.unwrap(np.arctan2(self.ay * self.wy * np.cos(self.wy * grid),
-                                   self.ax * self.wx * np.cos(self.wx * grid)))
+        ref = np.unwrap(atan2_array(self.ay * self.wy * cos_array(self.wy * grid),
+                                    self.ax * self.wx * cos_array(self.wx * grid)))
         ref -= ref[np.searchsorted(grid, 0.0)]  # heading at t = 0 is its principal value
-        ref += math.atan2(self.ay * self.wy, self.ax * self.wx)
+        ref += atan2(self.ay * self.wy, self.ax * self.wx)
         turns = np.round((np.interp(t, grid, ref) - psi) / (2.0 * math.pi))
         return psi + 2.0 * math.pi * turns
 
@@ -149,9 +152,10 @@ class StraightLeader(Leader):
 
     def _sample(self, t):
         z = np.zeros_like(t)
+        s, c = sincos(self.heading)
         return np.stack(
-            [self.start[0] + self.speed * math.cos(self.heading) * t,
-             self.start[1] + self.speed * math.sin(self.heading) * t,
+            [self.start[0] + self.speed * c * t,
+             self.start[1] + self.speed * s * t,
              z + self.heading, z + self.speed, z, z],
             axis=1,
         )
@@ -242,7 +246,7 @@ class HarmonicLeader(Leader):
         return abs(self.turn_rate) + float(np.sum(np.abs(self.turn_amplitudes)))
 
     def _speed(self, t):
-        return _sinusoids(t, self.speed, self.speed_amplitudes, self.speed_frequencies, self.speed_phases, np.sin)
+        return _sinusoids(t, self.speed, self.speed_amplitudes, self.speed_frequencies, self.speed_phases, sin_array)
 
     def _heading(self, t):
         out = self.heading + self.turn_rate * t
@@ -250,8 +254,8 @@ class HarmonicLeader(Leader):
         for c, u, q in zip(self.turn_amplitudes, self.turn_frequencies, self.turn_phases, strict=True):
             np.multiply(t, u, out=term)
             term += q
-            np.cos(term, out=term)
-            np.subtract(math.cos(q), term, out=term)  # exactly 0 at t = 0: psi0(0) is heading to the bit
+            term[:] = cos_array(term)
+            np.subtract(sincos(q)[1], term, out=term)  # exactly 0 at t = 0: psi0(0) is heading to the bit
             term *= c / u
             out += term
         return out
@@ -263,7 +267,8 @@ class HarmonicLeader(Leader):
         half = 0.5 * (b - a)
         s = (0.5 * (a + b))[:, None] + half[:, None] * nodes
         v, psi = self._speed(s), self._heading(s)
-        return half[:, None] * np.stack([(v * np.cos(psi)) @ weights, (v * np.sin(psi)) @ weights], axis=1)
+        return half[:, None] * np.stack([_weighted(v * cos_array(psi), weights),
+                                         _weighted(v * sin_array(psi), weights)], axis=1)
 
     def _position(self, t):
         h = self.PANEL
@@ -281,30 +286,62 @@ class HarmonicLeader(Leader):
     def _sample(self, t):
         a, w = np.asarray(self.speed_amplitudes), np.asarray(self.speed_frequencies)
         xy = self._position(t)
-        omega = _sinusoids(t, self.turn_rate, self.turn_amplitudes, self.turn_frequencies, self.turn_phases, np.sin)
-        v_dot = _sinusoids(t, 0.0, a * w, w, self.speed_phases, np.cos)
+        omega = _sinusoids(t, self.turn_rate, self.turn_amplitudes, self.turn_frequencies, self.turn_phases, sin_array)
+        v_dot = _sinusoids(t, 0.0, a * w, w, self.speed_phases, cos_array)
         return np.stack([xy[:, 0], xy[:, 1], self._heading(t), self._speed(t), omega, v_dot], axis=1)
 
 
 def _sinusoids(t: np.ndarray, base: float, amplitudes, frequencies, phases, wave) -> np.ndarray:
     """``base + sum_k amplitudes[k] wave(frequencies[k] t + phases[k])`` over an array of times ``t`` [s]
-    (``wave``: ``np.sin`` or ``np.cos``), one harmonic at a time in place: a leader has few harmonics
-    and many times."""
+    (``wave``: :func:`~nmr_env.detmath.sin_array` or ``cos_array``), one harmonic at a time: a leader
+    has few harmonics and many times."""
     out = np.full(t.shape, float(base))
     term = np.empty(t.shape)
     for amp, freq, phase in zip(amplitudes, frequencies, phases, strict=True):
         np.multiply(t, freq, out=term)
         term += phase
-        wave(term, out=term)
+        term[:] = wave(term)
         term *= amp
         out += term
     return out
 
 
+def _weighted(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """``values @ weights`` summed column after column in order: a BLAS product's order and
+    fused multiply-adds depend on the CPU."""
+    out = values[:, 0] * weights[0]
+    for k in range(1, weights.size):
+        out = out + values[:, k] * weights[k]
+    return out
+
+
 @functools.cache
 def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Nodes and weights of the ``n``-point Gauss-Legendre rule on ``[-1, 1]``."""
-    return np.polynomial.legendre.leggauss(n)
+    """Nodes (ascending) and weights of the ``n``-point Gauss-Legendre rule on ``[-1, 1]``.
+
+    Newton's iteration on the three-term recurrence of ``P_n``, in plain IEEE arithmetic from
+    the classical starting points ``cos(pi (k - 1/4) / (n + 1/2))``: numpy's ``leggauss`` takes
+    an eigensolver's result, whose last bits depend on the LAPACK build and the CPU."""
+    nodes, weights = np.empty(n), np.empty(n)
+    for k in range(n):
+        x = sincos(math.pi * (k + 0.75) / (n + 0.5))[1]
+        for _ in range(100):
+            p0, p1 = 1.0, x
+            for j in range(2, n + 1):
+                p0, p1 = p1, ((2 * j - 1) * x * p1 - (j - 1) * p0) / j
+            dp = n * (x * p1 - p0) / (x * x - 1.0)
+            step = p1 / dp
+            x -= step
+            if abs(step) <= 1e-17:
+                break
+        p0, p1 = 1.0, x
+        for j in range(2, n + 1):
+            p0, p1 = p1, ((2 * j - 1) * x * p1 - (j - 1) * p0) / j
+        dp = n * (x * p1 - p0) / (x * x - 1.0)
+        nodes[k] = x
+        weights[k] = 2.0 / ((1.0 - x * x) * dp * dp)
+    order = np.argsort(nodes)
+    return nodes[order], weights[order]
 
 
 class CallableLeader(Leader):
@@ -369,8 +406,8 @@ class SampledLeader(Leader):
         if not np.all(np.diff(t) > 0):
             raise ValueError("SampledLeader times must be strictly increasing")
         xd, yd = np.gradient(x, t), np.gradient(y, t)
-        v = np.hypot(xd, yd)
-        psi = np.unwrap(np.arctan2(yd, xd))
+        v = hypot_array(xd, yd)
+        psi = np.unwrap(atan2_array(yd, xd))
         self._t = t
         self._table = np.stack([x, y, psi, v, np.gradient(psi, t), np.gradient(v, t)], axis=1)
 

@@ -16,6 +16,7 @@ import math
 import numpy as np
 from numba import njit, uint64
 
+from . import detmath
 from .jit import CACHED, HOT_INLINE
 
 __all__ = ["counter", "normal_pair", "uniform", "uniform_at", "uniforms"]
@@ -58,8 +59,9 @@ def uniform(seed, key, sample, stream):
 @njit(**HOT_INLINE)
 def normal_pair(u1, u2):
     """Two independent standard normals from two uniforms (Box-Muller)."""
-    r = math.sqrt(-2.0 * math.log(1.0 - u1))  # 1 - u1 in (0, 1]: the logarithm is finite
-    return r * math.cos(2.0 * math.pi * u2), r * math.sin(2.0 * math.pi * u2)
+    r = math.sqrt(-2.0 * detmath.log(1.0 - u1))  # 1 - u1 in (0, 1]: the logarithm is finite
+    s, c = detmath.sincos(2.0 * math.pi * u2)
+    return r * c, r * s
 
 
 @njit(**CACHED)

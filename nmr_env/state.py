@@ -16,6 +16,7 @@ import math
 import numpy as np
 from gymnasium import spaces
 
+from .detmath import cos_array, sin_array
 from .layout import R
 
 __all__ = ["FOLLOWER_STATE", "LEADER_STATE", "state_size", "state_space", "state_table", "team_state"]
@@ -81,13 +82,13 @@ def team_state(lanes: np.ndarray, leader: np.ndarray, time_fraction: np.ndarray,
     out[:, 0] = time_fraction
     out[:, 1] = leader[:, 3] / v_scale
     out[:, 2] = leader[:, 4] / omega_scale
-    out[:, 3] = np.cos(leader[:, 2])
-    out[:, 4] = np.sin(leader[:, 2])
+    out[:, 3] = cos_array(leader[:, 2])
+    out[:, 4] = sin_array(leader[:, 2])
     f = out[:, len(LEADER_STATE):].reshape(B, n, len(FOLLOWER_STATE))
     f[..., 0] = lanes[..., R.x] - leader[:, None, 0]
     f[..., 1] = lanes[..., R.y] - leader[:, None, 1]
-    f[..., 2] = np.cos(lanes[..., R.psi])
-    f[..., 3] = np.sin(lanes[..., R.psi])
+    f[..., 2] = cos_array(lanes[..., R.psi])
+    f[..., 3] = sin_array(lanes[..., R.psi])
     f[..., 4] = lanes[..., R.v] / v_scale
     f[..., 5] = lanes[..., R.omega] / omega_scale
     with np.errstate(invalid="ignore", divide="ignore"):

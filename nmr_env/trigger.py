@@ -43,6 +43,7 @@ from functools import partial
 import numpy as np
 from numba import njit
 
+from . import detmath
 from .jit import CACHED, HOT_INLINE
 from .registry import register_trigger
 
@@ -104,7 +105,7 @@ class TriggerConfig:
         """Raise ``ValueError`` when the dynamic rule's ``eta`` could turn negative at sample period ``dt``."""
         if self.mode != "dynamic":
             return
-        least = math.expm1(self.beta * dt) / self.beta
+        least = detmath.expm1(self.beta * dt) / self.beta
         if self.theta < least:
             raise ValueError(f"trigger theta={self.theta} is too small for dt={dt}: the dynamic rule keeps eta >= 0 "
                              f"only for theta >= (exp(beta dt) - 1) / beta = {least:.6g} s (beta={self.beta})")
@@ -112,8 +113,9 @@ class TriggerConfig:
     def params(self, dt: float) -> np.ndarray:
         """The engine's parameter row at sample period ``dt`` (layout ``T_*``)."""
         self.check_dt(dt)
-        decay = math.exp(-self.beta * dt)
-        return np.array([self.lam, self.lam2, self.theta, self.eta0, decay, -math.expm1(-self.beta * dt) / self.beta])
+        decay = detmath.exp(-self.beta * dt)
+        return np.array([self.lam, self.lam2, self.theta, self.eta0, decay,
+                         -detmath.expm1(-self.beta * dt) / self.beta])
 
 
 for _mode in TRIGGER_MODES:

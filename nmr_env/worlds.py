@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from .checks import integer, real
+from .detmath import hypot_array, sincos
 from .dynamics import RobotParams
 from .formation import FormationSpec, closest_pair
 from .layout import LANES
@@ -275,7 +276,7 @@ def draw_leader(config: ProceduralWorldConfig, rng: np.random.Generator) -> dict
     turn_freq = rng.uniform(*config.frequency, k)
     turn_phase = rng.uniform(0.0, 2 * math.pi, k)
     heading = rng.uniform(-math.pi, math.pi)
-    accel = math.hypot(float(np.sum(speed_amp * speed_freq)), s_hi * turn_budget)
+    accel = float(hypot_array(math.fsum(speed_amp * speed_freq), s_hi * turn_budget))
     shrink = min(1.0, config.max_acceleration / accel) if accel > 0 else 1.0
     return {
         "speed": float(mean),
@@ -359,7 +360,8 @@ def draw_initial_poses(config: ProceduralWorldConfig, spec: FormationSpec, headi
             d = rows[i - 1, 0] + rng.uniform(-1.0, 1.0) * config.initial_distance_error * spec.kb_d[i - 1]
             phi = rows[i - 1, 1] + rng.uniform(-1.0, 1.0) * config.initial_bearing_error * spec.kb_phi[i - 1]
             psi = poses[j, 2] + rng.uniform(-1.0, 1.0) * config.initial_heading_offset
-            poses[i] = (poses[j, 0] - d * math.cos(psi + phi), poses[j, 1] - d * math.sin(psi + phi), psi)
+            s, c = sincos(psi + phi)
+            poses[i] = (poses[j, 0] - d * c, poses[j, 1] - d * s, psi)
         if n == 1 or _closest_pair(poses[:, :2])[0] >= config.min_separation:
             return [[float(x) for x in row] for row in poses]
     raise ValueError(f"ProceduralWorldConfig: no initial poses {config.min_separation} m apart in {MAX_DRAWS} "

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -177,3 +178,11 @@ def test_reproduce_command_writes_results_tables_and_figures(tmp_path, capsys):
     for paper_number in ("662", "1608", "212", "1196", "3179", "6282", "88.65%", "92.96%", "88.17%"):
         assert paper_number in table3
     assert "saving_paper" in table3 and "saving_per_channel" in table3
+
+    # the committed reproduction is this command's output, byte for byte, on any machine (the math is
+    # deterministic: nmr_env.detmath); figures are not compared (matplotlib's bytes are its own)
+    committed = Path(__file__).resolve().parents[1] / "docs" / "reproduction"
+    for name in ("results.json", *TABLES):
+        assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), (
+            f"docs/reproduction/{name} differs from what reproduce_paper writes: regenerate it with "
+            "`python -m baselines.reproduce_paper --out docs/reproduction` in the change that alters it")

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from nmr_env import detmath
 from nmr_env.dynamics import body_velocities, step
 from nmr_env.formation import (
     F_DCOL,
@@ -309,18 +310,19 @@ def test_noisy_starts_stay_in_the_barrier_set():
 def test_relative_pose_gives_the_cosines_and_sines_of_its_own_angles():
     # The engine hands the controllers cos/sin of phi and gamma built from the rotation that
     # defines phi, not from trigonometric calls: they must be those angles' cos/sin.
+    cos_, sin_ = detmath.cos_array, detmath.sin_array  # the engine's own functions
     rng = np.random.default_rng(3)
     for _ in range(500):
         xi, yi, xj, yj = rng.uniform(-10, 10, 4)
         psii, psij = rng.uniform(-7, 7, 2)
         d, phi, gamma, cp, sp, cg, sg = relative_pose(
-            xi, yi, psii, math.cos(psii), math.sin(psii), xj, yj, psij, math.cos(psij), math.sin(psij))
+            xi, yi, psii, cos_(psii), sin_(psii), xj, yj, psij, cos_(psij), sin_(psij))
         assert (d, phi, gamma) == pytest.approx(relative_geometry(xi, yi, psii, xj, yj, psij), abs=1e-15)
-        np.testing.assert_allclose([cp, sp, cg, sg], [math.cos(phi), math.sin(phi), math.cos(gamma),
-                                                      math.sin(gamma)], rtol=0, atol=2e-15)
+        np.testing.assert_allclose([cp, sp, cg, sg], [cos_(phi), sin_(phi), cos_(gamma), sin_(gamma)],
+                                   rtol=0, atol=2e-15)
     # coincident robots: atan2(0, 0) = 0, so cos phi = 1
-    assert relative_pose(1.0, 2.0, 0.3, math.cos(0.3), math.sin(0.3), 1.0, 2.0, 0.3, math.cos(0.3),
-                         math.sin(0.3))[:5] == (0.0, 0.0, 0.0, 1.0, 0.0)
+    assert relative_pose(1.0, 2.0, 0.3, cos_(0.3), sin_(0.3), 1.0, 2.0, 0.3, cos_(0.3),
+                         sin_(0.3))[:5] == (0.0, 0.0, 0.0, 1.0, 0.0)
 
 
 def test_blf_capped_sum_is_the_sum_of_capped_barrier_values():

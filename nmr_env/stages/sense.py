@@ -42,7 +42,7 @@ from ..sensing import (
     STREAM_SPEED,
     STREAM_TURN,
 )
-from ..vecmath import COS, LOG, SIN, map_atan2, map_unary
+from ..vecmath import LOG, map_atan2, map_sincos, map_unary
 
 __all__ = ["BARRIER_EXIT", "COLLIDED", "DIVERGED", "EXACT", "NOISY", "RUNNING", "VARIANTS", "VIOLATED", "proximity",
            "sense"]
@@ -62,8 +62,7 @@ def sense(variant, sc, parents, nb, n, sp):
     """Measure every lane of a block of ``nb`` teams of ``n`` followers (parents ``parents``; the
     sensing parameters ``sp`` of :class:`nmr_env.sensing.SensingConfig` for ``noisy``)."""
     nl = n * nb
-    map_unary(COS, sc, R.psi * L, R.cos_psi * L, nl)
-    map_unary(SIN, sc, R.psi * L, R.sin_psi * L, nl)
+    map_sincos(sc, R.psi * L, R.sin_psi * L, R.cos_psi * L, nl)
     for i in range(n):
         j = parents[i]
         base = i * nb
@@ -172,10 +171,8 @@ def _noisy(sc, nb, nl, sp):
             sc[R.noise_t2 * L + r] = tau * uniform_at(c, STREAM_TURN)
     map_unary(LOG, sc, R.noise_u1 * L, R.noise_u1 * L, nl)
     map_unary(LOG, sc, R.noise_u2 * L, R.noise_u2 * L, nl)
-    map_unary(COS, sc, R.noise_t1 * L, R.noise_c1 * L, nl)
-    map_unary(SIN, sc, R.noise_t1 * L, R.noise_s1 * L, nl)
-    map_unary(COS, sc, R.noise_t2 * L, R.noise_c2 * L, nl)
-    map_unary(SIN, sc, R.noise_t2 * L, R.noise_s2 * L, nl)
+    map_sincos(sc, R.noise_t1 * L, R.noise_s1 * L, R.noise_c1 * L, nl)
+    map_sincos(sc, R.noise_t2 * L, R.noise_s2 * L, R.noise_c2 * L, nl)
     for r in range(nl):
         rad1 = math.sqrt(-2.0 * sc[R.noise_u1 * L + r])
         rad2 = math.sqrt(-2.0 * sc[R.noise_u2 * L + r])
@@ -187,5 +184,4 @@ def _noisy(sc, nb, nl, sp):
         sc[R.z_phi * L + r] = phi - sc[R.phi_des * L + r]
         sc[R.v * L + r] += sp[S_NOISE_V] * rad2 * sc[R.noise_c2 * L + r]
         sc[R.omega * L + r] += sp[S_NOISE_OMEGA] * rad2 * sc[R.noise_s2 * L + r]
-    map_unary(COS, sc, R.phi * L, R.cos_phi * L, nl)
-    map_unary(SIN, sc, R.phi * L, R.sin_phi * L, nl)
+    map_sincos(sc, R.phi * L, R.sin_phi * L, R.cos_phi * L, nl)
