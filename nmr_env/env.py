@@ -19,7 +19,7 @@ from .layout import R
 from .metrics import summarize
 from .named_scenarios import scenario as named_scenario
 from .observation import OBSERVATION_FIELDS, bounds
-from .registry import CONTROLLERS, make_trigger
+from .registry import CONTROLLERS, TRIGGERS
 from .reward import REWARD_TERMS, RewardWeights
 from .scenario import ScenarioConfig
 from .state import state_space, team_state
@@ -36,16 +36,29 @@ _INFO_COLUMNS = [R.z_d, R.z_phi, R.call_events, R.u_v, R.u_omega, R.call_contact
 
 def _trigger_of(value: Any) -> TriggerConfig | None:
     """A trigger rule from ``None``, a :class:`TriggerConfig`, a registered name or a mapping
-    (``{"mode": "dynamic", "beta": 5.0}``)."""
+    (``{"mode": "dynamic", "beta": 5.0}``).
+
+    Names come from files too (training configs, model directories), so a ``module:factory`` path
+    is refused here (:mod:`nmr_env.registry`); a rule of your own is registered or passed as itself.
+    """
     if value is None or isinstance(value, TriggerConfig):
         return value
     if isinstance(value, str):
-        return make_trigger(value)
-    if isinstance(value, Mapping):
+        field, name, kwargs = "trigger", value, {}
+    elif isinstance(value, Mapping):
         kwargs = dict(value)
-        return make_trigger(kwargs.pop("mode", "relative"), **kwargs)
-    raise TypeError(f"trigger must be None, a TriggerConfig, a rule name or a mapping, got {type(value).__name__} "
-                    f"{value!r}")
+        field, name = "trigger.mode", kwargs.pop("mode", "relative")
+    else:
+        raise TypeError(f"trigger must be None, a TriggerConfig, a rule name or a mapping, got "
+                        f"{type(value).__name__} {value!r}")
+    try:
+        factory = TRIGGERS.factory(name)
+    except (TypeError, ValueError) as e:
+        raise type(e)(f"{field} = {name!r}: {e}") from None
+    rule = factory(**kwargs)
+    if not isinstance(rule, TriggerConfig):
+        raise TypeError(f"{field} = {name!r}: its factory returned {type(rule).__name__}, not a TriggerConfig")
+    return rule
 
 
 @dataclass(frozen=True)
@@ -61,8 +74,9 @@ class EnvConfig:
             ``None`` = the expert's own rule (e.g. ``every_sample`` for ``"paper_continuous"``),
             else the paper's relative rule.
         base_controller: the expert: a :class:`nmr_env.controller.Controller`, a name registered
-            in :mod:`nmr_env.registry` (``"paper"``, ``"computed_torque"``, ...) or a dotted
-            ``"module:factory"``, or ``None`` (the action is the full torque).
+            in :mod:`nmr_env.registry` (``"paper"``, ``"computed_torque"``, ...; a ``"module:factory"``
+            path is refused, since names come from files too: register it first), or ``None`` (the
+            action is the full torque).
         tau_max: wheel torque saturation [N m] (``inf`` = none, the paper's setting), or one per
             follower.
         obs_k_d, obs_k_phi: gains of the virtual controls (16)-(17) in the observation.
@@ -144,8 +158,8 @@ def _accepts(factory, name: str) -> bool:
 
 
 def resolve_controller(spec: Any, nominal=None) -> tuple[Controller | None, TriggerConfig]:
-    """``(controller, its trigger)`` from a registered name (or ``"module:factory"``), an instance
-    or ``None``.
+    """``(controller, its trigger)`` from a registered name (never a ``"module:factory"`` path: see
+    :mod:`nmr_env.registry`), an instance or ``None``.
 
     A name is built by its factory with ``nominal=`` (when it takes it); the trigger is the
     controller's ``trigger`` attribute, or the paper's relative rule.
@@ -153,7 +167,10 @@ def resolve_controller(spec: Any, nominal=None) -> tuple[Controller | None, Trig
     if spec is None:
         return None, TriggerConfig()
     if isinstance(spec, str):
-        factory = CONTROLLERS.factory(spec)
+        try:
+            factory = CONTROLLERS.factory(spec)  # no module paths: the name may come from a file
+        except (TypeError, ValueError) as e:
+            raise type(e)(f"base_controller = {spec!r}: {e}") from None
         kwargs = {"nominal": nominal} if nominal is not None and _accepts(factory, "nominal") else {}
         spec = factory(**kwargs)
     if not isinstance(spec, Controller):

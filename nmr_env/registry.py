@@ -8,7 +8,17 @@ name up here, in this order:
 2. names other installed packages declare through the entry point groups ``nmr_env.controllers``
    and ``nmr_env.triggers`` (``baselines`` declares the paper's controllers there, in
    ``pyproject.toml``), so ``nmr_env`` never imports them;
-3. a dotted ``"package.module:factory"`` path.
+3. a dotted ``"package.module:factory"`` path, only when the caller passes ``allow_import=True``.
+
+No code from data: a name read from a file (an env's ``trigger`` or ``base_controller`` in a
+training config, a model directory's ``config.yaml``, a MARL checkpoint) comes through the env's
+configs, which resolve it with ``allow_import=False``, so it can only be a name of 1. or 2.: a
+dotted path there is refused before anything is imported (importing a module runs its code, and
+``"os:system"`` with ``command: ...`` would be a shell). Code of your own goes in by a Python call:
+register it first (``register_trigger("mine", factory)``: the name then works in files too), pass
+the object itself (a :class:`~nmr_env.controller.Controller`, a
+:class:`~nmr_env.trigger.TriggerConfig`), or ask for the path explicitly
+(``make_controller("pkg.mod:factory", allow_import=True)``).
 
 A factory is any callable that takes keyword arguments and returns a controller (a
 :class:`nmr_env.controller.Controller`) or a trigger rule (a :class:`nmr_env.trigger.TriggerConfig`).
@@ -70,8 +80,9 @@ class Registry:
         """Every name this registry resolves without a dotted path."""
         return sorted(set(self._factories) | set(self._discovered()))
 
-    def factory(self, name: str) -> Callable[..., Any]:
-        """The factory of ``name`` (registered, from an entry point, or ``module:attribute``)."""
+    def factory(self, name: str, *, allow_import: bool = False) -> Callable[..., Any]:
+        """The factory of ``name``: registered or from an entry point; a ``module:attribute`` path
+        only with ``allow_import=True`` (else it is refused before anything is imported)."""
         if not isinstance(name, str):
             raise TypeError(f"a {self.kind} name must be a string, got {type(name).__name__} {name!r}")
         if name in self._factories:
@@ -81,6 +92,13 @@ class Registry:
             factory = ep.load()
             self._factories[name] = factory
             return factory
+        if ":" in name and not allow_import:
+            raise ValueError(
+                f"{self.kind} {name!r} is a module path, not a name; a path is imported only for a Python "
+                f"caller that passes allow_import=True, never from a config, model or checkpoint; known names: "
+                f"{self.names()}. From Python, register the factory under a name first "
+                "(register_controller, register_trigger), pass the object itself, or pass allow_import=True"
+            )
         if ":" in name:
             module, _, attr = name.partition(":")
             try:
@@ -93,14 +111,14 @@ class Registry:
                 raise TypeError(f"{self.kind} {name!r} is not callable")
             return obj
         raise ValueError(
-            f"unknown {self.kind} {name!r}; known: {self.names()} (or 'package.module:factory'). Packages "
+            f"unknown {self.kind} {name!r}; known: {self.names()}. Packages "
             f"register names through the entry point group {self.group!r}; if 'paper' is missing, the "
             "nmr-formation package is not installed (pip install -e .)"
         )
 
-    def make(self, name: str, **kwargs: Any) -> Any:
-        """Call the factory of ``name`` with ``kwargs``."""
-        return self.factory(name)(**kwargs)
+    def make(self, name: str, *, allow_import: bool = False, **kwargs: Any) -> Any:
+        """Call the factory of ``name`` (:meth:`factory`) with ``kwargs``."""
+        return self.factory(name, allow_import=allow_import)(**kwargs)
 
 
 CONTROLLERS = Registry("controller", "nmr_env.controllers")
@@ -112,9 +130,10 @@ def register_controller(name: str, factory: Callable[..., Any], *, replace: bool
     CONTROLLERS.register(name, factory, replace=replace)
 
 
-def make_controller(name: str, **kwargs: Any) -> Any:
-    """The controller registered as ``name`` (or at ``"module:factory"``), built with ``kwargs``."""
-    return CONTROLLERS.make(name, **kwargs)
+def make_controller(name: str, *, allow_import: bool = False, **kwargs: Any) -> Any:
+    """The controller registered as ``name`` (or at ``"module:factory"`` with ``allow_import=True``),
+    built with ``kwargs``."""
+    return CONTROLLERS.make(name, allow_import=allow_import, **kwargs)
 
 
 def register_trigger(name: str, factory: Callable[..., Any], *, replace: bool = False) -> None:
@@ -122,6 +141,7 @@ def register_trigger(name: str, factory: Callable[..., Any], *, replace: bool = 
     TRIGGERS.register(name, factory, replace=replace)
 
 
-def make_trigger(name: str, **kwargs: Any) -> Any:
-    """The trigger rule registered as ``name`` (or at ``"module:factory"``), built with ``kwargs``."""
-    return TRIGGERS.make(name, **kwargs)
+def make_trigger(name: str, *, allow_import: bool = False, **kwargs: Any) -> Any:
+    """The trigger rule registered as ``name`` (or at ``"module:factory"`` with ``allow_import=True``),
+    built with ``kwargs``."""
+    return TRIGGERS.make(name, allow_import=allow_import, **kwargs)

@@ -1,4 +1,4 @@
-"""Controller and trigger names (nmr_env.registry): registration, entry points, dotted paths."""
+"""Controller and trigger names (nmr_env.registry): registration, entry points, dotted paths (opt-in)."""
 
 from __future__ import annotations
 
@@ -54,16 +54,19 @@ def test_duplicate_registration_is_refused_unless_replaced():
         register_controller("paper", dict)  # an entry point name counts as registered once loaded
 
 
-def test_dotted_module_factory_paths():
-    ctrl = make_controller("nmr_env.controller:ComputedTorqueController", k_d=4.0)
+def test_dotted_module_factory_paths_need_allow_import():
+    path = "nmr_env.controller:ComputedTorqueController"
+    ctrl = make_controller(path, allow_import=True, k_d=4.0)
     assert isinstance(ctrl, ComputedTorqueController) and ctrl.k_d == 4.0
     with pytest.raises(ValueError, match=r"cannot import 'NoSuch' from 'nmr_env.controller'"):
-        make_controller("nmr_env.controller:NoSuch")
+        make_controller("nmr_env.controller:NoSuch", allow_import=True)
     with pytest.raises(ValueError, match=r"cannot import .* from 'no_such_package'"):
-        make_controller("no_such_package:make")
-    # the env and the training configs take the same names
-    env = parallel_env(base_controller="nmr_env.controller:ComputedTorqueController")
-    assert isinstance(env.controller, ComputedTorqueController)
+        make_controller("no_such_package:make", allow_import=True)
+    with pytest.raises(ValueError, match=r"is a module path"):
+        make_controller(path)
+    # the env takes what files give it, so never a path (tests/test_no_code_from_data.py)
+    with pytest.raises(ValueError, match=rf"base_controller = '{path}': controller '{path}' is a module path"):
+        parallel_env(base_controller=path)
     from training.config import ConfigError, TrainConfig, from_dict
 
     assert from_dict(TrainConfig, {"env": {"base_controller": "paper_no_barrier"}}).env["base_controller"]
@@ -75,7 +78,7 @@ def test_evaluation_resolves_any_controller_name():
     from training.evaluate import make_policy
 
     assert make_policy("paper_no_barrier").env == {"base_controller": "paper_no_barrier", "trigger": None}
-    assert make_policy("nmr_env.controller:ComputedTorqueController").act is None
+    assert make_policy("computed_torque").act is None
     with pytest.raises(ValueError, match="unknown policy 'expret'"):
         make_policy("expret")
 

@@ -286,7 +286,7 @@ def validate_env_kwargs(kwargs: Mapping[str, Any], where: str) -> None:
         from nmr_env.registry import CONTROLLERS
 
         try:
-            CONTROLLERS.factory(base)  # resolves the name (registry, entry point or module:factory)
+            CONTROLLERS.factory(base)  # a registered or entry point name; a module path is refused unimported
         except (ValueError, TypeError) as e:
             raise ConfigError(f"{where}.base_controller = {base!r}: {e}") from None
 

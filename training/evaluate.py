@@ -12,7 +12,7 @@ Policies by name (``NAME=DIR`` is the model trained into DIR, under any name):
 ``computed_torque_ff``  computed torque with the virtual-control derivative ``h_dot`` as
                         feed-forward, relative trigger
 any controller name     registered in :mod:`nmr_env.registry` (``computed_torque``,
-                        ``paper_no_barrier``, ...) or ``package.module:factory``: that expert
+                        ``paper_no_barrier``, ...; never a ``module:factory`` path): that expert
                         with its own trigger rule and zero residual
 ``ppo_residual``        a trained model directory (``--model``), deterministic actions
 ``NAME=DIR``            the model in DIR (e.g. ``ppo_scratch=models/ppo_scratch``)
@@ -362,7 +362,7 @@ def make_policy(spec: str, model_dir: str | Path | None = None) -> Policy:
 
     ``NAME=DIR`` is a model trained by :mod:`training.train`; a ``ppo*`` name without ``=DIR``
     uses ``model_dir``. Otherwise ``NAME`` is an alias of :data:`ALIASES` or any controller name
-    of :mod:`nmr_env.registry` (or ``"package.module:factory"``), run with zero residual and its
+    of :mod:`nmr_env.registry` (not a ``"module:factory"`` path), run with zero residual and its
     own trigger rule.
     """
     from nmr_env.registry import CONTROLLERS
