@@ -21,18 +21,31 @@ keeps its cached machine code even when what it was compiled against did (the ro
 :mod:`nmr_env.layout`, an inlined helper of another module). So the compiled code of ``nmr_env``
 and ``baselines`` is cached in a directory named by a fingerprint of their sources and of the
 numba version: any change of either compiles everything afresh, once. The directory is
-``$NUMBA_CACHE_DIR/nmr_env-<fingerprint>`` when ``NUMBA_CACHE_DIR`` is set, else
-``$XDG_CACHE_HOME/nmr_env`` (``~/.cache/nmr_env``), else a directory in the system's temporary
-directory; the first that is writable (a read-only install or home directory falls through to
-the next). When none is, kernels are compiled in every process (one warning says so).
-Fingerprint directories unused for :data:`STALE_DAYS` days are removed.
+``<root>/nmr_env-<fingerprint>`` under the first root that is writable (a read-only install or
+home directory falls through to the next):
+
+1. ``$NUMBA_CACHE_DIR`` when it is set, used as given: no check of its owner or mode, since the
+   user chose it (a cache a team shares on purpose, a container's volume);
+2. ``$XDG_CACHE_HOME/nmr_env`` (``~/.cache/nmr_env``);
+3. ``nmr_env-cache-<uid>`` in the system's temporary directory.
+
+A cached file is machine code and an index numba unpickles, so whoever can write the cache can
+run code in every process that reads it. The default roots (2, 3) and their fingerprint
+directories are therefore private: created with mode ``0700``, and an existing one (or a
+symbolic link to one) that is not owned by the user, or that its group or others may write, is
+refused with one warning, and kernels are compiled in every process (the run goes on, uncached):
+someone else may have put it there first, which in a shared ``/tmp`` anyone can. When no root is
+writable, kernels are also compiled in every process (one warning says so). Fingerprint
+directories unused for :data:`STALE_DAYS` days are removed.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import shutil
+import stat
 import tempfile
 import time
 import warnings
@@ -41,7 +54,7 @@ from pathlib import Path
 import numba
 from numba import config
 
-__all__ = ["CACHE", "CACHED", "CACHE_DIR", "HOT", "HOT_INLINE", "STALE_DAYS"]
+__all__ = ["CACHE", "CACHED", "CACHE_DIR", "HOT", "HOT_INLINE", "STALE_DAYS", "UnsafeCacheError"]
 
 STALE_DAYS = 14
 
@@ -79,31 +92,78 @@ def _prune(root: Path, keep: Path) -> None:
             pass
 
 
+class UnsafeCacheError(Exception):
+    """A default cache directory exists that someone else could write (the message says why)."""
+
+
+def _check_private(path: Path) -> None:
+    """Raise :class:`UnsafeCacheError` when the existing ``path`` (or the directory a symbolic link
+    there points to) is not owned by this user, or its group or others may write it."""
+    if not hasattr(os, "getuid"):
+        return  # no POSIX owners and modes (Windows): a profile directory is private by its ACL
+    uid = os.getuid()
+    link, target = os.lstat(path), os.stat(path)
+    if stat.S_ISLNK(link.st_mode) and link.st_uid != uid:
+        raise UnsafeCacheError(f"{path} is a symbolic link owned by uid {link.st_uid}, not by this user ({uid})")
+    if target.st_uid != uid:
+        raise UnsafeCacheError(f"{path} is owned by uid {target.st_uid}, not by this user ({uid})")
+    if target.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        raise UnsafeCacheError(f"{path} is writable by its group or others (mode {stat.S_IMODE(target.st_mode):o})")
+
+
+def _private_dir(path: Path) -> bool:
+    """Make ``path`` a directory only this user may write (mode 0700 when created here); ``False``
+    when it cannot be created, :class:`UnsafeCacheError` when it exists and is not private."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with contextlib.suppress(FileExistsError):  # made before, by this user or not: checked below
+            os.mkdir(path, 0o700)
+        if not path.is_dir():
+            return False
+        _check_private(path)
+    except OSError:
+        return False
+    return True
+
+
 def _choose_cache_dir() -> Path | None:
-    user = os.environ.get("NUMBA_CACHE_DIR")
-    roots = [Path(user)] if user else []
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    roots.append(Path(xdg) / "nmr_env" if xdg else Path.home() / ".cache" / "nmr_env")
-    uid = os.getuid() if hasattr(os, "getuid") else "user"
-    roots.append(Path(tempfile.gettempdir()) / f"nmr_env-cache-{uid}")
     name = f"nmr_env-{_fingerprint()}"
-    for root in roots:
-        if _writable(root / name):
-            os.utime(root / name)
-            _prune(root, root / name)
-            return root / name
+    user = os.environ.get("NUMBA_CACHE_DIR")
+    if user and _writable(Path(user) / name):
+        return _use(Path(user), name)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    for root in (Path(xdg) / "nmr_env" if xdg else Path.home() / ".cache" / "nmr_env",
+                 Path(tempfile.gettempdir()) / f"nmr_env-cache-{uid}"):
+        if _private_dir(root) and _private_dir(root / name) and _writable(root / name):
+            return _use(root, name)
     return None
+
+
+def _use(root: Path, name: str) -> Path:
+    os.utime(root / name)
+    _prune(root, root / name)
+    return root / name
 
 
 if config.DISABLE_JIT:
     CACHE_DIR = None
     CACHE = False
 else:
-    CACHE_DIR = _choose_cache_dir()
+    try:
+        CACHE_DIR = _choose_cache_dir()
+        _refused = None
+    except UnsafeCacheError as e:
+        CACHE_DIR, _refused = None, e
     CACHE = CACHE_DIR is not None
     if CACHE:
         # read by every cache=True decorator from here on (nmr_env's, baselines', a user's)
         config.CACHE_DIR = str(CACHE_DIR)
+    elif _refused is not None:
+        warnings.warn(f"nmr_env: not caching compiled code: {_refused}, so someone else could put code there that "
+                      "this process would run; kernels are compiled in every process. Remove that directory (it "
+                      "is made again, private), make it yours with mode 700, or set NUMBA_CACHE_DIR to a "
+                      "directory you trust.", RuntimeWarning, stacklevel=2)
     else:
         warnings.warn("nmr_env: no writable directory for numba's cache (tried NUMBA_CACHE_DIR, the user cache "
                       "directory and the temporary directory); kernels are compiled in every process. Set "
