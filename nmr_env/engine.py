@@ -241,7 +241,8 @@ def _stop(b0, nb, n, done, status, sc, final, world):
     """Count what the sample costs and stop the teams that end here. Returns whether one did.
 
     A team ends when a follower is not finite, or is outside (7)-(8) or the barrier set (unless
-    ``world.stop_violation`` is off), or touches another robot (when ``world.stop_contact``); the
+    ``world.stop_violation`` is off), or touches another robot (when ``world.stop_contact``, whether
+    or not it is inside (7)-(8): status ``COLLIDED`` over ``VIOLATED`` and ``BARRIER_EXIT``); the
     first such follower is the one that ended it, and the record of all its followers then holds
     this sample's measurement. Contact and violations of (7)-(8) are counted (``n_contact``,
     ``violations``: each entry into violation once) for every follower, but not at the
@@ -259,7 +260,9 @@ def _stop(b0, nb, n, done, status, sc, final, world):
         for i in range(n):
             r = i * nb + t
             code = int(sc[R.stop_code * L + r])
-            if world.stop_contact and sc[R.contact * L + r] > 0.0 and code in (RUNNING, BARRIER_EXIT):
+            # contact outranks a violation: a follower already outside (7)-(8) with stop_violation
+            # off is where a collision is likeliest; only a diverged state (no position) stays DIVERGED
+            if world.stop_contact and sc[R.contact * L + r] > 0.0 and code != DIVERGED:
                 code = COLLIDED
             ends = code in (DIVERGED, COLLIDED) or (world.stop_violation and code != RUNNING)
             if ends and ender < 0:

@@ -209,3 +209,32 @@ def test_trigger_action_rejects_two_entry_actions():
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"each action must have shape \(4,\)"):
         env.step({a: np.zeros(2) for a in env.agents})
+
+
+def test_contact_ends_the_episode_of_a_follower_already_outside_the_constraints():
+    """Issue 21: with terminate_on_violation off, followers 2 and 3 reverse out of (7)-(8) (d > 5 m
+    from follower 1) and only then touch; terminate_on_collision must still end the episode there."""
+    kw = {**SIBLINGS, "initial_poses": [(0, 0, 0), (-4, 0, 0), (-8.8, -1.0, -0.4), (-8.8, 1.0, 0.4)],
+          "episode_seconds": 3.0}
+    back = {**PUSH, "follower_2": np.array([-1.0, 0.0]), "follower_3": np.array([-1.0, 0.0])}
+    steps = {}
+    for stop in (False, True):
+        env = FormationEnv(**kw, terminate_on_collision=stop)
+        env.reset(seed=0)
+        first_contact = first_violation = None
+        k = 0  # agent steps (one sample each)
+        while env.agents:
+            _, _, _, _, info = env.step(back)
+            k += 1
+            if first_contact is None and info["follower_2"]["contact"]:
+                first_contact = k
+            if first_violation is None and env.engine.view("violations")[0, 1] > 0:
+                first_violation = k
+        steps[stop] = (k, first_contact, first_violation, info["follower_2"]["status"])
+    end, contact, violation, status = steps[False]
+    assert status == "truncated" and violation < contact < end  # outside (7)-(8) before the contact
+    # the stopped run ends at the step whose last sample touches, which a run that goes on counts in
+    # its next step (the observation's sample is counted by the next call, which repeats it)
+    end, contact_stopped, violation_stopped, status = steps[True]
+    assert status == "collided" and end == contact - 1 and contact_stopped == end
+    assert violation_stopped == violation < end
