@@ -47,7 +47,7 @@ from .checks import real
 from .jit import CACHED, HOT_INLINE
 from .rng import counter, uniform_at
 
-__all__ = ["ChannelConfig", "loss_sequence"]
+__all__ = ["MAX_RING_BYTES", "ChannelConfig", "check_ring", "loss_sequence"]
 
 # Layout of the engine's channel parameter row (ChannelConfig.params).
 (C_LATENCY, C_JITTER, C_SLOTS, C_PERIOD, C_LOSS, C_ENTER, C_LEAVE, C_GILBERT, C_TRIGGER, C_FLOOR) = range(10)
@@ -116,6 +116,29 @@ class ChannelConfig:
         enter = self.loss * leave / (1.0 - self.loss) if gilbert else self.loss
         return np.array([lat, jit, ring_slots(lat + jit), period, self.loss, enter, leave, 1.0 if gilbert else 0.0,
                          self.trigger, self.trigger_floor])
+
+
+MAX_RING_BYTES = 1 << 30
+"""The most memory the messages in flight of one engine may take (every link's ring together, 1
+GiB). A ring keeps one slot per sample of delay, so a latency of minutes, or a typo of hours, on a
+batch of teams would ask for more memory than the machine has; :func:`check_ring` refuses it."""
+
+
+def check_ring(config: ChannelConfig, dt: float, links: int) -> int:
+    """Slots of each link's ring for ``links`` links (teams x followers) at sample period ``dt``,
+    or a ``ValueError`` naming the delay fields and the memory the rings would take when that is
+    more than :data:`MAX_RING_BYTES`."""
+    lat, jit, _ = config.samples(dt)
+    slots = ring_slots(lat + jit)
+    need = slots * links * MSG_FIELDS * 8
+    if need > MAX_RING_BYTES:
+        raise ValueError(
+            f"channel.latency + channel.jitter = {config.latency:g} + {config.jitter:g} s is {lat + jit} samples of "
+            f"dt = {dt:g} s: the messages in flight on {links} links would take {need / 2**30:.4g} GiB ({slots} "
+            f"slots of {MSG_FIELDS * 8} B a link), more than the {MAX_RING_BYTES / 2**30:g} GiB allowed "
+            "(nmr_env.channel.MAX_RING_BYTES); a shorter delay or fewer teams fit"
+        )
+    return slots
 
 
 def ring_slots(delay: int) -> int:

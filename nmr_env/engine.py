@@ -41,7 +41,7 @@ import numba
 import numpy as np
 from numba import config, njit, prange
 
-from .channel import MSG_FIELDS, ChannelConfig
+from .channel import MSG_FIELDS, ChannelConfig, check_ring
 from .controller import OUT_SIZE, ZERO_KERNEL, check_controller, initial_state, kernel_handle
 from .cost import cost_team
 from .dynamics import plant_constants
@@ -506,6 +506,8 @@ class Engine:
         self._ctrl_start = np.zeros((n, ns)) if controller is None else initial_state(controller, n)
         if communicate not in _communicate.VARIANTS:
             raise ValueError(f"unknown communicate variant {communicate!r}; known: {_communicate.VARIANTS}")
+        # before any parameter row: a delay of absurd length would not even convert to a float
+        slots = check_ring(self.channel, self.dt, B * n) if communicate == "channel" else 1
         blocks = team_blocks(B, n)
         sense_variant = _sense.EXACT if self.sensing.exact else _sense.NOISY
         self.world = World(blocks, np.asarray(spec.parents, dtype=np.int64), cparams, trigger.code,
@@ -514,7 +516,6 @@ class Engine:
                            2.0 * float(robot_radius), bool(task.terminate_on_violation),
                            bool(task.terminate_on_collision), bool(task.trigger_action),
                            *_copy_plan(_communicate.VARIANTS.index(communicate)))
-        slots = int(self.channel.params(self.dt)[2]) if communicate == "channel" else 1
         self.teams = Teams(np.zeros((B, n, N_PERSISTENT)), np.zeros((B, n, ns)), np.zeros(B, dtype=np.int64),
                            np.zeros(B, dtype=np.int64), np.zeros(B), np.zeros((slots, B, n, MSG_FIELDS)))
         obs_params = np.asarray(task.scales, dtype=np.float64)

@@ -238,3 +238,18 @@ def test_a_links_ring_has_more_slots_than_its_delay_and_a_power_of_two():
         slots = ring_slots(delay)
         assert slots > delay and slots & (slots - 1) == 0 and slots <= 2 * delay + 1
     assert ChannelConfig(latency=0.05, jitter=0.01).params(1e-3)[2] == 64
+
+
+def test_a_ring_that_would_not_fit_in_memory_is_refused_naming_the_delay():
+    """Issue 21: the rings keep a slot per sample of delay, so a half-hour latency on 64 teams asked
+    numpy for 32 GiB (a MemoryError, or on an overcommitting machine an engine that touches it all);
+    it is a ValueError naming the fields and the memory, raised before anything is allocated."""
+    from nmr_env.channel import MAX_RING_BYTES, check_ring
+
+    slow = ChannelConfig(latency=1790.0)
+    assert check_ring(slow, 1e-3, 4) == 2**21  # one team fits: 512 MiB
+    with pytest.raises(ValueError, match=r"channel\.latency \+ channel\.jitter = 1790 \+ 0 s is 1790000 samples of "
+                                         r"dt = 0\.001 s: the messages in flight on 256 links would take 32 GiB "
+                                         r"\(2097152 slots of 64 B a link\), more than the 1 GiB allowed"):
+        FormationVectorEnv(64, channel={"latency": 1790.0}, episode_seconds=1800.0, base_controller=None)
+    assert check_ring(ChannelConfig(latency=0.05, jitter=0.01), 1e-3, 4 * 4096) * 4 * 4096 * 64 <= MAX_RING_BYTES
