@@ -137,10 +137,12 @@ class FormationTorchRLEnv(EnvBase):
 
     ## Arguments
 
-    ``FormationTorchRLEnv(num_envs, parallel="auto", **env_kwargs)``: ``env_kwargs`` are those of
-    :class:`nmr_env.env.FormationEnv` (``scenario``, ``config`` or any of their fields, e.g.
-    ``base_controller="paper"``, ``residual_limit=(100, 10)``); ``parallel`` as the vector env's.
-    Tensors live on the CPU (the engine is numpy); move batches to another device downstream.
+    ``FormationTorchRLEnv(num_envs, parallel="auto", device="cpu", **env_kwargs)``: ``env_kwargs``
+    are those of :class:`nmr_env.env.FormationEnv` (``scenario``, ``config`` or any of their fields,
+    e.g. ``base_controller="paper"``, ``residual_limit=(100, 10)``); ``parallel`` as the vector
+    env's. Tensors live on the CPU (the engine is numpy): ``device`` is accepted, as TorchRL's envs
+    take it, but only as the CPU; move batches to another device downstream (a transform or the
+    collector's ``device``).
 
     ## Version History
 
@@ -149,7 +151,15 @@ class FormationTorchRLEnv(EnvBase):
 
     batch_locked = True
 
-    def __init__(self, num_envs: int = 1, *, parallel: bool | str = "auto", **env_kwargs):
+    def __init__(self, num_envs: int = 1, *, parallel: bool | str = "auto", device: str | torch.device = "cpu",
+                 **env_kwargs):
+        try:
+            on_cpu = torch.device(device).type == "cpu"
+        except (RuntimeError, TypeError):
+            on_cpu = False
+        if not on_cpu:
+            raise ValueError(f"device must be the CPU ('cpu'), got {device!r}: the engine is numpy, so batches "
+                             "are moved to another device downstream (a transform, a collector's device)")
         vec = _TerminalStateVectorEnv(num_envs, parallel=parallel, **env_kwargs)
         super().__init__(device="cpu", batch_size=torch.Size([vec.num_envs]))
         self.vector_env = vec

@@ -172,3 +172,14 @@ def test_reset_mask_must_be_whole_teams():
 def test_nmr_env_does_not_import_torch():
     code = "import sys, nmr_env, nmr_env.vector_env; assert 'torch' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_device_cpu_is_accepted_and_another_device_refused():
+    """Issue 21: TorchRL's envs take ``device``; this one lives on the CPU, and says so."""
+    for device in ("cpu", torch.device("cpu")):
+        env = FormationTorchRLEnv(1, device=device, **KW)
+        assert env.device == torch.device("cpu")
+        assert env.reset(seed=0)[GROUP, "observation"].device == torch.device("cpu")
+    for device in ("cuda", "cuda:1", "meta", "no_such_device"):
+        with pytest.raises(ValueError, match=rf"device must be the CPU \('cpu'\), got '{device}': the engine is numpy"):
+            FormationTorchRLEnv(1, device=device, **KW)
