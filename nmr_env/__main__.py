@@ -23,7 +23,10 @@ def main(argv: list[str]) -> None:
     elif argv[0] == "observation":
         print(observation_table())
     elif len(argv) > 1:
-        write_layout_table(argv[1])
+        try:
+            write_layout_table(argv[1])
+        except (OSError, ValueError) as e:  # a file the user named: the message, not a traceback
+            raise SystemExit(f"python -m nmr_env layout: {e}") from None
     else:
         print(layout_table())
 

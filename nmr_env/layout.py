@@ -434,4 +434,7 @@ def write_layout_table(path: str) -> None:
     if start not in text or end not in text:
         raise ValueError(f"{path} has no {start.strip()} ... {end} markers")
     head, rest = text.split(start, 1)
+    if end not in rest:  # only before the start marker: the table's place is ambiguous, write nothing
+        raise ValueError(f"{path}: {end} (line {text[:text.index(end)].count(chr(10)) + 1}) must come after "
+                         f"{start.strip()} (line {head.count(chr(10)) + 1})")
     Path(path).write_text(head + start + layout_table() + "\n" + end + rest.split(end, 1)[1])

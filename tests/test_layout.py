@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import ast
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -80,6 +82,21 @@ def test_declarations_are_validated():
 def test_architecture_doc_has_the_generated_layout_table():
     doc = (ROOT / "docs" / "architecture.md").read_text()
     assert layout.layout_table() in doc, "regenerate the table: python -m nmr_env layout docs/architecture.md"
+
+
+def test_the_layout_command_writes_between_its_markers_and_refuses_them_reversed(tmp_path):
+    doc = tmp_path / "doc.md"
+    doc.write_text("intro\n<!-- layout-table -->\nold\n<!-- /layout-table -->\nend\n")
+    subprocess.run([sys.executable, "-m", "nmr_env", "layout", str(doc)], check=True, cwd=ROOT)
+    assert doc.read_text() == f"intro\n<!-- layout-table -->\n{layout.layout_table()}\n<!-- /layout-table -->\nend\n"
+    reversed_ = "intro\n<!-- /layout-table -->\nmiddle\n<!-- layout-table -->\nend\n"
+    doc.write_text(reversed_)
+    out = subprocess.run([sys.executable, "-m", "nmr_env", "layout", str(doc)], capture_output=True, text=True,
+                         cwd=ROOT)
+    assert out.returncode != 0 and "Traceback" not in out.stderr, out.stderr  # issue 21: was an IndexError
+    assert out.stderr.strip() == (f"python -m nmr_env layout: {doc}: <!-- /layout-table --> (line 2) must come "
+                                  "after <!-- layout-table --> (line 4)")
+    assert doc.read_text() == reversed_  # nothing written
 
 
 def test_observation_table_generates_fields_bounds_and_the_env_docstring():
