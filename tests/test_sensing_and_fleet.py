@@ -81,6 +81,9 @@ def test_metrics_score_the_true_errors_and_the_expert_sees_the_noisy_ones():
         ({"noise_d": float("nan")}, r"sensing\.noise_d must be a finite number >= 0, got nan"),
         ({"noise_phi": -0.1}, r"sensing\.noise_phi must be a finite number >= 0, got -0\.1"),
         ({"quant_d": math.inf}, r"sensing\.quant_d"),
+        # issue 21: a subnormal step made d / q infinite, and every episode a divergence
+        ({"quant_d": 1e-320}, r"sensing\.quant_d must be 0 \(not quantised\) or a step >= 1e-12 \[m\] .*, got 1e-320"),
+        ({"quant_phi": 1e-13}, r"sensing\.quant_phi must be 0 \(not quantised\) or a step >= 1e-12 \[rad\]"),
         ({"noise": 0.1}, r"unknown sensing field\(s\) \['noise'\]"),
         ({"noise_v": "0.1"}, r"sensing\.noise_v must be a finite number >= 0, got '0\.1' \(str\)"),
     ],
@@ -200,3 +203,12 @@ def test_bad_per_follower_gains_name_the_field():
         ComputedTorqueController(per_follower=[{"k_v": -1}])
     with pytest.raises(ValueError, match=r"PaperController\.per_follower has 2 entries; the team has 4 followers"):
         Env(base_controller=PaperController(per_follower=[{}, {}]))
+
+
+def test_the_finest_quantisation_step_still_rounds_every_range():
+    from nmr_env.sensing import MIN_QUANT
+
+    assert ScenarioConfig(sensing={"quant_d": MIN_QUANT, "quant_phi": MIN_QUANT}).sensing.quant_d == MIN_QUANT
+    x = np.array([4.5e3, 1.0, math.pi]) + 0.3 * MIN_QUANT  # the bound's reach: ranges to 4.5 km, every bearing
+    q = np.floor(x / MIN_QUANT + 0.5) * MIN_QUANT  # the sense stage's rounding (stages.sense._quantised)
+    assert np.all(x / MIN_QUANT < 2.0**52) and np.all(np.abs(q - x) <= 0.5 * MIN_QUANT + 2 * np.spacing(x))
