@@ -13,7 +13,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from . import engine as E
-from .checks import real, reals
+from .checks import integer, real, reals
 from .controller import Controller
 from .layout import R
 from .metrics import summarize
@@ -216,7 +216,13 @@ def make_engine(scenario: ScenarioConfig, config: EnvConfig, n_teams: int):
 
 def merge_configs(scenario, config, kwargs) -> tuple[ScenarioConfig, EnvConfig]:
     """Apply flat keyword overrides to the two config objects (unknown names fail loudly); a
-    ``scenario`` name is one of :mod:`nmr_env.named_scenarios`."""
+    ``scenario`` name is one of :mod:`nmr_env.named_scenarios`. ``max_cycles`` (agent steps, as
+    PettingZoo's own envs take it) sets ``episode_seconds = max_cycles * decimation * dt``."""
+    kwargs = dict(kwargs)
+    max_cycles = kwargs.pop("max_cycles", None)
+    if max_cycles is not None and "episode_seconds" in kwargs:
+        raise ValueError(f"max_cycles={max_cycles!r} and episode_seconds={kwargs['episode_seconds']!r} both set the "
+                         "episode's length; give one of them")
     if isinstance(scenario, str):
         scenario = named_scenario(scenario)
     if scenario is not None and not isinstance(scenario, ScenarioConfig):
@@ -231,6 +237,9 @@ def merge_configs(scenario, config, kwargs) -> tuple[ScenarioConfig, EnvConfig]:
     config = config or EnvConfig()
     if env_kw:
         config = replace(config, **env_kw)
+    if max_cycles is not None:
+        cycles = integer("max_cycles", max_cycles, 1)
+        scenario = replace(scenario, episode_seconds=cycles * config.decimation * scenario.dt)
     return scenario, config
 
 
@@ -400,7 +409,8 @@ class FormationEnv(ParallelEnv):
       says which (``"violated"``, ``"barrier_exit"``, ``"diverged"``, ``"collided"``). With
       ``terminate_on_violation=False`` (no expert) a follower may leave (7)-(8) and the barrier
       set and come back; it pays the cost.
-    - Truncation (all agents): ``episode_seconds`` elapsed (default 20 s = 1000 agent steps).
+    - Truncation (all agents): ``episode_seconds`` elapsed (default 20 s = 1000 agent steps;
+      ``max_cycles``).
 
     ## Arguments
 
@@ -411,6 +421,9 @@ class FormationEnv(ParallelEnv):
     ``base_controller``, ``render_mode``, ...), or ``scenario=``/``config=`` objects with
     keywords overriding their fields; ``scenario`` may be a name of
     :mod:`nmr_env.named_scenarios` (``"tree_7"``, ``"latency_100ms"``, ...). Unknown keywords raise ``TypeError``.
+    ``max_cycles`` gives the horizon in agent steps, as PettingZoo's own envs take it, instead of
+    ``episode_seconds`` (``max_cycles * decimation * dt`` seconds; both at once is an error).
+    ``observation_spaces`` / ``action_spaces`` are PettingZoo's dicts of the spaces.
 
     ## Version History
 
@@ -438,10 +451,27 @@ class FormationEnv(ParallelEnv):
         self.state_space = state_space(n)
         self._act_dim = ACTION_DIM_TRIGGER if config.trigger_action else 2
         self._act_space = spaces.Box(-1.0, 1.0, (self._act_dim,), dtype=np.float32)
+        # PettingZoo's dict attributes, holding the same objects observation_space(agent) returns
+        self.observation_spaces = dict.fromkeys(self.possible_agents, self._obs_space)
+        self.action_spaces = dict.fromkeys(self.possible_agents, self._act_space)
         self._rng = np.random.default_rng()
         self._agent_step = 0
         self._trail: list[np.ndarray] = []
         self._fig = None
+
+    @property
+    def max_cycles(self) -> int:
+        """Agent steps of an episode that runs to its horizon (PettingZoo's ``max_cycles``).
+        Setting it between episodes sets the horizon, as in PettingZoo's own envs (its
+        ``parallel_api_test`` does so)."""
+        return self._n_agent_steps
+
+    @max_cycles.setter
+    def max_cycles(self, cycles: int) -> None:
+        if self.agents:
+            raise RuntimeError("max_cycles sets the horizon: change it between episodes, not during one")
+        self.scenario, _ = merge_configs(self.scenario, self.config, {"max_cycles": cycles})
+        self._track, self._n_agent_steps = episode_track(self.scenario, self._decimation)
 
     # PettingZoo requires the same object on every call.
     def observation_space(self, agent: str) -> spaces.Box:

@@ -48,7 +48,7 @@ def strict_warnings():
         # siblings need distinct bearings: at one (d_des, phi_des) they would stand on each other
         {"n_followers": 2, "parents": (0, 0), "spacing": (3.6, 4.4), "phi_des": (0.4, -0.4)},
         {"base_controller": None},
-        {"episode_seconds": 1.0},  # both resets of the API test run to truncation
+        {"episode_seconds": 1.0},  # the API test sets the horizon to its num_cycles (max_cycles)
         {"leader": "figure_eight", "n_followers": 3, "decimation": 7},
     ],
     ids=["default", "tree_n2", "no_expert", "short", "figure_eight_n3"],

@@ -168,8 +168,8 @@ def test_unknown_keyword_argument():
         formation_v0.parallel_env(n_follower=3, base_controller="computed_torque")
     with pytest.raises(TypeError, match=r"unknown argument\(s\) \['colour', 'speed'\]"):
         formation_v0.parallel_env(speed=1.0, colour="red", base_controller="computed_torque")
-    with pytest.raises(TypeError, match=r"unknown argument\(s\) \['max_cycles'\]"):
-        formation_v0.env(max_cycles=10, base_controller="computed_torque")
+    with pytest.raises(TypeError, match=r"unknown argument\(s\) \['max_cycle'\]"):
+        formation_v0.env(max_cycle=10, base_controller="computed_torque")  # max_cycles is PettingZoo's
 
 
 @pytest.mark.parametrize(
