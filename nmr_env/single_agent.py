@@ -1,7 +1,8 @@
 """Centralised single-agent Gymnasium view of the formation env.
 
 One agent controls every follower: the observation stacks the followers' observations
-(``n * 16``), the action stacks their residuals (``n * 2``) and the reward is their sum. All
+(``n * 16``), the action stacks their actions (``n * 2``, or ``n * 4`` with ``trigger_action``:
+each follower's residual, then its two threshold exponents) and the reward is their sum. All
 other semantics (termination, truncation, clipping, errors) are those of
 :class:`nmr_env.env.FormationEnv`.
 """
@@ -28,7 +29,8 @@ class CentralizedFormationEnv(gym.Env):
         n = len(agents)
         self.observation_space = spaces.Box(np.tile(obs0.low, n), np.tile(obs0.high, n),
                                             dtype=np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (2 * n,), dtype=np.float32)
+        self._per = self.par.action_space(agents[0]).shape[0]  # 2, or 4 with trigger_action
+        self.action_space = spaces.Box(-1.0, 1.0, (self._per * n,), dtype=np.float32)
         self._n = n
 
     def _stack(self, d):
@@ -41,11 +43,12 @@ class CentralizedFormationEnv(gym.Env):
 
     def step(self, action):
         a = np.asarray(action)
+        shape, k = self.action_space.shape, self._per
         if a.dtype.kind not in "biuf":
-            raise ValueError(f"action must be real numbers of shape {(2 * self._n,)}, got dtype {a.dtype}: {action!r}")
-        if a.shape != (2 * self._n,):
-            raise ValueError(f"action must have shape {(2 * self._n,)}, got {a.shape}")
-        acts = {ag: a[2 * i : 2 * i + 2] for i, ag in enumerate(self.par.possible_agents)}
+            raise ValueError(f"action must be real numbers of shape {shape}, got dtype {a.dtype}: {action!r}")
+        if a.shape != shape:
+            raise ValueError(f"action must have shape {shape}, got {a.shape}")
+        acts = {ag: a[k * i : k * i + k] for i, ag in enumerate(self.par.possible_agents)}
         obs, rew, term, trunc, infos = self.par.step(acts)
         agents = self.par.possible_agents
         cost = sum(infos[ag]["cost"] for ag in agents)

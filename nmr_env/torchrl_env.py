@@ -86,6 +86,7 @@ class FormationTorchRLEnv(EnvBase):
     | Key                                   | Shape            | Spec / dtype                    | In          |
     |---------------------------------------|------------------|---------------------------------|-------------|
     | ``("follower", "action")``            | ``(B, n, 2)``    | ``Bounded(-1, 1)`` float32      | action      |
+    | (with ``trigger_action``)             | ``(B, n, 4)``    | ``Bounded(-1, 1)`` float32      | action      |
     | ``("follower", "observation")``       | ``(B, n, 16)``   | ``Bounded`` (the Box) float32   | observation |
     | ``"state"``                           | ``(B, 5 + 10n)`` | ``Bounded`` (the Box) float32   | observation |
     | ``("follower", "reward")``            | ``(B, n, 1)``    | ``Unbounded`` float32           | reward      |
@@ -200,7 +201,8 @@ class FormationTorchRLEnv(EnvBase):
              "episode_metrics": Unbounded((B, len(self.team_metric_names)), dtype=f32)},
             shape=(B,))
         self.action_spec = Composite(
-            {GROUP: Composite({"action": Bounded(-1.0, 1.0, (B, n, 2), dtype=f32)}, shape=(B, n))}, shape=(B,))
+            {GROUP: Composite({"action": Bounded(-1.0, 1.0, (B, n, vec.single_action_space.shape[-1]), dtype=f32)},
+                              shape=(B, n))}, shape=(B,))
         self.reward_spec = Composite(
             {GROUP: Composite({"reward": Unbounded((B, n, 1), dtype=f32)}, shape=(B, n))}, shape=(B,))
         done = flags((B, 1))

@@ -427,6 +427,25 @@ def test_centralised_view_sums_rewards(make_env):
     central.close()
 
 
+def test_centralised_view_takes_the_trigger_action(strict_warnings):
+    """Issue 21: with trigger_action each follower's action has four entries; the view stacks them
+    (it sliced two, which the env refused)."""
+    kw = dict(base_controller="computed_torque", trigger_action=True, episode_seconds=0.2)
+    central = gym.make("nmr_env/Formation-v0", **kw).unwrapped
+    par = formation_v0.parallel_env(**kw)
+    n = len(par.possible_agents)
+    assert central.action_space.shape == (4 * n,)
+    check_env(central)
+    central.reset(seed=1)
+    par.reset(seed=1)
+    action = np.random.default_rng(1).uniform(-1, 1, 4 * n).astype(np.float32)
+    obs_c, rew_c, *_ = central.step(action)
+    obs_p, rew_p, *_ = par.step({a: action[4 * i : 4 * i + 4] for i, a in enumerate(par.possible_agents)})
+    np.testing.assert_array_equal(obs_c, np.concatenate([obs_p[a] for a in par.possible_agents]))
+    assert rew_c == pytest.approx(sum(rew_p.values()), rel=1e-12, abs=1e-12)
+    central.close()
+
+
 def test_centralised_view_rejects_wrong_action_shape():
     central = gym.make("nmr_env/Formation-v0", base_controller="computed_torque").unwrapped
     central.reset(seed=0)

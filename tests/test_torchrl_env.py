@@ -54,6 +54,21 @@ def test_check_env_specs():
     check_env_specs(FormationTorchRLEnv(1, base_controller="computed_torque", episode_seconds=0.1), seed=1)
 
 
+def test_the_trigger_action_has_four_entries_per_follower():
+    """Issue 21: the action spec was (B, n, 2) whatever trigger_action said."""
+    env = FormationTorchRLEnv(2, trigger_action=True, **KW)
+    assert env.action_spec[GROUP, "action"].shape == (2, 4, 4)
+    check_env_specs(env, seed=0)
+    vec = FormationVectorEnv(2, trigger_action=True, **KW)
+    act = np.random.default_rng(0).uniform(-1, 1, (5, 2, 4, 4)).astype(np.float32)
+    td = _rollout(env, act, seed=7)
+    obs, _ = vec.reset(seed=7)
+    for k in range(len(act)):
+        obs, _, term, trunc, _ = vec.step(act[k])
+        assert not (term | trunc).any()  # so the next observation is the vector env's
+        np.testing.assert_array_equal(td["next", GROUP, "observation"][:, k].numpy(), obs)
+
+
 def test_rollout_equals_the_vector_env_step_for_step():
     steps, seed = 130, 5
     actions = _actions(steps)
