@@ -118,10 +118,14 @@ class ChannelConfig:
                          self.trigger, self.trigger_floor])
 
 
-MAX_RING_BYTES = 1 << 30
-"""The most memory the messages in flight of one engine may take (every link's ring together, 1
-GiB). A ring keeps one slot per sample of delay, so a latency of minutes, or a typo of hours, on a
-batch of teams would ask for more memory than the machine has; :func:`check_ring` refuses it."""
+MAX_RING_BYTES = 1 << 28
+"""The most memory the messages in flight of one engine may take (every link's ring together, 256
+MiB, beside the ~100 MB of an episode's longest leader track). A ring keeps one slot per sample of
+delay, a power of two above it (:func:`ring_slots`: the slot is the arrival sample masked, which a
+jittered channel needs, since messages may overtake one another), of 64 B: 1 MiB a team of four
+at a 3 s delay, but 512 MiB at 2000 s and gigabytes for a batch of teams at minutes. A bound by
+the messages in flight would not help: the default channel sends every sample, so every slot
+holds one. :func:`check_ring` refuses what is above this."""
 
 
 def check_ring(config: ChannelConfig, dt: float, links: int) -> int:
@@ -135,8 +139,8 @@ def check_ring(config: ChannelConfig, dt: float, links: int) -> int:
         raise ValueError(
             f"channel.latency + channel.jitter = {config.latency:g} + {config.jitter:g} s is {lat + jit} samples of "
             f"dt = {dt:g} s: the messages in flight on {links} links would take {need / 2**30:.4g} GiB ({slots} "
-            f"slots of {MSG_FIELDS * 8} B a link), more than the {MAX_RING_BYTES / 2**30:g} GiB allowed "
-            "(nmr_env.channel.MAX_RING_BYTES); a shorter delay or fewer teams fit"
+            f"slots of {MSG_FIELDS * 8} B a link), more than the {MAX_RING_BYTES / 2**20:g} MiB allowed "
+            "(nmr_env.channel.MAX_RING_BYTES); a shorter delay fits, or, in a batch, fewer teams"
         )
     return slots
 

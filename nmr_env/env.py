@@ -55,7 +55,10 @@ def _trigger_of(value: Any) -> TriggerConfig | None:
         factory = TRIGGERS.factory(name)
     except (TypeError, ValueError) as e:
         raise type(e)(f"{field} = {name!r}: {e}") from None
-    rule = factory(**kwargs)
+    try:
+        rule = factory(**kwargs)
+    except (TypeError, ValueError) as e:  # an unknown or bad parameter of the rule: name where it came from
+        raise type(e)(f"{field} = {name!r} with {kwargs}: {e}") from None
     if not isinstance(rule, TriggerConfig):
         raise TypeError(f"{field} = {name!r}: its factory returned {type(rule).__name__}, not a TriggerConfig")
     return rule

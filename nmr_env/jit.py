@@ -32,10 +32,12 @@ home directory falls through to the next):
 A cached file is machine code and an index numba unpickles, so whoever can write the cache can
 run code in every process that reads it. The default roots (2, 3) and their fingerprint
 directories are therefore private: created with mode ``0700``, and an existing one (or a
-symbolic link to one) that is not owned by the user, or that its group or others may write, is
-refused with one warning, and kernels are compiled in every process (the run goes on, uncached):
+symbolic link to one) that is not owned by the user, that its group or others may write, or that
+sits in a directory others may write without the sticky bit (they could swap it after the check),
+is refused with one warning, and kernels are compiled in every process (the run goes on, uncached):
 someone else may have put it there first, which in a shared ``/tmp`` anyone can. When no root is
-writable, kernels are also compiled in every process (one warning says so). Fingerprint
+writable, kernels are also compiled in every process (one warning says so). A default directory
+of the user's that others may read (made by an earlier version) is made ``0700``. Fingerprint
 directories unused for :data:`STALE_DAYS` days are removed.
 """
 
@@ -98,7 +100,9 @@ class UnsafeCacheError(Exception):
 
 def _check_private(path: Path) -> None:
     """Raise :class:`UnsafeCacheError` when the existing ``path`` (or the directory a symbolic link
-    there points to) is not owned by this user, or its group or others may write it."""
+    there points to) is not owned by this user, its group or others may write it, or it sits in a
+    directory others may write without the sticky bit; a directory of this user's that others may
+    read is made ``0700``."""
     if not hasattr(os, "getuid"):
         return  # no POSIX owners and modes (Windows): a profile directory is private by its ACL
     uid = os.getuid()
@@ -109,6 +113,14 @@ def _check_private(path: Path) -> None:
         raise UnsafeCacheError(f"{path} is owned by uid {target.st_uid}, not by this user ({uid})")
     if target.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
         raise UnsafeCacheError(f"{path} is writable by its group or others (mode {stat.S_IMODE(target.st_mode):o})")
+    parent = os.stat(path.parent)
+    if parent.st_mode & (stat.S_IWGRP | stat.S_IWOTH) and not parent.st_mode & stat.S_ISVTX:
+        # whoever may write the parent may rename the checked directory away after this check and
+        # put their own in its place; a sticky parent (/tmp) lets only the owner rename it
+        raise UnsafeCacheError(f"{path.parent} (where {path.name} is) is writable by its group or others "
+                               f"without the sticky bit (mode {stat.S_IMODE(parent.st_mode):o})")
+    if stat.S_IMODE(target.st_mode) & 0o077 and not stat.S_ISLNK(link.st_mode):
+        os.chmod(path, 0o700)  # ours, made by an earlier version with the umask's mode: made private
 
 
 def _private_dir(path: Path) -> bool:

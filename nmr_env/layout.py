@@ -435,6 +435,7 @@ def write_layout_table(path: str) -> None:
         raise ValueError(f"{path} has no {start.strip()} ... {end} markers")
     head, rest = text.split(start, 1)
     if end not in rest:  # only before the start marker: the table's place is ambiguous, write nothing
-        raise ValueError(f"{path}: {end} (line {text[:text.index(end)].count(chr(10)) + 1}) must come after "
-                         f"{start.strip()} (line {head.count(chr(10)) + 1})")
+        end_line = text[:text.index(end)].count("\n") + 1
+        start_line = head.count("\n") + 1
+        raise ValueError(f"{path}: {end} (line {end_line}) must come after {start.strip()} (line {start_line})")
     Path(path).write_text(head + start + layout_table() + "\n" + end + rest.split(end, 1)[1])

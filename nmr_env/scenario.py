@@ -29,7 +29,8 @@ __all__ = ["MAX_EPISODE_SAMPLES", "PAPER_LITERAL_POSES", "Episode", "Rollout", "
 
 MAX_EPISODE_SAMPLES = 2**21
 """The most physics samples an episode may have (35 min at dt = 1 ms): the leader track of a whole
-episode is sampled ahead, so this bounds each env's memory (about 100 MB)."""
+episode is sampled ahead, so this bounds each env's memory (about 100 MB, and at most
+:data:`nmr_env.channel.MAX_RING_BYTES` more for a delayed channel's messages in flight)."""
 
 # Section 4's printed initial poses (leader first): followers 0.1 m from the leader, d < d_col.
 PAPER_LITERAL_POSES = (

@@ -152,10 +152,10 @@ class FormationTorchRLEnv(EnvBase):
 
     batch_locked = True
 
-    def __init__(self, num_envs: int = 1, *, parallel: bool | str = "auto", device: str | torch.device = "cpu",
+    def __init__(self, num_envs: int = 1, *, parallel: bool | str = "auto", device: str | torch.device | None = "cpu",
                  **env_kwargs):
         try:
-            on_cpu = torch.device(device).type == "cpu"
+            on_cpu = device is None or torch.device(device).type == "cpu"  # None: TorchRL's "unspecified"
         except (RuntimeError, TypeError):
             on_cpu = False
         if not on_cpu:

@@ -117,3 +117,24 @@ def test_numba_cache_dir_is_used_as_given(tmp_path):
     os.chown(shared, OTHER_UID, OTHER_UID)  # the user's choice: a cache shared on purpose
     where, warned = _cache_dir(tmp_path, NUMBA_CACHE_DIR=str(shared))
     assert where is not None and where.parent == shared and warned == []
+
+
+def test_a_directory_in_a_parent_others_may_write_without_the_sticky_bit_is_refused(tmp_path):
+    shared = tmp_path / "xdg"
+    shared.mkdir()
+    shared.chmod(0o777)  # anyone may rename nmr_env/ here after the check and put theirs in its place
+    where, warned = _cache_dir(tmp_path, XDG_CACHE_HOME=str(shared))
+    assert where is None
+    assert len(warned) == 1 and f"{shared} (where nmr_env is) is writable by its group or others" in warned[0]
+    shared.chmod(0o1777)  # sticky, as /tmp: only the owner may rename what is in it
+    where, warned = _cache_dir(tmp_path, XDG_CACHE_HOME=str(shared))
+    assert where is not None and where.parent == shared / "nmr_env" and warned == []
+
+
+def test_a_readable_directory_of_the_user_is_made_private(tmp_path):
+    root = tmp_path / "home" / ".cache" / "nmr_env"
+    root.mkdir(parents=True)
+    root.chmod(0o755)  # as an earlier version made it
+    where, warned = _cache_dir(tmp_path)
+    assert where is not None and warned == []
+    assert _mode(root) == 0o700 and _mode(where) == 0o700

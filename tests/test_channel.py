@@ -241,15 +241,19 @@ def test_a_links_ring_has_more_slots_than_its_delay_and_a_power_of_two():
 
 
 def test_a_ring_that_would_not_fit_in_memory_is_refused_naming_the_delay():
-    """Issue 21: the rings keep a slot per sample of delay, so a half-hour latency on 64 teams asked
-    numpy for 32 GiB (a MemoryError, or on an overcommitting machine an engine that touches it all);
-    it is a ValueError naming the fields and the memory, raised before anything is allocated."""
+    """Issue 21: the rings keep a slot per sample of delay, so a 2000 s latency took 512 MiB for one
+    team of four and a half-hour one on 64 teams asked numpy for 32 GiB (a MemoryError, or on an
+    overcommitting machine an engine that touches it all); above 256 MiB it is a ValueError naming
+    the fields and the memory, raised before anything is allocated."""
     from nmr_env.channel import MAX_RING_BYTES, check_ring
 
-    slow = ChannelConfig(latency=1790.0)
-    assert check_ring(slow, 1e-3, 4) == 2**21  # one team fits: 512 MiB
-    with pytest.raises(ValueError, match=r"channel\.latency \+ channel\.jitter = 1790 \+ 0 s is 1790000 samples of "
-                                         r"dt = 0\.001 s: the messages in flight on 256 links would take 32 GiB "
-                                         r"\(2097152 slots of 64 B a link\), more than the 1 GiB allowed"):
+    assert check_ring(ChannelConfig(latency=3.0), 1e-3, 4) == 4096  # the robustness study's longest: 1 MiB
+    assert check_ring(ChannelConfig(latency=1000.0), 1e-3, 4) == 2**20  # 256 MiB: still allowed
+    with pytest.raises(ValueError, match=r"channel\.latency \+ channel\.jitter = 2000 \+ 0 s is 2000000 samples of "
+                                         r"dt = 0\.001 s: the messages in flight on 4 links would take 0\.5 GiB "
+                                         r"\(2097152 slots of 64 B a link\), more than the 256 MiB allowed"):
+        FormationEnv(channel={"latency": 2000.0}, episode_seconds=2050.0, base_controller=None).reset(seed=0)
+    with pytest.raises(ValueError, match=r"1790000 samples of dt = 0\.001 s: the messages in flight on 256 links "
+                                         r"would take 32 GiB"):
         FormationVectorEnv(64, channel={"latency": 1790.0}, episode_seconds=1800.0, base_controller=None)
     assert check_ring(ChannelConfig(latency=0.05, jitter=0.01), 1e-3, 4 * 4096) * 4 * 4096 * 64 <= MAX_RING_BYTES

@@ -205,10 +205,20 @@ def test_bad_per_follower_gains_name_the_field():
         Env(base_controller=PaperController(per_follower=[{}, {}]))
 
 
-def test_the_finest_quantisation_step_still_rounds_every_range():
+def test_the_finest_quantisation_step_runs_the_sense_stage_finite_and_close():
+    """Issue 21: a step of 1e-320 divided ranges into inf and the episode diverged at its first
+    sample; at the finest step allowed the sense stage rounds every range and bearing to a whole
+    step (x / q stays below 2^52), so the episode runs as the unquantised one does, to within the
+    steps' effect on the closed loop."""
+    from baselines import make_baseline
+    from nmr_env.scenario import simulate as _simulate
     from nmr_env.sensing import MIN_QUANT
 
-    assert ScenarioConfig(sensing={"quant_d": MIN_QUANT, "quant_phi": MIN_QUANT}).sensing.quant_d == MIN_QUANT
-    x = np.array([4.5e3, 1.0, math.pi]) + 0.3 * MIN_QUANT  # the bound's reach: ranges to 4.5 km, every bearing
-    q = np.floor(x / MIN_QUANT + 0.5) * MIN_QUANT  # the sense stage's rounding (stages.sense._quantised)
-    assert np.all(x / MIN_QUANT < 2.0**52) and np.all(np.abs(q - x) <= 0.5 * MIN_QUANT + 2 * np.spacing(x))
+    with pytest.raises(ValueError, match=r"sensing\.quant_d"):
+        ScenarioConfig(sensing={"quant_d": MIN_QUANT / 10})
+    fine = {"quant_d": MIN_QUANT, "quant_phi": MIN_QUANT}
+    runs = [_simulate(ScenarioConfig(episode_seconds=1.0, sensing=s), *make_baseline("paper"), seed=0)
+            for s in (fine, {})]
+    assert runs[0].status == runs[1].status and runs[0].team["violations"] == 0
+    assert np.all(np.isfinite(runs[0].log["x"]))
+    np.testing.assert_allclose(runs[0].log["x"], runs[1].log["x"], rtol=0, atol=1e-6)

@@ -191,7 +191,7 @@ def test_nmr_env_does_not_import_torch():
 
 def test_device_cpu_is_accepted_and_another_device_refused():
     """Issue 21: TorchRL's envs take ``device``; this one lives on the CPU, and says so."""
-    for device in ("cpu", torch.device("cpu")):
+    for device in ("cpu", torch.device("cpu"), None):  # None: TorchRL's default, "unspecified"
         env = FormationTorchRLEnv(1, device=device, **KW)
         assert env.device == torch.device("cpu")
         assert env.reset(seed=0)[GROUP, "observation"].device == torch.device("cpu")
