@@ -41,7 +41,7 @@ import numba
 import numpy as np
 from numba import config, njit, prange
 
-from .channel import MSG_FIELDS, ChannelConfig
+from .channel import MSG_FIELDS, ChannelConfig, check_ring
 from .controller import OUT_SIZE, ZERO_KERNEL, check_controller, initial_state, kernel_handle
 from .cost import cost_team
 from .dynamics import plant_constants
@@ -240,7 +240,8 @@ def _stop(b0, nb, n, done, status, sc, final, world):
     """Count what the sample costs and stop the teams that end here. Returns whether one did.
 
     A team ends when a follower is not finite, or is outside (7)-(8) or the barrier set (unless
-    ``world.stop_violation`` is off), or touches another robot (when ``world.stop_contact``); the
+    ``world.stop_violation`` is off), or touches another robot (when ``world.stop_contact``, whether
+    or not it is inside (7)-(8): status ``COLLIDED`` over ``VIOLATED`` and ``BARRIER_EXIT``); the
     first such follower is the one that ended it, and the record of all its followers then holds
     this sample's measurement. Contact and violations of (7)-(8) are counted (``n_contact``,
     ``violations``: each entry into violation once) for every follower, but not at the
@@ -258,7 +259,9 @@ def _stop(b0, nb, n, done, status, sc, final, world):
         for i in range(n):
             r = i * nb + t
             code = int(sc[R.stop_code * L + r])
-            if world.stop_contact and sc[R.contact * L + r] > 0.0 and code in (RUNNING, BARRIER_EXIT):
+            # contact outranks a violation: a follower already outside (7)-(8) with stop_violation
+            # off is where a collision is likeliest; only a diverged state (no position) stays DIVERGED
+            if world.stop_contact and sc[R.contact * L + r] > 0.0 and code != DIVERGED:
                 code = COLLIDED
             ends = code in (DIVERGED, COLLIDED) or (world.stop_violation and code != RUNNING)
             if ends and ender < 0:
@@ -502,6 +505,8 @@ class Engine:
         self._ctrl_start = np.zeros((n, ns)) if controller is None else initial_state(controller, n)
         if communicate not in _communicate.VARIANTS:
             raise ValueError(f"unknown communicate variant {communicate!r}; known: {_communicate.VARIANTS}")
+        # before any parameter row: a delay of absurd length would not even convert to a float
+        slots = check_ring(self.channel, self.dt, B * n) if communicate == "channel" else 1
         blocks = team_blocks(B, n)
         sense_variant = _sense.EXACT if self.sensing.exact else _sense.NOISY
         self.world = World(blocks, np.asarray(spec.parents, dtype=np.int64), cparams, trigger.code,
@@ -510,7 +515,6 @@ class Engine:
                            2.0 * float(robot_radius), bool(task.terminate_on_violation),
                            bool(task.terminate_on_collision), bool(task.trigger_action),
                            *_copy_plan(_communicate.VARIANTS.index(communicate)))
-        slots = int(self.channel.params(self.dt)[2]) if communicate == "channel" else 1
         self.teams = Teams(np.zeros((B, n, N_PERSISTENT)), np.zeros((B, n, ns)), np.zeros(B, dtype=np.int64),
                            np.zeros(B, dtype=np.int64), np.zeros(B), np.zeros((slots, B, n, MSG_FIELDS)))
         obs_params = np.asarray(task.scales, dtype=np.float64)

@@ -13,14 +13,14 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from . import engine as E
-from .checks import real, reals
+from .checks import integer, real, reals
 from .controller import Controller
 from .detmath import exp_array
 from .layout import R
 from .metrics import summarize
 from .named_scenarios import scenario as named_scenario
 from .observation import OBSERVATION_FIELDS, bounds
-from .registry import CONTROLLERS, make_trigger
+from .registry import CONTROLLERS, TRIGGERS
 from .reward import REWARD_TERMS, RewardWeights
 from .scenario import ScenarioConfig
 from .state import state_space, team_state
@@ -39,16 +39,32 @@ _INFO_COLUMNS = [R.z_d, R.z_phi, R.call_events, R.u_v, R.u_omega, R.call_contact
 
 def _trigger_of(value: Any) -> TriggerConfig | None:
     """A trigger rule from ``None``, a :class:`TriggerConfig`, a registered name or a mapping
-    (``{"mode": "dynamic", "beta": 5.0}``)."""
+    (``{"mode": "dynamic", "beta": 5.0}``).
+
+    Names come from files too (training configs, model directories), so a ``module:factory`` path
+    is refused here (:mod:`nmr_env.registry`); a rule of your own is registered or passed as itself.
+    """
     if value is None or isinstance(value, TriggerConfig):
         return value
     if isinstance(value, str):
-        return make_trigger(value)
-    if isinstance(value, Mapping):
+        field, name, kwargs = "trigger", value, {}
+    elif isinstance(value, Mapping):
         kwargs = dict(value)
-        return make_trigger(kwargs.pop("mode", "relative"), **kwargs)
-    raise TypeError(f"trigger must be None, a TriggerConfig, a rule name or a mapping, got {type(value).__name__} "
-                    f"{value!r}")
+        field, name = "trigger.mode", kwargs.pop("mode", "relative")
+    else:
+        raise TypeError(f"trigger must be None, a TriggerConfig, a rule name or a mapping, got "
+                        f"{type(value).__name__} {value!r}")
+    try:
+        factory = TRIGGERS.factory(name)
+    except (TypeError, ValueError) as e:
+        raise type(e)(f"{field} = {name!r}: {e}") from None
+    try:
+        rule = factory(**kwargs)
+    except (TypeError, ValueError) as e:  # an unknown or bad parameter of the rule: name where it came from
+        raise type(e)(f"{field} = {name!r} with {kwargs}: {e}") from None
+    if not isinstance(rule, TriggerConfig):
+        raise TypeError(f"{field} = {name!r}: its factory returned {type(rule).__name__}, not a TriggerConfig")
+    return rule
 
 
 @dataclass(frozen=True)
@@ -64,8 +80,9 @@ class EnvConfig:
             ``None`` = the expert's own rule (e.g. ``every_sample`` for ``"paper_continuous"``),
             else the paper's relative rule.
         base_controller: the expert: a :class:`nmr_env.controller.Controller`, a name registered
-            in :mod:`nmr_env.registry` (``"paper"``, ``"computed_torque"``, ...) or a dotted
-            ``"module:factory"``, or ``None`` (the action is the full torque).
+            in :mod:`nmr_env.registry` (``"paper"``, ``"computed_torque"``, ...; a ``"module:factory"``
+            path is refused, since names come from files too: register it first), or ``None`` (the
+            action is the full torque).
         tau_max: wheel torque saturation [N m] (``inf`` = none, the paper's setting), or one per
             follower.
         obs_k_d, obs_k_phi: gains of the virtual controls (16)-(17) in the observation.
@@ -147,8 +164,8 @@ def _accepts(factory, name: str) -> bool:
 
 
 def resolve_controller(spec: Any, nominal=None) -> tuple[Controller | None, TriggerConfig]:
-    """``(controller, its trigger)`` from a registered name (or ``"module:factory"``), an instance
-    or ``None``.
+    """``(controller, its trigger)`` from a registered name (never a ``"module:factory"`` path: see
+    :mod:`nmr_env.registry`), an instance or ``None``.
 
     A name is built by its factory with ``nominal=`` (when it takes it); the trigger is the
     controller's ``trigger`` attribute, or the paper's relative rule.
@@ -156,7 +173,10 @@ def resolve_controller(spec: Any, nominal=None) -> tuple[Controller | None, Trig
     if spec is None:
         return None, TriggerConfig()
     if isinstance(spec, str):
-        factory = CONTROLLERS.factory(spec)
+        try:
+            factory = CONTROLLERS.factory(spec)  # no module paths: the name may come from a file
+        except (TypeError, ValueError) as e:
+            raise type(e)(f"base_controller = {spec!r}: {e}") from None
         kwargs = {"nominal": nominal} if nominal is not None and _accepts(factory, "nominal") else {}
         spec = factory(**kwargs)
     if not isinstance(spec, Controller):
@@ -202,7 +222,13 @@ def make_engine(scenario: ScenarioConfig, config: EnvConfig, n_teams: int):
 
 def merge_configs(scenario, config, kwargs) -> tuple[ScenarioConfig, EnvConfig]:
     """Apply flat keyword overrides to the two config objects (unknown names fail loudly); a
-    ``scenario`` name is one of :mod:`nmr_env.named_scenarios`."""
+    ``scenario`` name is one of :mod:`nmr_env.named_scenarios`. ``max_cycles`` (agent steps, as
+    PettingZoo's own envs take it) sets ``episode_seconds = max_cycles * decimation * dt``."""
+    kwargs = dict(kwargs)
+    max_cycles = kwargs.pop("max_cycles", None)
+    if max_cycles is not None and "episode_seconds" in kwargs:
+        raise ValueError(f"max_cycles={max_cycles!r} and episode_seconds={kwargs['episode_seconds']!r} both set the "
+                         "episode's length; give one of them")
     if isinstance(scenario, str):
         scenario = named_scenario(scenario)
     if scenario is not None and not isinstance(scenario, ScenarioConfig):
@@ -217,6 +243,9 @@ def merge_configs(scenario, config, kwargs) -> tuple[ScenarioConfig, EnvConfig]:
     config = config or EnvConfig()
     if env_kw:
         config = replace(config, **env_kw)
+    if max_cycles is not None:
+        cycles = integer("max_cycles", max_cycles, 1)
+        scenario = replace(scenario, episode_seconds=cycles * config.decimation * scenario.dt)
     return scenario, config
 
 
@@ -386,7 +415,8 @@ class FormationEnv(ParallelEnv):
       says which (``"violated"``, ``"barrier_exit"``, ``"diverged"``, ``"collided"``). With
       ``terminate_on_violation=False`` (no expert) a follower may leave (7)-(8) and the barrier
       set and come back; it pays the cost.
-    - Truncation (all agents): ``episode_seconds`` elapsed (default 20 s = 1000 agent steps).
+    - Truncation (all agents): ``episode_seconds`` elapsed (default 20 s = 1000 agent steps;
+      ``max_cycles``).
 
     ## Arguments
 
@@ -397,6 +427,9 @@ class FormationEnv(ParallelEnv):
     ``base_controller``, ``render_mode``, ...), or ``scenario=``/``config=`` objects with
     keywords overriding their fields; ``scenario`` may be a name of
     :mod:`nmr_env.named_scenarios` (``"tree_7"``, ``"latency_100ms"``, ...). Unknown keywords raise ``TypeError``.
+    ``max_cycles`` gives the horizon in agent steps, as PettingZoo's own envs take it, instead of
+    ``episode_seconds`` (``max_cycles * decimation * dt`` seconds; both at once is an error).
+    ``observation_spaces`` / ``action_spaces`` are PettingZoo's dicts of the spaces.
 
     ## Version History
 
@@ -424,10 +457,27 @@ class FormationEnv(ParallelEnv):
         self.state_space = state_space(n)
         self._act_dim = ACTION_DIM_TRIGGER if config.trigger_action else 2
         self._act_space = spaces.Box(-1.0, 1.0, (self._act_dim,), dtype=np.float32)
+        # PettingZoo's dict attributes, holding the same objects observation_space(agent) returns
+        self.observation_spaces = dict.fromkeys(self.possible_agents, self._obs_space)
+        self.action_spaces = dict.fromkeys(self.possible_agents, self._act_space)
         self._rng = np.random.default_rng()
         self._agent_step = 0
         self._trail: list[np.ndarray] = []
         self._fig = None
+
+    @property
+    def max_cycles(self) -> int:
+        """Agent steps of an episode that runs to its horizon (PettingZoo's ``max_cycles``).
+        Setting it between episodes sets the horizon, as in PettingZoo's own envs (its
+        ``parallel_api_test`` does so)."""
+        return self._n_agent_steps
+
+    @max_cycles.setter
+    def max_cycles(self, cycles: int) -> None:
+        if self.agents:
+            raise RuntimeError("max_cycles sets the horizon: change it between episodes, not during one")
+        self.scenario, _ = merge_configs(self.scenario, self.config, {"max_cycles": cycles})
+        self._track, self._n_agent_steps = episode_track(self.scenario, self._decimation)
 
     # PettingZoo requires the same object on every call.
     def observation_space(self, agent: str) -> spaces.Box:

@@ -434,4 +434,8 @@ def write_layout_table(path: str) -> None:
     if start not in text or end not in text:
         raise ValueError(f"{path} has no {start.strip()} ... {end} markers")
     head, rest = text.split(start, 1)
+    if end not in rest:  # only before the start marker: the table's place is ambiguous, write nothing
+        end_line = text[:text.index(end)].count("\n") + 1
+        start_line = head.count("\n") + 1
+        raise ValueError(f"{path}: {end} (line {end_line}) must come after {start.strip()} (line {start_line})")
     Path(path).write_text(head + start + layout_table() + "\n" + end + rest.split(end, 1)[1])

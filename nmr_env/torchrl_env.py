@@ -86,6 +86,7 @@ class FormationTorchRLEnv(EnvBase):
     | Key                                   | Shape            | Spec / dtype                    | In          |
     |---------------------------------------|------------------|---------------------------------|-------------|
     | ``("follower", "action")``            | ``(B, n, 2)``    | ``Bounded(-1, 1)`` float32      | action      |
+    | (with ``trigger_action``)             | ``(B, n, 4)``    | ``Bounded(-1, 1)`` float32      | action      |
     | ``("follower", "observation")``       | ``(B, n, 16)``   | ``Bounded`` (the Box) float32   | observation |
     | ``"state"``                           | ``(B, 5 + 10n)`` | ``Bounded`` (the Box) float32   | observation |
     | ``("follower", "reward")``            | ``(B, n, 1)``    | ``Unbounded`` float32           | reward      |
@@ -137,10 +138,12 @@ class FormationTorchRLEnv(EnvBase):
 
     ## Arguments
 
-    ``FormationTorchRLEnv(num_envs, parallel="auto", **env_kwargs)``: ``env_kwargs`` are those of
-    :class:`nmr_env.env.FormationEnv` (``scenario``, ``config`` or any of their fields, e.g.
-    ``base_controller="paper"``, ``residual_limit=(100, 10)``); ``parallel`` as the vector env's.
-    Tensors live on the CPU (the engine is numpy); move batches to another device downstream.
+    ``FormationTorchRLEnv(num_envs, parallel="auto", device="cpu", **env_kwargs)``: ``env_kwargs``
+    are those of :class:`nmr_env.env.FormationEnv` (``scenario``, ``config`` or any of their fields,
+    e.g. ``base_controller="paper"``, ``residual_limit=(100, 10)``); ``parallel`` as the vector
+    env's. Tensors live on the CPU (the engine is numpy): ``device`` is accepted, as TorchRL's envs
+    take it, but only as the CPU; move batches to another device downstream (a transform or the
+    collector's ``device``).
 
     ## Version History
 
@@ -149,7 +152,15 @@ class FormationTorchRLEnv(EnvBase):
 
     batch_locked = True
 
-    def __init__(self, num_envs: int = 1, *, parallel: bool | str = "auto", **env_kwargs):
+    def __init__(self, num_envs: int = 1, *, parallel: bool | str = "auto", device: str | torch.device | None = "cpu",
+                 **env_kwargs):
+        try:
+            on_cpu = device is None or torch.device(device).type == "cpu"  # None: TorchRL's "unspecified"
+        except (RuntimeError, TypeError):
+            on_cpu = False
+        if not on_cpu:
+            raise ValueError(f"device must be the CPU ('cpu'), got {device!r}: the engine is numpy, so batches "
+                             "are moved to another device downstream (a transform, a collector's device)")
         vec = _TerminalStateVectorEnv(num_envs, parallel=parallel, **env_kwargs)
         super().__init__(device="cpu", batch_size=torch.Size([vec.num_envs]))
         self.vector_env = vec
@@ -190,7 +201,8 @@ class FormationTorchRLEnv(EnvBase):
              "episode_metrics": Unbounded((B, len(self.team_metric_names)), dtype=f32)},
             shape=(B,))
         self.action_spec = Composite(
-            {GROUP: Composite({"action": Bounded(-1.0, 1.0, (B, n, 2), dtype=f32)}, shape=(B, n))}, shape=(B,))
+            {GROUP: Composite({"action": Bounded(-1.0, 1.0, (B, n, vec.single_action_space.shape[-1]), dtype=f32)},
+                              shape=(B, n))}, shape=(B,))
         self.reward_spec = Composite(
             {GROUP: Composite({"reward": Unbounded((B, n, 1), dtype=f32)}, shape=(B, n))}, shape=(B,))
         done = flags((B, 1))

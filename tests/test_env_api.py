@@ -48,7 +48,7 @@ def strict_warnings():
         # siblings need distinct bearings: at one (d_des, phi_des) they would stand on each other
         {"n_followers": 2, "parents": (0, 0), "spacing": (3.6, 4.4), "phi_des": (0.4, -0.4)},
         {"base_controller": None},
-        {"episode_seconds": 1.0},  # both resets of the API test run to truncation
+        {"episode_seconds": 1.0},  # the API test sets the horizon to its num_cycles (max_cycles)
         {"leader": "figure_eight", "n_followers": 3, "decimation": 7},
     ],
     ids=["default", "tree_n2", "no_expert", "short", "figure_eight_n3"],
@@ -424,6 +424,25 @@ def test_centralised_view_sums_rewards(make_env):
         assert rew_c != 0.0
         assert info_c["cost"] == sum(i["cost"] for i in info_p.values())
         assert term_c is False and trunc_c is False
+    central.close()
+
+
+def test_centralised_view_takes_the_trigger_action(strict_warnings):
+    """Issue 21: with trigger_action each follower's action has four entries; the view stacks them
+    (it sliced two, which the env refused)."""
+    kw = dict(base_controller="computed_torque", trigger_action=True, episode_seconds=0.2)
+    central = gym.make("nmr_env/Formation-v0", **kw).unwrapped
+    par = formation_v0.parallel_env(**kw)
+    n = len(par.possible_agents)
+    assert central.action_space.shape == (4 * n,)
+    check_env(central)
+    central.reset(seed=1)
+    par.reset(seed=1)
+    action = np.random.default_rng(1).uniform(-1, 1, 4 * n).astype(np.float32)
+    obs_c, rew_c, *_ = central.step(action)
+    obs_p, rew_p, *_ = par.step({a: action[4 * i : 4 * i + 4] for i, a in enumerate(par.possible_agents)})
+    np.testing.assert_array_equal(obs_c, np.concatenate([obs_p[a] for a in par.possible_agents]))
+    assert rew_c == pytest.approx(sum(rew_p.values()), rel=1e-12, abs=1e-12)
     central.close()
 
 

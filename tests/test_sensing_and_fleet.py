@@ -81,6 +81,9 @@ def test_metrics_score_the_true_errors_and_the_expert_sees_the_noisy_ones():
         ({"noise_d": float("nan")}, r"sensing\.noise_d must be a finite number >= 0, got nan"),
         ({"noise_phi": -0.1}, r"sensing\.noise_phi must be a finite number >= 0, got -0\.1"),
         ({"quant_d": math.inf}, r"sensing\.quant_d"),
+        # issue 21: a subnormal step made d / q infinite, and every episode a divergence
+        ({"quant_d": 1e-320}, r"sensing\.quant_d must be 0 \(not quantised\) or a step >= 1e-12 \[m\] .*, got 1e-320"),
+        ({"quant_phi": 1e-13}, r"sensing\.quant_phi must be 0 \(not quantised\) or a step >= 1e-12 \[rad\]"),
         ({"noise": 0.1}, r"unknown sensing field\(s\) \['noise'\]"),
         ({"noise_v": "0.1"}, r"sensing\.noise_v must be a finite number >= 0, got '0\.1' \(str\)"),
     ],
@@ -200,3 +203,22 @@ def test_bad_per_follower_gains_name_the_field():
         ComputedTorqueController(per_follower=[{"k_v": -1}])
     with pytest.raises(ValueError, match=r"PaperController\.per_follower has 2 entries; the team has 4 followers"):
         Env(base_controller=PaperController(per_follower=[{}, {}]))
+
+
+def test_the_finest_quantisation_step_runs_the_sense_stage_finite_and_close():
+    """Issue 21: a step of 1e-320 divided ranges into inf and the episode diverged at its first
+    sample; at the finest step allowed the sense stage rounds every range and bearing to a whole
+    step (x / q stays below 2^52), so the episode runs as the unquantised one does, to within the
+    steps' effect on the closed loop."""
+    from baselines import make_baseline
+    from nmr_env.scenario import simulate as _simulate
+    from nmr_env.sensing import MIN_QUANT
+
+    with pytest.raises(ValueError, match=r"sensing\.quant_d"):
+        ScenarioConfig(sensing={"quant_d": MIN_QUANT / 10})
+    fine = {"quant_d": MIN_QUANT, "quant_phi": MIN_QUANT}
+    runs = [_simulate(ScenarioConfig(episode_seconds=1.0, sensing=s), *make_baseline("paper"), seed=0)
+            for s in (fine, {})]
+    assert runs[0].status == runs[1].status and runs[0].team["violations"] == 0
+    assert np.all(np.isfinite(runs[0].log["x"]))
+    np.testing.assert_allclose(runs[0].log["x"], runs[1].log["x"], rtol=0, atol=1e-6)

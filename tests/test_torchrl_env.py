@@ -54,6 +54,21 @@ def test_check_env_specs():
     check_env_specs(FormationTorchRLEnv(1, base_controller="computed_torque", episode_seconds=0.1), seed=1)
 
 
+def test_the_trigger_action_has_four_entries_per_follower():
+    """Issue 21: the action spec was (B, n, 2) whatever trigger_action said."""
+    env = FormationTorchRLEnv(2, trigger_action=True, **KW)
+    assert env.action_spec[GROUP, "action"].shape == (2, 4, 4)
+    check_env_specs(env, seed=0)
+    vec = FormationVectorEnv(2, trigger_action=True, **KW)
+    act = np.random.default_rng(0).uniform(-1, 1, (5, 2, 4, 4)).astype(np.float32)
+    td = _rollout(env, act, seed=7)
+    obs, _ = vec.reset(seed=7)
+    for k in range(len(act)):
+        obs, _, term, trunc, _ = vec.step(act[k])
+        assert not (term | trunc).any()  # so the next observation is the vector env's
+        np.testing.assert_array_equal(td["next", GROUP, "observation"][:, k].numpy(), obs)
+
+
 def test_rollout_equals_the_vector_env_step_for_step():
     steps, seed = 130, 5
     actions = _actions(steps)
@@ -172,3 +187,14 @@ def test_reset_mask_must_be_whole_teams():
 def test_nmr_env_does_not_import_torch():
     code = "import sys, nmr_env, nmr_env.vector_env; assert 'torch' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_device_cpu_is_accepted_and_another_device_refused():
+    """Issue 21: TorchRL's envs take ``device``; this one lives on the CPU, and says so."""
+    for device in ("cpu", torch.device("cpu"), None):  # None: TorchRL's default, "unspecified"
+        env = FormationTorchRLEnv(1, device=device, **KW)
+        assert env.device == torch.device("cpu")
+        assert env.reset(seed=0)[GROUP, "observation"].device == torch.device("cpu")
+    for device in ("cuda", "cuda:1", "meta", "no_such_device"):
+        with pytest.raises(ValueError, match=rf"device must be the CPU \('cpu'\), got '{device}': the engine is numpy"):
+            FormationTorchRLEnv(1, device=device, **KW)
