@@ -7,8 +7,8 @@ import pytest
 
 from nmr_env.formation_v0 import parallel_env
 from nmr_env.vector_env import FormationVectorEnv
-from training.batched_adapter import BatchedVecEnv
-from training.vec_adapter import PettingZooVecEnv
+from training.sb3.batched_adapter import BatchedVecEnv
+from training.sb3.vec_adapter import PettingZooVecEnv
 
 KW = dict(base_controller="computed_torque", episode_seconds=0.5, param_spread=0.2, position_noise=0.1)
 KW_CIRCLE = dict(KW, leader="circle")

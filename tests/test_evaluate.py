@@ -20,7 +20,7 @@ from training.evaluate import (  # noqa: E402
     mean_ci95,
     t_quantile_975,
 )
-from training.report import target_check  # noqa: E402
+from training.reports.report import target_check  # noqa: E402
 from training.train import build_model, make_vec_env, save_run, wrap  # noqa: E402
 
 

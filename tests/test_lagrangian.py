@@ -293,10 +293,11 @@ def test_shipped_config_short_run_raises_lambda_while_cost_exceeds_the_limit(tmp
 def test_resume_history_drops_the_update_the_checkpoint_does_not_have(tmp_path):
     # a checkpoint at a rollout's last step is written before that rollout's dual update (SB3 calls
     # on_step before on_rollout_end): its row goes, the resumed run redoes the update
-    from training.lagrangian import _csv_line, _keep_history
+    from training.lagrangian import keep_history
+    from training.runs import csv_bytes
 
     path = tmp_path / CSV_FILE
-    path.write_bytes(b"".join(_csv_line(r) for r in [CSV_FIELDS, [256, 8, 3.0, -5.0, 0.5], [512, 8, 2.0, -4.0, 0.4],
-                                                      [768, 8, 1.0, -3.0, 0.3]]))
-    _keep_history(path, 512)
+    path.write_bytes(csv_bytes([CSV_FIELDS, [256, 8, 3.0, -5.0, 0.5], [512, 8, 2.0, -4.0, 0.4],
+                                [768, 8, 1.0, -3.0, 0.3]]))
+    keep_history(path, 512)
     assert [r["timesteps"] for r in read_history(path)] == [256.0]

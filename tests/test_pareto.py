@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from training.report import Dominance, ParetoPoint, dominance, pareto_points
+from training.reports.report import Dominance, ParetoPoint, dominance, pareto_points
 
 nan = math.nan
 
@@ -148,7 +148,7 @@ def test_the_main_job_refuses_more_sweep_seeds_than_seeds_before_training(capsys
 
 
 def test_cost_check_reads_the_limit_and_grades_by_the_interval():
-    from training.report import _cost_section, cost_check
+    from training.reports.report import _cost_section, cost_check
 
     doc = _doc({("lag", "paper", "cost_per_follower"): (4.0, 0.5), ("lag", "paper", "rms_zd"): (0.05, 0.0),
                 ("expert", "paper", "rms_zd"): (0.1, 0.0),
@@ -173,7 +173,7 @@ def test_cost_check_reads_the_limit_and_grades_by_the_interval():
 def test_trigger_usage_counts_steps_at_the_bound():
     from types import SimpleNamespace
 
-    from training.report import _trigger_section, trigger_usage
+    from training.reports.report import _trigger_section, trigger_usage
 
     act = np.zeros((10, 4, 4))
     act[:, :, 2] = 1.5  # clipped to 1: at the bound
@@ -192,13 +192,13 @@ def test_trigger_usage_counts_steps_at_the_bound():
 def test_the_report_knows_the_evaluations_classical_baselines():
     # report.py repeats evaluate.CLASSICAL (it reads results files without importing the evaluation)
     from training.evaluate import CLASSICAL
-    from training.report import CLASSICAL_NAMES
+    from training.reports.report import CLASSICAL_NAMES
 
     assert tuple(CLASSICAL_NAMES) == tuple(CLASSICAL)
 
 
 def test_a_sweep_on_fewer_seeds_is_not_a_classical_baseline_of_the_target_check():
-    from training.report import _classical
+    from training.reports.report import _classical
 
     meta = {"policies": ["expert", "expert_lam0.2", "ppo"], "seeds": [1, 2],
             "sweeps": {"expert": {"seeds": [1], "points": {"expert_lam0.2": 0.2, "expert": 0.01}}}}

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from training.readme_tables import TableSpec, check_file, main, render_table, rewrite
+from training.reports.readme_tables import TableSpec, check_file, main, render_table, rewrite
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
@@ -140,7 +140,7 @@ def test_bad_blocks_are_named(tmp_path, summary):
 def test_the_committed_report_tables_agree_with_the_results_file(summary):
     # docs/results/report.md is written by training.report from the same doc as results.json: its
     # per-scenario rows must be what that doc renders to (a hand edit, or files from two runs, fail)
-    from training.report import TABLE_METRICS, _fmt
+    from training.reports.report import TABLE_METRICS, _fmt
 
     doc, index = summary
     report = (ROOT / "docs" / "results" / "report.md").read_text()

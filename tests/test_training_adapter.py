@@ -13,7 +13,7 @@ pytest.importorskip("stable_baselines3")
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize  # noqa: E402
 
 from nmr_env.formation_v0 import parallel_env  # noqa: E402
-from training.vec_adapter import PettingZooVecEnv  # noqa: E402
+from training.sb3.vec_adapter import PettingZooVecEnv  # noqa: E402
 
 # 0.2 s at 20 ms per agent step: a 10-step episode.
 SHORT = {"base_controller": "computed_torque", "episode_seconds": 0.2}

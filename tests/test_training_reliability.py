@@ -281,7 +281,7 @@ def test_a_crafted_model_zip_runs_no_code(run, tmp_path):
 
 def test_convert_stats_converts_trusted_pickles_exactly(tmp_path, capsys):
     from training.convert_stats import main as convert_main
-    from training.run_files import PickledStatsError
+    from training.runs import PickledStatsError
 
     cfg = cfg_of(n_envs=1, ppo={**RUN["ppo"], "zero_init_residual": False})
     venv = T.wrap(T.make_vec_env(cfg), cfg, None)
@@ -386,7 +386,7 @@ def test_evaluate_main_rejects_bad_numbers(tmp_path, kwargs, message):
 
 def _check_intact(d: Path, cfg: C.TrainConfig) -> None:
     """Every file a killed run saved reads back whole."""
-    from training.run_files import NormStats, stats_path_of
+    from training.runs import NormStats, stats_path_of
 
     space = T.make_vec_env(cfg, n_envs=1)
     for ckpt in sorted((d / "checkpoints").glob("rl_model_*_steps.zip")):

@@ -19,7 +19,7 @@ from nmr_env import ScenarioConfig, simulate  # noqa: E402
 from nmr_env.env import resolve_controller  # noqa: E402
 from training import config as C  # noqa: E402
 from training.evaluate import load_model, run_episodes, sb3_act  # noqa: E402
-from training.run_files import NormStats  # noqa: E402
+from training.runs import NormStats  # noqa: E402
 from training.train import build_model, make_vec_env, train, wrap  # noqa: E402
 
 # 0.5 s episodes (25 agent steps: they end within the run), 2 copies x 4 followers = 8 slots, 2 PPO updates.

@@ -43,14 +43,24 @@ from typing import Any
 
 import yaml
 
-from .run_files import write_atomic
+from nmr_env.env import EnvConfig, split_kwargs
+from nmr_env.registry import CONTROLLERS
+from nmr_env.scenario import ScenarioConfig
+from nmr_env.worlds import make_world_config
+
+from .runs import write_atomic
+from .worlds import check_world_env
 
 __all__ = [
+    "MAX_SEED",
     "ConfigError",
     "EvalConfig",
     "NormalizeConfig",
+    "ACTIVATION_NAMES",
     "PPOConfig",
+    "PPOFields",
     "TrainConfig",
+    "check",
     "env_kwargs",
     "field_docs",
     "from_dict",
@@ -70,14 +80,21 @@ class ConfigError(ValueError):
     """A configuration key is unknown, or its value has the wrong type or range."""
 
 
-def _check(ok: bool, key: str, value: Any, allowed: str) -> None:
+def check(ok: bool, key: str, value: Any, allowed: str) -> None:
+    """Raise :class:`ConfigError` naming ``key``, its ``value`` and what is ``allowed`` unless ``ok``:
+    the one check every config of every stack (SB3, Lagrangian, MARL) validates its fields with."""
     if not ok:
         raise ConfigError(f"{key} = {value!r} is invalid; allowed: {allowed}")
 
 
+ACTIVATION_NAMES = ("tanh", "relu")
+"""Hidden activations a config may name (each stack maps them onto its torch modules)."""
+
+
 @dataclass(frozen=True)
-class PPOConfig:
-    """stable-baselines3 PPO hyper-parameters (one policy shared by every follower slot)."""
+class PPOFields:
+    """The PPO hyper-parameters every stack shares (SB3's :class:`PPOConfig`, MARL's
+    :class:`training.marl.config.MARLPPOConfig`): names, defaults and checks defined once."""
 
     learning_rate: float = 3e-4
     """Adam step size (initial value under a linear schedule)."""
@@ -101,8 +118,6 @@ class PPOConfig:
     """Value loss coefficient."""
     max_grad_norm: float = 0.5
     """Gradient norm clip."""
-    target_kl: float | None = None
-    """Early-stop an update when the approximate KL exceeds this (None = never)."""
     net_arch: tuple[int, ...] = (64, 64)
     """Hidden layer sizes of both the policy and the value MLP (separate networks)."""
     activation: str = "tanh"
@@ -112,30 +127,42 @@ class PPOConfig:
     zero_init_residual: bool = True
     """Zero the action head so the initial policy mean is exactly 0 (= the expert; with trigger_action
     also trigger exponent 0, the expert's own thresholds)."""
+
+    def __post_init__(self):
+        check(self.learning_rate > 0, "ppo.learning_rate", self.learning_rate, "> 0")
+        check(self.lr_schedule in ("constant", "linear"), "ppo.lr_schedule", self.lr_schedule,
+              "constant or linear")
+        check(self.n_steps >= 1, "ppo.n_steps", self.n_steps, ">= 1")
+        check(self.batch_size >= 1, "ppo.batch_size", self.batch_size, ">= 1")
+        check(self.n_epochs >= 1, "ppo.n_epochs", self.n_epochs, ">= 1")
+        check(0 < self.gamma <= 1, "ppo.gamma", self.gamma, "in (0, 1]")
+        check(0 <= self.gae_lambda <= 1, "ppo.gae_lambda", self.gae_lambda, "in [0, 1]")
+        check(self.clip_range > 0, "ppo.clip_range", self.clip_range, "> 0")
+        check(self.ent_coef >= 0, "ppo.ent_coef", self.ent_coef, ">= 0")
+        check(self.vf_coef >= 0, "ppo.vf_coef", self.vf_coef, ">= 0")
+        check(self.max_grad_norm > 0, "ppo.max_grad_norm", self.max_grad_norm, "> 0")
+        check(len(self.net_arch) >= 1 and all(h >= 1 for h in self.net_arch), "ppo.net_arch",
+              self.net_arch, "a non-empty list of positive sizes")
+        check(self.activation in ACTIVATION_NAMES, "ppo.activation", self.activation, " or ".join(ACTIVATION_NAMES))
+        check(math.isfinite(self.log_std_init), "ppo.log_std_init", self.log_std_init, "finite")
+
+
+@dataclass(frozen=True)
+class PPOConfig(PPOFields):
+    """stable-baselines3 PPO hyper-parameters (one policy shared by every follower slot)."""
+
+    target_kl: float | None = None
+    """Early-stop an update when the approximate KL exceeds this (None = never)."""
     trigger_log_std_init: float | None = None
     """Initial log standard deviation of the two trigger exponents (env trigger_action; exponent units,
     1 = a decade of the threshold); null: log_std_init."""
 
     def __post_init__(self):
-        _check(self.learning_rate > 0, "ppo.learning_rate", self.learning_rate, "> 0")
-        _check(self.lr_schedule in ("constant", "linear"), "ppo.lr_schedule", self.lr_schedule,
-               "constant or linear")
-        _check(self.n_steps >= 1, "ppo.n_steps", self.n_steps, ">= 1")
-        _check(self.batch_size >= 2, "ppo.batch_size", self.batch_size, ">= 2")
-        _check(self.n_epochs >= 1, "ppo.n_epochs", self.n_epochs, ">= 1")
-        _check(0 < self.gamma <= 1, "ppo.gamma", self.gamma, "in (0, 1]")
-        _check(0 <= self.gae_lambda <= 1, "ppo.gae_lambda", self.gae_lambda, "in [0, 1]")
-        _check(self.clip_range > 0, "ppo.clip_range", self.clip_range, "> 0")
-        _check(self.ent_coef >= 0, "ppo.ent_coef", self.ent_coef, ">= 0")
-        _check(self.vf_coef >= 0, "ppo.vf_coef", self.vf_coef, ">= 0")
-        _check(self.max_grad_norm > 0, "ppo.max_grad_norm", self.max_grad_norm, "> 0")
-        _check(self.target_kl is None or self.target_kl > 0, "ppo.target_kl", self.target_kl, "> 0 or null")
-        _check(len(self.net_arch) >= 1 and all(h >= 1 for h in self.net_arch), "ppo.net_arch",
-               self.net_arch, "a non-empty list of positive sizes")
-        _check(self.activation in ("tanh", "relu"), "ppo.activation", self.activation, "tanh or relu")
-        _check(math.isfinite(self.log_std_init), "ppo.log_std_init", self.log_std_init, "finite")
-        _check(self.trigger_log_std_init is None or math.isfinite(self.trigger_log_std_init),
-               "ppo.trigger_log_std_init", self.trigger_log_std_init, "finite or null")
+        super().__post_init__()
+        check(self.batch_size >= 2, "ppo.batch_size", self.batch_size, ">= 2")
+        check(self.target_kl is None or self.target_kl > 0, "ppo.target_kl", self.target_kl, "> 0 or null")
+        check(self.trigger_log_std_init is None or math.isfinite(self.trigger_log_std_init),
+              "ppo.trigger_log_std_init", self.trigger_log_std_init, "finite or null")
 
 
 @dataclass(frozen=True)
@@ -152,8 +179,8 @@ class NormalizeConfig:
     """Clip normalised rewards to +-clip_reward."""
 
     def __post_init__(self):
-        _check(self.clip_obs > 0, "normalize.clip_obs", self.clip_obs, "> 0")
-        _check(self.clip_reward > 0, "normalize.clip_reward", self.clip_reward, "> 0")
+        check(self.clip_obs > 0, "normalize.clip_obs", self.clip_obs, "> 0")
+        check(self.clip_reward > 0, "normalize.clip_reward", self.clip_reward, "> 0")
 
 
 @dataclass(frozen=True)
@@ -174,10 +201,10 @@ class EvalConfig:
     episode second."""
 
     def __post_init__(self):
-        _check(self.freq >= 0, "eval.freq", self.freq, ">= 0")
-        _check(self.video_every >= 0, "eval.video_every", self.video_every, ">= 0")
-        _check(self.n_seeds >= 1, "eval.n_seeds", self.n_seeds, ">= 1")
-        _check(0 <= self.first_seed <= MAX_SEED + 1 - self.n_seeds, "eval.first_seed", self.first_seed,
+        check(self.freq >= 0, "eval.freq", self.freq, ">= 0")
+        check(self.video_every >= 0, "eval.video_every", self.video_every, ">= 0")
+        check(self.n_seeds >= 1, "eval.n_seeds", self.n_seeds, ">= 1")
+        check(0 <= self.first_seed <= MAX_SEED + 1 - self.n_seeds, "eval.first_seed", self.first_seed,
                f"0 .. {MAX_SEED + 1} - eval.n_seeds")
 
 
@@ -220,25 +247,25 @@ class TrainConfig:
     """Show SB3's progress bar (tqdm + rich)."""
 
     def __post_init__(self):
-        _check(bool(self.name) and "/" not in self.name, "name", self.name, "a non-empty name without '/'")
+        check(bool(self.name) and "/" not in self.name, "name", self.name, "a non-empty name without '/'")
         # Env copy c is seeded with seed + c and a resumed run with seed + timesteps (numpy: < 2**32).
-        _check(0 <= self.seed <= MAX_SEED // 2, "seed", self.seed, f"0 .. {MAX_SEED // 2}")
-        _check(self.total_timesteps >= 1, "total_timesteps", self.total_timesteps, ">= 1")
-        _check(self.n_envs >= 1, "n_envs", self.n_envs, ">= 1")
-        _check(len(self.train_scenarios) >= 1, "train_scenarios", self.train_scenarios,
+        check(0 <= self.seed <= MAX_SEED // 2, "seed", self.seed, f"0 .. {MAX_SEED // 2}")
+        check(self.total_timesteps >= 1, "total_timesteps", self.total_timesteps, ">= 1")
+        check(self.n_envs >= 1, "n_envs", self.n_envs, ">= 1")
+        check(len(self.train_scenarios) >= 1, "train_scenarios", self.train_scenarios,
                "a non-empty list (use [{}] for none)")
-        _check(self.checkpoint_freq >= 0, "checkpoint_freq", self.checkpoint_freq, ">= 0")
-        _check(self.torch_threads >= 1, "torch_threads", self.torch_threads, ">= 1")
-        _check(DEVICE.fullmatch(self.device) is not None, "device", self.device, "cpu, cuda, cuda:N, mps or auto")
+        check(self.checkpoint_freq >= 0, "checkpoint_freq", self.checkpoint_freq, ">= 0")
+        check(self.torch_threads >= 1, "torch_threads", self.torch_threads, ">= 1")
+        check(DEVICE.fullmatch(self.device) is not None, "device", self.device, "cpu, cuda, cuda:N, mps or auto")
         validate_env_kwargs(self.env, "env")
         for i, over in enumerate(self.train_scenarios):
             validate_env_kwargs({**self.env, **over}, f"train_scenarios[{i}]")
         validate_env_kwargs({**self.env, **self.eval.scenario}, "eval.scenario")
-        _check(self.ppo.trigger_log_std_init is None or bool(self.env.get("trigger_action")),
+        check(self.ppo.trigger_log_std_init is None or bool(self.env.get("trigger_action")),
                "ppo.trigger_log_std_init", self.ppo.trigger_log_std_init,
                "null unless env.trigger_action is true (without it the policy has no trigger entries)")
         if self.world is not None:
-            _check(not self.batched, "batched", self.batched,
+            check(not self.batched, "batched", self.batched,
                    "false with a world (a batched vector env's teams share one leader track and formation)")
             validate_world(self.world, self.env, self.train_scenarios)
 
@@ -247,10 +274,6 @@ def validate_world(world: Mapping[str, Any], env: Mapping[str, Any],
                    train_scenarios: Sequence[Mapping[str, Any]]) -> None:
     """Check the ``world`` section and that every copy's env keyword arguments fit it (no field the
     world sets); an error names the key (``world.speed``, ``train_scenarios[1]``) and the value."""
-    from nmr_env.worlds import make_world_config
-
-    from .worlds import check_world_env
-
     try:
         config = make_world_config(_plain(dict(world)))
     except ValueError as e:
@@ -270,9 +293,6 @@ def _world_key(message: str) -> str:
 
 def validate_env_kwargs(kwargs: Mapping[str, Any], where: str) -> None:
     """Check env keyword arguments by building ScenarioConfig/EnvConfig (no controller compile)."""
-    from nmr_env.env import EnvConfig, split_kwargs
-    from nmr_env.scenario import ScenarioConfig
-
     try:
         scen_kw, env_kw = split_kwargs({k: _plain(v) for k, v in kwargs.items()})
         EnvConfig(**{k: v for k, v in env_kw.items() if k != "base_controller"})
@@ -283,8 +303,6 @@ def validate_env_kwargs(kwargs: Mapping[str, Any], where: str) -> None:
     if base is not None and not isinstance(base, str):
         raise ConfigError(f"{where}.base_controller = {base!r}; allowed: a controller name or null")
     if base is not None:
-        from nmr_env.registry import CONTROLLERS
-
         try:
             CONTROLLERS.factory(base)  # resolves the name (registry, entry point or module:factory)
         except (ValueError, TypeError) as e:
@@ -421,15 +439,16 @@ def save_config(cfg: TrainConfig, path: str | Path) -> None:
 
 
 def field_docs(cls: type) -> dict[str, str]:
-    """The attribute docstring (the string literal after each field) of a dataclass."""
-    tree = ast.parse(inspect.getsource(cls))
-    body = tree.body[0].body
-    docs = {}
-    for node, nxt in itertools.pairwise(body):
-        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
-                and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
-                and isinstance(nxt.value.value, str)):
-            docs[node.target.id] = nxt.value.value.strip()
+    """The attribute docstring (the string literal after each field) of a dataclass and of the
+    dataclasses it extends (the class's own docstring of a field wins)."""
+    docs: dict[str, str] = {}
+    for klass in reversed([c for c in cls.__mro__ if dataclasses.is_dataclass(c)]):
+        body = ast.parse(inspect.getsource(klass)).body[0].body
+        for node, nxt in itertools.pairwise(body):
+            if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                    and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+                    and isinstance(nxt.value.value, str)):
+                docs[node.target.id] = nxt.value.value.strip()
     return docs
 
 

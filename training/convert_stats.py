@@ -6,7 +6,7 @@ This is the only place in the project that unpickles a file, and unpickling runs
 the file names: convert only statistics you trust (ones you trained, or from a source you
 trust). Each ``vecnormalize.pkl`` and checkpoint ``*_vecnormalize_<N>_steps.pkl`` under DIR (or
 DIR itself, when it is such a file) is unpickled, written as the ``.npz`` beside it
-(:class:`training.run_files.NormStats`), read back and compared, and then removed.
+(:class:`training.runs.NormStats`), read back and compared, and then removed.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .run_files import NormStats
+from .runs import NormStats
 
 __all__ = ["convert", "pickled_stats_under"]
 

@@ -28,9 +28,13 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from .cli import int_in
 from .config import load_config
-from .evaluate import CLASSICAL, LAMBDA_SWEEP, TRIGGER_SWEEP, default_workers, evaluate_main, int_in
-from .train import train
+from .evaluation.policies import CLASSICAL
+from .evaluation.suite import default_workers, evaluate_main
+from .evaluation.sweeps import LAMBDA_SWEEP, TRIGGER_SWEEP
+from .runs import INFO_FILE
+from .sb3.run import train
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = ROOT / "configs" / "ppo_residual.yaml"
@@ -74,7 +78,7 @@ def main(argv: Sequence[str] | None = None) -> Path:
     if not a.force:
         keep_earlier_job(out)
     run = train(cfg, out / "train", force=a.force)
-    info = json.loads((run / "train_info.json").read_text())
+    info = json.loads((run / INFO_FILE).read_text())
 
     policies = [*CLASSICAL, f"ppo_residual={run}"]
     runs = {"ppo_residual": run}

@@ -8,7 +8,8 @@
 
 A policy is ``NAME=PATH`` with PATH a :mod:`training.marl` run directory (``model.pt``) or checkpoint
 file, or anything :func:`training.evaluate.make_policy` accepts (an SB3 run directory, ``expert``, a
-controller name). MARL policies become :class:`training.evaluate.Policy` objects whose ``act`` is the
+controller name), resolved by :func:`training.evaluation.policies.resolve_policy`. MARL policies
+become :class:`training.evaluate.Policy` objects whose ``act`` is the
 actor's deterministic mean on observations normalised with the checkpoint's statistics; then
 :func:`training.evaluate.evaluate_suite` runs every policy on the same scenarios
 (:data:`training.evaluate.SCENARIOS`), seeds and reward weights (``--config``'s) as the SB3
@@ -26,60 +27,21 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from .config import MAX_SEED, env_kwargs, load_config
-from .evaluate import AGENT_INTERFACE_KEYS, SCENARIOS, Policy, evaluate_suite, int_in, make_policy, write_results
-from .marl import MODEL_FILE, load_agent, marl_act
+import torch
 
-__all__ = ["TABLE_METRICS", "marl_policy", "resolve_policy", "table_markdown"]
+from .cli import int_in
+from .config import MAX_SEED, env_kwargs, load_config
+from .evaluation.policies import marl_policy, resolve_policy
+from .evaluation.results import reward_weights, write_results
+from .evaluation.suite import SCENARIOS, evaluate_suite
+
+__all__ = ["TABLE_METRICS", "evaluate_marl", "main", "marl_policy", "resolve_policy", "table_markdown"]
 
 DEFAULT_REFERENCE = Path(__file__).resolve().parents[1] / "configs" / "ppo_residual.yaml"
 # (metric, column header, format); every entry is "mean +- ci95" over the seeds
 TABLE_METRICS = (("return", "return", "{:.2f}"), ("rms_zd", "RMS z_d [m]", "{:.4f}"),
                  ("rms_zphi", "RMS z_phi [rad]", "{:.4f}"), ("events", "events", "{:.0f}"),
                  ("violations", "violations", "{:.2f}"), ("max_zd_ratio", "max abs(z_d)/kb_d", "{:.3f}"))
-
-
-def _reward_weights(kwargs: Mapping[str, Any]) -> dict[str, float]:
-    """The effective reward weights (defaults filled in) of env keyword arguments."""
-    from dataclasses import asdict
-
-    from nmr_env.env import EnvConfig
-
-    return asdict(EnvConfig(reward=kwargs.get("reward", {})).reward)
-
-
-def _is_marl(path: Path) -> bool:
-    return (path / MODEL_FILE).is_file() if path.is_dir() else path.suffix == ".pt"
-
-
-def marl_policy(name: str, path: str | Path) -> tuple[Policy, dict[str, Any]]:
-    """``(Policy, training facts)`` of a MARL run directory or checkpoint file.
-
-    The policy's env overrides are the agent interface of its training config (expert, residual
-    limit, decimation, ...); the reward weights come from the evaluation's reference config.
-    """
-    path = Path(path)
-    cfg, agent, ckpt = load_agent(path)
-    iface = {k: v for k, v in env_kwargs(cfg).items() if k in AGENT_INTERFACE_KEYS}
-    facts = {"kind": "marl", "algo": cfg.algo, "path": str(path), "agent_steps": int(ckpt["frames"]),
-             "wall_s": round(float(ckpt.get("wall_s", float("nan"))), 1)}
-    return Policy(name, iface, marl_act(agent)), facts
-
-
-def resolve_policy(spec: str) -> tuple[Policy, dict[str, Any]]:
-    """A policy from ``NAME=PATH`` (MARL or SB3 run) or a name of :func:`training.evaluate.make_policy`."""
-    name, _, path = spec.partition("=")
-    if path and _is_marl(Path(path)):
-        return marl_policy(name, path)
-    policy = make_policy(spec)
-    facts: dict[str, Any] = {"kind": "sb3" if path else "expert"}
-    if path:
-        facts["path"] = path
-        info = Path(path) / "train_info.json"
-        if info.exists():
-            data = json.loads(info.read_text())
-            facts.update(agent_steps=int(data["timesteps"]), wall_s=round(float(data["wall_s"]), 1))
-    return policy, facts
 
 
 def _cell(rows: Mapping[tuple[str, str, str], Mapping[str, Any]], key: tuple[str, str, str], fmt: str) -> str:
@@ -125,8 +87,6 @@ def evaluate_marl(specs: Sequence[str], out: str | Path, n_seeds: int = 20, firs
                   scenarios: Sequence[str] | None = None, config: str | Path | None = None,
                   traces: bool = False) -> dict:
     """Evaluate ``specs`` on the suite, write the results and ``table.md`` under ``out``."""
-    import torch
-
     if not specs:
         raise ValueError("no policies given; name at least one (e.g. expert)")
     if not 1 <= n_seeds <= MAX_SEED or not 0 <= first_seed <= MAX_SEED + 1 - n_seeds:
@@ -151,7 +111,7 @@ def evaluate_marl(specs: Sequence[str], out: str | Path, n_seeds: int = 20, firs
         for r in results:
             r.trace = None
     meta = {"policies": [p.name for p in policies], "scenarios": {s: SCENARIOS[s] for s in names}, "seeds": seeds,
-            "reward": _reward_weights(reference), "reference_config": str(ref_path),
+            "reward": reward_weights(reference), "reference_config": str(ref_path),
             "training": {p.name: facts for p, facts in resolved}, "wall_s": round(time.perf_counter() - t0, 1)}
     out = Path(out)
     doc = write_results(results, out, meta)

@@ -23,6 +23,13 @@ from typing import Any
 
 import yaml
 
+from .config import ConfigError, TrainConfig, env_kwargs, from_dict
+from .evaluation.policies import make_policy
+from .evaluation.results import summarize
+from .evaluation.stats import mean_ci95
+from .evaluation.suite import evaluate_suite
+from .sb3.run import train
+
 SCENARIOS = {"paper": {}, "perturbed_plant": {"param_spread": 0.2}}
 METRICS = ("rms_zd", "events", "return", "violations")
 
@@ -60,10 +67,6 @@ def _apply(data: dict, dotted: str, value: Any) -> None:
 
 def run_trial(params: Mapping[str, Any]) -> dict[str, float]:
     """Train one (seed, grid point) and evaluate it; returns flat metrics ``policy/scenario/metric``."""
-    from training.config import ConfigError, TrainConfig, env_kwargs, from_dict
-    from training.evaluate import evaluate_suite, make_policy, summarize
-    from training.train import train
-
     data = yaml.safe_load(Path(params["config"]).read_text()) or {}
     data["seed"] = int(params["seed"])
     if params.get("total_timesteps"):
@@ -83,7 +86,7 @@ def run_trial(params: Mapping[str, Any]) -> dict[str, float]:
 
 
 def _trainable(params: dict) -> None:
-    from ray import tune
+    from ray import tune  # ray: the ray extra (its own venv)
 
     trial_dir = Path(params["out"]) / "trials" / tune.get_context().get_trial_name()
     tune.report(run_trial({**params, "trial_dir": str(trial_dir)}))
@@ -91,8 +94,6 @@ def _trainable(params: dict) -> None:
 
 def collect(rows: Sequence[Mapping[str, Any]], grid_keys: Sequence[str]) -> list[dict[str, Any]]:
     """Mean and 95% CI over seeds of every metric, per grid point."""
-    from training.evaluate import mean_ci95
-
     groups: dict[tuple, list[Mapping[str, Any]]] = {}
     for row in rows:
         groups.setdefault(tuple(row["overrides"].get(k) for k in grid_keys), []).append(row)
@@ -129,6 +130,7 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
                     help="Ray cluster address (default: a local Ray; env RAY_ADDRESS)")
     ap.add_argument("--cpus-per-trial", type=float, default=1.0)
     args = ap.parse_args(argv)
+    # ray: the ray extra (its own venv)
     import ray
     from ray import tune
 

@@ -4,8 +4,8 @@
 
 Prints agent-steps per second (one step of one follower) of:
 
-1. the env alone through :class:`training.vec_adapter.PettingZooVecEnv` and through
-   :class:`training.batched_adapter.BatchedVecEnv` (random actions);
+1. the env alone through :class:`training.sb3.vec_adapter.PettingZooVecEnv` and through
+   :class:`training.sb3.batched_adapter.BatchedVecEnv` (random actions);
 2. PPO end to end on a zero-cost VecEnv with the same spaces and slot count (returns zeros):
    the cost of SB3 and torch alone, the ceiling for any env;
 3. PPO end to end on the real env through each adapter (the config's settings, no evaluation
@@ -28,7 +28,8 @@ import torch
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
 from .config import load_config
-from .train import build_model, make_vec_env, wrap
+from .sb3.envs import make_vec_env, wrap
+from .sb3.model import build_model
 
 
 class ZeroVecEnv(VecEnv):

@@ -13,7 +13,7 @@ topology).
 
 In training: the ``world`` section of a :class:`training.config.TrainConfig` (validated with
 :func:`check_world_env` for ``env`` and every ``{**env, **train_scenarios[i]}``, rejected with
-``batched: true``), and :func:`training.train.make_vec_env` builds each copy with
+``batched: true``), and :func:`training.sb3.envs.make_vec_env` builds each copy with
 :func:`procedural_env`::
 
     world:

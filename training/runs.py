@@ -1,10 +1,13 @@
-"""The files of a training run: their names, written atomically, read without unpickling.
+"""A training run's directory: its file names, atomic writes, checkpoint names, logs, guard.
 
-A run directory (written by :mod:`training.train`) holds ``model.zip`` (the SB3 model),
-``vecnormalize.npz`` (the normalisation statistics, :class:`NormStats`), ``config.yaml`` and,
-once finished, ``train_info.json``; ``best/`` holds the same files for the best evaluation plus
-``best.json`` (that evaluation), ``checkpoints/`` holds ``rl_model_<N>_steps.zip`` beside
-``rl_model_vecnormalize_<N>_steps.npz``.
+Every name a run directory holds is defined here once. An SB3 run (:mod:`training.sb3.run`)
+writes ``model.zip`` (the SB3 model), ``vecnormalize.npz`` (the normalisation statistics,
+:class:`NormStats`), ``config.yaml`` and, once finished, ``train_info.json``; ``best/`` holds the
+same files for the best evaluation plus ``best.json`` (that evaluation), ``checkpoints/`` holds
+``rl_model_<N>_steps.zip`` beside its side files ``rl_model_<kind>_<N>_steps.<ext>``
+(:func:`checkpoint_name`, :func:`side_file_of`: the statistics ``vecnormalize``, a
+Lagrangian run's multiplier ``lagrangian``). A MARL run (:mod:`training.marl`) writes
+``config.yaml``, ``train_info.json``, ``checkpoints/``, ``logs/`` and its own ``model.pt``.
 
 Why data-only: SB3 pickles its ``VecNormalize``, and unpickling a file runs whatever code the
 file names, so a crafted model directory would run code when evaluated. The statistics here are
@@ -14,46 +17,85 @@ A ``model.zip`` is checked whole before SB3 reads it (:func:`read_model_data`), 
 copy names its cause.
 
 Every file is written under a temporary name and renamed into place (:func:`write_atomic`): a
-run killed while saving leaves the previous complete file, never half of one.
+run killed while saving leaves the previous complete file, never half of one. The CSV logs
+(``evaluations.csv``, ``lagrangian.csv``, ``progress.csv``) are :class:`CsvLog`: each row one
+write, a killed run's partial last row dropped on reading, the rows past a resumed checkpoint
+trimmed away on resume (:meth:`CsvLog.restart`), so a resumed run's log stays one curve.
 """
 
 from __future__ import annotations
 
+import csv
+import importlib
 import io
 import json
 import os
+import platform
 import re
+import shutil
 import zipfile
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 __all__ = [
+    "BEST_DIR",
     "BEST_FILE",
+    "CHECKPOINTS_DIR",
+    "CONFIG_FILE",
+    "EVALUATIONS_FILE",
     "FINISHED_FILES",
+    "INFO_FILE",
+    "LOGS_DIR",
     "MODEL_FILE",
+    "MONITOR_FILE",
+    "RUN_FILES",
     "STATS_FILE",
+    "CsvLog",
     "NormStats",
     "PickledStatsError",
+    "check_out",
+    "checkpoint_name",
+    "clear_run",
+    "csv_bytes",
     "pickled_entries",
     "read_model_data",
     "read_stats_of",
+    "side_file_of",
     "stats_path_of",
+    "versions",
     "write_atomic",
+    "write_json",
 ]
 
 MODEL_FILE = "model.zip"
 STATS_FILE = "vecnormalize.npz"
+CONFIG_FILE = "config.yaml"
+INFO_FILE = "train_info.json"
+EVALUATIONS_FILE = "evaluations.csv"
+MONITOR_FILE = "monitor.csv"
+BEST_DIR = "best"
 BEST_FILE = "best.json"
+CHECKPOINTS_DIR = "checkpoints"
+LOGS_DIR = "logs"
 # Files that only a finished run has: a new run must not overwrite them unasked.
-FINISHED_FILES = (MODEL_FILE, "train_info.json")
+FINISHED_FILES = (MODEL_FILE, INFO_FILE)
+# Files of a run that has started but not finished: a fresh run refuses them, --resume continues them.
+UNFINISHED_FILES = (BEST_DIR, CHECKPOINTS_DIR, EVALUATIONS_FILE)
+# Everything an SB3 run writes into its directory; force clears exactly these, nothing else there.
+RUN_FILES = (MODEL_FILE, STATS_FILE, "vecnormalize.pkl", INFO_FILE, EVALUATIONS_FILE, MONITOR_FILE,
+             BEST_DIR, CHECKPOINTS_DIR, LOGS_DIR, ".best.tmp", ".best.old")
 
 # Written into every statistics file, so a future layout change is detected rather than misread.
 STATS_FORMAT = "nmr_formation.vecnormalize/1"
+# A checkpoint's model file: <prefix>_<N>_steps.zip (SB3's naming, which older runs also used).
 _CHECKPOINT = re.compile(r"(.*)_(\d+)_steps\.zip")
+CHECKPOINT_PREFIX = "rl_model"
 
 
 def write_atomic(path: Path, data: bytes) -> None:
@@ -68,6 +110,134 @@ def write_atomic(path: Path, data: bytes) -> None:
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def write_json(path: Path, doc: Any) -> None:
+    """``doc`` as indented JSON, atomically (``train_info.json``, ``best.json``, multiplier files)."""
+    write_atomic(path, json.dumps(doc, indent=1).encode())
+
+
+# ---------------------------------------------------------------------------
+# checkpoint names
+# ---------------------------------------------------------------------------
+
+
+def checkpoint_name(steps: int) -> str:
+    """The model file of the checkpoint at ``steps`` agent steps: ``rl_model_<steps>_steps.zip``."""
+    return f"{CHECKPOINT_PREFIX}_{steps}_steps.zip"
+
+
+def side_file_of(model_path: str | Path, kind: str, run_file: str) -> Path:
+    """Where a file that belongs to a model lives: ``<prefix>_<kind>_<N>_steps<ext>`` beside a
+    checkpoint ``<prefix>_<N>_steps.zip`` (``ext`` that of ``run_file``), else ``run_file`` in the
+    model's directory (a run's or ``best/``'s own)."""
+    model_path = Path(model_path)
+    m = _CHECKPOINT.fullmatch(model_path.name)
+    if m:
+        return model_path.with_name(f"{m.group(1)}_{kind}_{m.group(2)}_steps{Path(run_file).suffix}")
+    return model_path.with_name(run_file)
+
+
+# ---------------------------------------------------------------------------
+# the output directory
+# ---------------------------------------------------------------------------
+
+
+def check_out(out: Path, resume: Path | None, force: bool, unfinished: Sequence[str] = ()) -> None:
+    """Refuse ``out`` when it is a file, holds a finished run (unless ``force``) or, for a fresh
+    run, an unfinished one (:data:`UNFINISHED_FILES` and a variant's own ``unfinished`` files)."""
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"--out {out} is a file, not a directory")
+    if force:
+        return
+    finished = [n for n in FINISHED_FILES if (out / n).exists()]
+    if finished:
+        raise FileExistsError(f"--out {out} holds a finished run ({', '.join(finished)}); choose another "
+                              "--out, or pass --force (train(..., force=True)) to overwrite it")
+    if resume is None:
+        left = [n for n in (*UNFINISHED_FILES, *unfinished) if (out / n).exists()]
+        if left:
+            raise FileExistsError(f"--out {out} holds an unfinished run ({', '.join(left)}); continue it with "
+                                  f"--resume {out / CHECKPOINTS_DIR}/{CHECKPOINT_PREFIX}_<N>_steps.zip, "
+                                  "or pass --force to start over")
+
+
+def clear_run(out: Path, own: Sequence[str] = ()) -> None:
+    """Remove what a run writes (:data:`RUN_FILES`, a variant's ``own`` files), nothing else."""
+    for name in (*RUN_FILES, *own):
+        p = out / name
+        if p.is_dir():
+            shutil.rmtree(p)
+        else:
+            p.unlink(missing_ok=True)
+    for p in out.glob("monitor_resume_*.csv"):
+        p.unlink()
+
+
+def versions(*packages: str) -> dict[str, str]:
+    """The Python version and each (already imported) package's ``__version__``, for ``train_info.json``."""
+    return {"python": platform.python_version(),
+            **{name: importlib.import_module(name).__version__ for name in packages}}
+
+
+# ---------------------------------------------------------------------------
+# CSV logs
+# ---------------------------------------------------------------------------
+
+
+def csv_bytes(rows: Sequence[Sequence[Any]]) -> bytes:
+    """``rows`` as CSV text (``csv.writer``'s dialect), encoded."""
+    buf = io.StringIO()
+    csv.writer(buf).writerows(rows)
+    return buf.getvalue().encode()
+
+
+class CsvLog:
+    """A CSV log of a run: a header, then one row per event, its first column the agent steps.
+
+    Each row is appended with one write, so a killed run leaves at most a partial last row;
+    :meth:`rows` drops that one and refuses any other malformed row (a complete row has one
+    value per column, an integer first and numbers, or nothing, after it).
+    """
+
+    def __init__(self, path: Path, header: Sequence[str]):
+        self.path = Path(path)
+        self.header = list(header)
+
+    def rows(self) -> list[list[str]]:
+        """The complete rows as written (strings); none when the file does not exist."""
+        if not self.path.exists():
+            return []
+        with open(self.path, newline="") as f:
+            lines = list(csv.reader(f))
+        if not lines:
+            return []
+        if lines[0] != self.header:
+            raise ValueError(f"{self.path}: header {lines[0]} is not that of this log ({self.header})")
+        rows = lines[1:]
+        bad = [i for i, r in enumerate(rows) if not self._complete(r)]
+        if bad and bad != [len(rows) - 1]:
+            raise ValueError(f"{self.path}: row {bad[0] + 2} is malformed: {rows[bad[0]]}")
+        return [r for i, r in enumerate(rows) if i not in bad]
+
+    def _complete(self, row: list[str]) -> bool:
+        if len(row) != len(self.header) or not row[0].isdigit():
+            return False
+        try:
+            [float(x) for x in row[1:] if x != ""]
+        except ValueError:
+            return False
+        return True
+
+    def restart(self, rows: Sequence[Sequence[Any]] = ()) -> None:
+        """Rewrite the log (atomically) as its header and ``rows``: a fresh log, or a resumed run's
+        rows up to its checkpoint, so an abandoned continuation's rows leave the curve."""
+        write_atomic(self.path, csv_bytes([self.header, *rows]))
+
+    def append(self, row: Sequence[Any]) -> None:
+        """Add one row in one write (a killed run leaves at most a partial last line)."""
+        with open(self.path, "ab") as f:
+            f.write(csv_bytes([row]))
 
 
 # ---------------------------------------------------------------------------
@@ -208,7 +378,7 @@ class NormStats:
 
     def vecnormalize(self) -> Any:
         """An SB3 ``VecNormalize`` for inference (``training=False``, no venv): ``normalize_obs`` as saved."""
-        import gymnasium as gym
+        # stable_baselines3: the train extra, needed only by an SB3 policy
         from stable_baselines3.common.running_mean_std import RunningMeanStd
         from stable_baselines3.common.vec_env import VecNormalize
 
@@ -253,11 +423,7 @@ def _is_pickle(path: Path) -> bool:
 def stats_path_of(model_path: str | Path) -> Path:
     """Where the statistics of a model file live: ``<prefix>_vecnormalize_<N>_steps.npz`` beside a
     checkpoint ``<prefix>_<N>_steps.zip``, else ``vecnormalize.npz`` in the model's directory."""
-    model_path = Path(model_path)
-    m = _CHECKPOINT.fullmatch(model_path.name)
-    if m:
-        return model_path.with_name(f"{m.group(1)}_vecnormalize_{m.group(2)}_steps.npz")
-    return model_path.with_name(STATS_FILE)
+    return side_file_of(model_path, "vecnormalize", STATS_FILE)
 
 
 def read_stats_of(model_path: str | Path, required: bool, why: str = "") -> NormStats | None:

@@ -36,6 +36,8 @@ from typing import Any
 
 import numpy as np
 
+from ..runs import EVALUATIONS_FILE
+
 __all__ = ["CLASSICAL_NAMES", "PARETO_AXES", "TABLE_METRICS", "Dominance", "ParetoPoint", "all_scenarios",
            "cost_check", "dominance", "pareto_points", "target_check", "trigger_usage", "write_report"]
 
@@ -471,7 +473,7 @@ def write_report(out: Path, doc: Mapping[str, Any], results: Sequence[Any] | Non
 
 def plot_all(out: Path, results: Sequence[Any], policies: Sequence[str], scenarios: Sequence[str],
              training_runs: Mapping[str, Path]) -> list[Path]:
-    import matplotlib
+    import matplotlib  # matplotlib: drawn only with figures (--no-plots skips them)
 
     matplotlib.use("Agg")
     traces = {(r.policy, r.scenario): r.trace for r in results if r.trace is not None}
@@ -496,7 +498,7 @@ def plot_all(out: Path, results: Sequence[Any], policies: Sequence[str], scenari
 
 
 def _save(fig, path: Path) -> Path:
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib: drawn only with figures (--no-plots skips them)
 
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -505,7 +507,7 @@ def _save(fig, path: Path) -> Path:
 
 
 def _plot_errors(path: Path, tr: Mapping[str, Mapping[str, np.ndarray]], scen: str) -> Path:
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib: drawn only with figures (--no-plots skips them)
 
     fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
     for k, (pol, t) in enumerate(tr.items()):
@@ -524,7 +526,7 @@ def _plot_errors(path: Path, tr: Mapping[str, Mapping[str, np.ndarray]], scen: s
 
 
 def _plot_triggers(path: Path, tr: Mapping[str, Mapping[str, np.ndarray]], scen: str) -> Path:
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib: drawn only with figures (--no-plots skips them)
 
     fig, ax = plt.subplots(figsize=(9, 3.8))
     for k, (pol, t) in enumerate(tr.items()):
@@ -541,7 +543,7 @@ def _plot_triggers(path: Path, tr: Mapping[str, Mapping[str, np.ndarray]], scen:
 
 
 def _plot_trajectories(path: Path, tr: Mapping[str, Mapping[str, np.ndarray]], scen: str) -> Path:
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib: drawn only with figures (--no-plots skips them)
 
     fig, ax = plt.subplots(figsize=(6.5, 6))
     first = next(iter(tr.values()))
@@ -565,10 +567,10 @@ def _plot_pareto(path: Path, points: Sequence[ParetoPoint], sweeps: Mapping[str,
     """Every policy at (mean events, mean RMS z_d) with its 95% intervals as error bars, each sweep
     (owner -> {point name: swept value}) as a line in the order of its values, the Pareto front as a
     dashed staircase."""
-    import matplotlib
+    import matplotlib  # matplotlib: drawn only with figures (--no-plots skips them)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib: drawn only with figures (--no-plots skips them)
 
     fig, ax = plt.subplots(figsize=(8, 5.2))
     by_name = {p.policy: p for p in points}
@@ -629,10 +631,10 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
 
 def _plot_training(path: Path, run: Path, name: str) -> Path | None:
     """Monitor returns (per follower episode) vs agent steps, and the periodic evaluations."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib: drawn only with figures (--no-plots skips them)
 
     progress = sorted(run.glob("logs/segment_*/progress.csv"))
-    evals = run / "evaluations.csv"
+    evals = run / EVALUATIONS_FILE
     if not progress and not evals.exists():
         return None
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))

@@ -1,6 +1,6 @@
 """Batched vector envs -> stable-baselines3 ``VecEnv``: B teams x n followers slots.
 
-The batched counterpart of :class:`training.vec_adapter.PettingZooVecEnv`, with the same
+The batched counterpart of :class:`training.sb3.vec_adapter.PettingZooVecEnv`, with the same
 semantics (DummyVecEnv-like auto-reset, ``terminal_observation``, ``TimeLimit.truncated``, one
 slot per follower so one policy serves all), over one or more
 :class:`nmr_env.vector_env.FormationVectorEnv` -- typically one per training scenario, each

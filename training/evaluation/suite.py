@@ -1,0 +1,279 @@
+"""The evaluation suite: every policy on the same seeded worlds, then results and report.
+
+The suite (:data:`SUITE`): the named worlds (:data:`SCENARIOS`, from
+:mod:`nmr_env.named_scenarios`), then the held-out procedural set :data:`HELD_OUT`
+(:class:`HeldOutWorlds`: one world of :func:`nmr_env.worlds.held_out_worlds` per seed, worlds no
+training run draws). :func:`evaluate_suite` runs policies on scenarios; :func:`evaluate_main` is a
+whole evaluation (policies, sweeps, worker processes, results files, report).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from nmr_env.env import EnvConfig, FormationEnv
+from nmr_env.named_scenarios import SCENARIOS as NAMED_SCENARIOS
+from nmr_env.worlds import HELD_OUT_SEEDS, ProceduralWorldConfig, held_out_worlds
+
+from ..config import MAX_SEED, TrainConfig, env_kwargs, from_dict, load_config
+from ..reports.report import write_report
+from ..rollout.episodes import EpisodeRecording, run_episodes
+from ..rollout.video import video_name, write_video
+from ..runs import CONFIG_FILE
+from .policies import AGENT_INTERFACE_KEYS, Policy, make_policy
+from .results import EpisodeResult, reward_weights, write_results
+from .sweeps import expert_lambda, fixed_point, fixed_trigger_sweep, lambda_point, lambda_sweep
+
+__all__ = ["HELD_OUT", "SCENARIOS", "SHAPING_TERMS", "SUITE", "HeldOutWorlds", "default_workers", "evaluate_main",
+           "evaluate_suite", "reference_config", "scoring_env"]
+
+# The evaluation suite: name -> scenario overrides (ScenarioConfig fields), the named worlds of
+# nmr_env.named_scenarios: the six the shipped policies were first evaluated on, then the network,
+# sensing, mixed-fleet and tree worlds (none of them seen in training).
+SCENARIOS: dict[str, dict[str, Any]] = {name: NAMED_SCENARIOS[name] for name in (
+    "paper", "circle", "figure_eight", "plant_pm20", "disturbance", "random_init",
+    "latency_100ms", "loss_30", "bursty_loss", "noisy_sensing", "mixed_fleet", "tree_7")}
+
+
+HELD_OUT = "procedural"
+"""The held-out procedural set's name among an evaluation's scenarios (:class:`HeldOutWorlds`)."""
+
+
+SUITE = (*SCENARIOS, HELD_OUT)
+"""Every scenario of a full evaluation: the named worlds, then the held-out procedural set."""
+
+
+@dataclass(frozen=True)
+class HeldOutWorlds:
+    """The held-out procedural set as one evaluation scenario: the episode of the evaluation's k-th
+    seed runs held-out world ``first + k`` (:func:`nmr_env.worlds.held_out_worlds`: world seed
+    ``HELD_OUT_SEEDS.start + first + k``, never a training world). So an evaluation with 20 seeds
+    meets 20 worlds, one episode each, every policy the same ones, and its means and intervals are
+    over worlds."""
+
+    config: ProceduralWorldConfig = field(default_factory=ProceduralWorldConfig)
+    """The distribution the worlds are drawn from (the generator's defaults, which training's
+    ``world: {kind: procedural}`` also uses)."""
+    first: int = 0
+    """Index of the first held-out world."""
+
+    def worlds(self, n: int) -> list[dict[str, Any]]:
+        """The ``ScenarioConfig`` fields of the first ``n`` worlds, one per evaluation seed."""
+        return list(held_out_worlds(self.config, n, self.first).values())
+
+    def describe(self, n: int) -> dict[str, Any]:
+        """What a results file records of the set: the generator, its ranges and the world seeds."""
+        start = HELD_OUT_SEEDS.start + self.first
+        return {"kind": "procedural", "world_seeds": [start, start + n - 1],
+                "config": json.loads(json.dumps(asdict(self.config)))}
+
+
+def evaluate_suite(
+    policies: Sequence[Policy],
+    scenarios: Mapping[str, Mapping[str, Any] | HeldOutWorlds],
+    seeds: Sequence[int],
+    reference_env: Mapping[str, Any],
+    progress: bool = True,
+    video_dir: Path | None = None,
+) -> list[EpisodeResult]:
+    """Every policy on every scenario with the same seeds; the first seed's episode is traced
+    and, with ``video_dir``, written to ``video_dir/<policy>__<scenario>.mp4`` (:func:`video_name`).
+
+    A scenario is ``ScenarioConfig`` overrides, or a :class:`HeldOutWorlds` set (one world per seed)."""
+    reward_keys = {k: v for k, v in reference_env.items()
+                   if k in EnvConfig.__dataclass_fields__ and k not in AGENT_INTERFACE_KEYS}
+    worlds = {name: scen.worlds(len(seeds)) for name, scen in scenarios.items() if isinstance(scen, HeldOutWorlds)}
+    results = []
+    for policy in policies:
+        for sname, scen in scenarios.items():
+            t0 = time.perf_counter()
+            kwargs = {**reward_keys, **({} if sname in worlds else dict(scen)), **policy.env}
+            rec = EpisodeRecording() if video_dir is not None else None
+            episodes = run_episodes(kwargs, policy.act, seeds, trace_first=True, record=rec, worlds=worlds.get(sname))
+            for seed, (team, per, trace) in zip(seeds, episodes, strict=True):
+                results.append(EpisodeResult(policy.name, sname, int(seed), team, per, trace))
+            if progress:
+                mine = [r.team for r in results if r.policy == policy.name and r.scenario == sname]
+                print(f"  {policy.name:>18s} on {sname:<13s} rms_zd {np.mean([m['rms_zd'] for m in mine]):.4f}  "
+                      f"events {np.mean([m['events'] for m in mine]):8.0f}  "
+                      f"return {np.mean([m['return'] for m in mine]):8.2f}  "
+                      f"({time.perf_counter() - t0:.1f} s)", flush=True)
+            if rec is not None:
+                t1 = time.perf_counter()
+                path = video_dir / video_name(policy.name, sname)
+                n_frames = write_video(rec, path, FormationEnv.metadata["render_fps"],
+                                       title=f"{policy.name} on {sname}, seed {seeds[0]}")
+                if progress:
+                    print(f"  {'':>18s} video {path} ({n_frames} frames, {time.perf_counter() - t1:.1f} s)",
+                          flush=True)
+    return results
+
+
+SHAPING_TERMS = ("smoothness",)
+"""Reward terms that shape training but are not the task: the evaluation scores every policy with
+them at 0 (:func:`scoring_env`). The smoothness term penalises the change of the *normalised action*:
+a residual's is a small correction, a from-scratch policy's is the whole torque, so scoring with
+it would charge the from-scratch policies for controlling at all."""
+
+
+def scoring_env(reference: TrainConfig) -> dict[str, Any]:
+    """The env keyword arguments every policy is scored with: the reference config's, its reward
+    without the :data:`SHAPING_TERMS`."""
+    kwargs = env_kwargs(reference)
+    reward = {**reward_weights(kwargs), **dict.fromkeys(SHAPING_TERMS, 0.0)}
+    return {**kwargs, "reward": reward}
+
+
+def reference_config(path: str | Path | None, policies: Sequence[Policy]) -> TrainConfig:
+    """The config whose reward weights (without :data:`SHAPING_TERMS`) every policy is scored with."""
+    if path:
+        return load_config(path)
+    for p in policies:
+        if p.model_dir is not None:
+            return load_config(p.model_dir / CONFIG_FILE)
+    default = Path(__file__).resolve().parents[1] / "configs" / "ppo_residual.yaml"
+    return load_config(default) if default.exists() else from_dict(TrainConfig, {})
+
+
+def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = None,
+                  n_seeds: int = 20, first_seed: int = 100_000,
+                  scenarios: Sequence[str] | None = None, config: str | None = None,
+                  plots: bool = True, training_runs: Mapping[str, Path] | None = None,
+                  extra: str = "", video: bool = False, lambda_sweep_values: Sequence[float] = (),
+                  sweep_seeds: int | None = None, trigger_sweep_values: Sequence[float] = (),
+                  workers: int = 1) -> dict:
+    """Evaluate, write results under ``out`` and the markdown report (used by training.main);
+    with ``video``, also ``out/videos/<policy>__<scenario>.mp4`` of each first seed's episode.
+
+    ``scenarios`` are names of :data:`SUITE` (default all: the named worlds and the held-out
+    procedural set :data:`HELD_OUT`, which the results' ``meta`` describes under ``held_out``).
+    ``lambda_sweep_values`` adds the expert at those trigger thresholds (:func:`lambda_sweep`) and
+    ``trigger_sweep_values`` every learned trigger policy at those fixed exponents
+    (:func:`fixed_trigger_sweep`), both on the first ``sweep_seeds`` of the seeds (default: all
+    ``n_seeds``); the results' ``meta`` names them under ``sweeps``. ``workers`` > 1 runs the
+    policies and sweep points in that many processes (:func:`_run_jobs`), with the same results.
+    """
+    _check_count("n_seeds", n_seeds, 1, MAX_SEED)
+    _check_count("first_seed", first_seed, 0, MAX_SEED + 1 - n_seeds)  # every seed <= MAX_SEED
+    sweep_seeds = n_seeds if sweep_seeds is None else sweep_seeds
+    _check_count("sweep_seeds", sweep_seeds, 1, n_seeds)
+    _check_count("workers", workers, 1, 256)
+    if not policies and not lambda_sweep_values:
+        raise ValueError("policies is empty; name at least one (e.g. expert)")
+    names = list(SUITE) if not scenarios else list(scenarios)
+    unknown = [s for s in names if s not in SUITE]
+    if unknown:
+        raise ValueError(f"unknown scenario(s) {unknown}; known: {list(SUITE)}")
+    sweep = lambda_sweep(lambda_sweep_values)
+    torch.set_num_threads(1)  # small MLPs: one thread is several times faster than two
+    pols = [make_policy(p, model) for p in policies]
+    triggered = [p for p in pols if p.env.get("trigger_action")] if trigger_sweep_values else []
+    fixed = {p.name: fixed_trigger_sweep(p, trigger_sweep_values) for p in triggered}
+    swept = sweep + [q for points in fixed.values() for q in points]
+    clash = sorted({p.name for p in pols} & {p.name for p in swept})
+    if clash:
+        raise ValueError(f"policy name(s) {clash} are also sweep points; drop them from the policies")
+    ref = reference_config(config, pols)
+    seeds = list(range(first_seed, first_seed + n_seeds))
+    print(f"evaluating {[p.name for p in pols + swept]} on {names}, seeds {first_seed}..{seeds[-1]}"
+          + (f" ({sweep_seeds} for the sweeps)" if swept else ""), flush=True)
+    t0 = time.perf_counter()
+    out = Path(out)
+    scens: dict[str, Mapping[str, Any] | HeldOutWorlds] = {
+        s: HeldOutWorlds() if s == HELD_OUT else SCENARIOS[s] for s in names}
+    scoring = scoring_env(ref)
+    video_dir = out / "videos" if video else None
+    if workers == 1:
+        results = evaluate_suite(pols, scens, seeds, scoring, video_dir=video_dir)
+        t_sweep = time.perf_counter()
+        results += evaluate_suite(swept, scens, seeds[:sweep_seeds], scoring)
+    else:
+        jobs = [_Job(partial(make_policy, spec, model), seeds, video_dir) for spec in policies]
+        jobs += [_Job(partial(lambda_point, lam), seeds[:sweep_seeds]) for lam in lambda_sweep_values]
+        jobs += [_Job(partial(fixed_point, spec, model, float(s)), seeds[:sweep_seeds])
+                 for spec, p in zip(policies, pols, strict=True) if p.name in fixed for s in trigger_sweep_values]
+        results = _run_jobs(jobs, scens, scoring, workers)
+        t_sweep = None
+    meta = {"policies": [p.name for p in pols + swept],
+            "scenarios": {s: v for s, v in scens.items() if not isinstance(v, HeldOutWorlds)},
+            "held_out": {s: v.describe(n_seeds) for s, v in scens.items() if isinstance(v, HeldOutWorlds)},
+            "seeds": seeds, "reward": reward_weights(scoring),
+            "models": {p.name: str(p.model_dir) for p in pols if p.model_dir is not None},
+            "cost_limits": {p.name: p.cost_limit for p in pols if p.cost_limit is not None},
+            "wall_s": time.perf_counter() - t0}
+    sweeps = {}
+    if sweep:
+        # the expert's own point (lambda 0.01) joins its curve when it was evaluated
+        points = {p.name: p.env["trigger"]["lam"] for p in sweep}
+        if "expert" in meta["policies"]:
+            points["expert"] = expert_lambda()
+        sweeps["expert"] = {"parameter": "trigger.lam", "seeds": seeds[:sweep_seeds],
+                            "points": dict(sorted(points.items(), key=lambda kv: kv[1]))}
+    for name, points in fixed.items():
+        # the exponents of the fixed points; the learned trigger itself is drawn apart from its curve
+        values = {q.name: float(s) for q, s in zip(points, trigger_sweep_values, strict=True)}
+        sweeps[name] = {"parameter": "fixed trigger exponent", "seeds": seeds[:sweep_seeds],
+                        "points": dict(sorted(values.items(), key=lambda kv: kv[1]))}
+    if sweeps:
+        if t_sweep is not None:  # with workers the sweeps run beside the policies: no time of their own
+            for entry in sweeps.values():
+                entry["wall_s"] = time.perf_counter() - t_sweep
+        meta["sweeps"] = sweeps
+    doc = write_results(results, out, meta)
+    runs = dict(training_runs or {})
+    runs.update({p.name: p.model_dir for p in pols if p.model_dir is not None and p.name not in runs})
+    write_report(out, doc, results, plots=plots, training_runs=runs, extra=extra)
+    print(f"wrote {out}/report.md ({time.perf_counter() - t0:.0f} s)", flush=True)
+    return doc
+
+
+@dataclass(frozen=True)
+class _Job:
+    """One policy (or sweep point) of an evaluation for a worker process: a picklable call that
+    rebuilds it (a loaded SB3 model does not cross processes) and its seeds."""
+
+    build: Callable[[], Policy]
+    seeds: Sequence[int]
+    video_dir: Path | None = None
+
+
+def _run_job(job: _Job, scenarios: Mapping[str, Any], scoring: Mapping[str, Any]) -> list[EpisodeResult]:
+    torch.set_num_threads(1)
+    return evaluate_suite([job.build()], scenarios, job.seeds, scoring, video_dir=job.video_dir)
+
+
+def _run_jobs(jobs: Sequence[_Job], scenarios: Mapping[str, Any], scoring: Mapping[str, Any],
+              workers: int) -> list[EpisodeResult]:
+    """The jobs' episodes in job order, ``workers`` processes at a time.
+
+    Each worker rebuilds its policy from the job and runs it as :func:`evaluate_suite` would; an
+    episode depends only on the policy, the scenario and the seed (:func:`sb3_act` pads small
+    batches, so not on which episodes share a batch), so the results equal a serial evaluation's.
+    Processes are spawned, not forked: a fork of a process whose torch or numba thread pools have
+    started can hang.
+    """
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        done = pool.map(_run_job, jobs, [scenarios] * len(jobs), [scoring] * len(jobs))
+        return [r for chunk in done for r in chunk]
+
+
+def default_workers() -> int:
+    """The cores this process may run on (its affinity), the default number of evaluation workers."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def _check_count(name: str, value: int, low: int, high: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ValueError(f"{name} = {value!r} is invalid; allowed: an integer in {low} .. {high}")

@@ -1,0 +1,1 @@
+"""Reports of an evaluation: the markdown report with its figures, and the README tables."""

@@ -1,0 +1,1 @@
+"""Episodes of any action function on the PettingZoo env: seeded, in lockstep, traced, recorded."""

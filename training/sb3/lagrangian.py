@@ -1,0 +1,413 @@
+"""PPO-Lagrangian: SB3 PPO on the penalised reward ``r - lambda c``, ``lambda`` learnt by dual ascent
+on the measured episode cost; a filler of the SB3 run's hooks (:class:`LagrangianHooks`).
+
+The command is ``python -m training.lagrangian`` (:mod:`training.lagrangian`).
+
+The constrained problem (Altman 1999; Ray, Achiam & Amodei 2019, *Benchmarking Safe Exploration in
+Deep RL*), per follower and its episode of ``T`` agent steps::
+
+    max_pi J_r(pi)   subject to   J_c(pi) = E[ sum_t c_t ] <= cost_limit
+
+with ``c_t = info[agent]["cost"]`` (:mod:`nmr_env.cost`: the fraction of the period's samples past
+``cost_margin`` of the barrier bound, plus the fraction in contact, plus 1 at a violation of
+(7)-(8)), undiscounted. Its Lagrangian ``min_{lambda >= 0} max_pi J_r - lambda (J_c - cost_limit)``
+is solved by alternating two steps:
+
+- **primal**: PPO maximises the return of ``r_t - lambda c_t`` (:class:`CostPenaltyVecEnv`, below
+  ``VecMonitor`` and ``VecNormalize``, so the penalty is normalised with the rest of the reward);
+- **dual**: after each rollout, ``lambda <- clip(lambda + lr_lambda (C - cost_limit), 0,
+  lambda_max)`` (:func:`dual_ascent`), ``C`` the mean cost of the follower episodes that ended
+  during the rollout (:class:`DualAscentCallback`).
+
+**Per-episode normalisation.** ``C - cost_limit`` is the dual gradient in the limit's own unit,
+cost-steps per follower episode, so ``lr_lambda`` reads as "multiplier per cost-step of excess".
+The alternative, ``T`` times the rollout's mean per-step cost, would update at every rollout, but
+the env copies run in lockstep (without termination every episode is exactly ``T`` steps), so one
+rollout covers the same stretch of every episode: the first one the start's transient, the next
+ones the steady state. That estimate swings with the phase of the episode; the finished episodes'
+cost does not. A rollout in which no episode ended leaves ``lambda`` as it is. The limit is per
+follower, not per team, so it means the same on a seven-follower tree as on four.
+
+Everything else is the SB3 run's (:func:`training.sb3.run.train`, whose :class:`~training.sb3.run.Hooks`
+:class:`LagrangianHooks` fills): the env copies, the model, the training-episode metrics,
+fixed-seed evaluations, ``best/`` and the checkpoints. A run directory holds what a
+``training.train`` run holds (``config.yaml`` is the :class:`~training.config.TrainConfig` part, so
+``training.evaluate --policies NAME=DIR`` loads it), plus:
+
+- ``lagrangian.yaml``: the whole run config as this module reads it (``--config`` of a rerun);
+- ``lagrangian.csv``: one row per rollout: agent steps, episodes ended, their mean cost and mean
+  task return (without the penalty), ``lambda`` after the update (also TensorBoard ``lagrangian/*``);
+- ``lagrangian.json``: the multiplier at the end (:class:`DualState`);
+- ``checkpoints/rl_model_lagrangian_<N>_steps.json`` beside each ``rl_model_<N>_steps.zip``, written
+  before it, so ``--resume`` restores ``lambda`` and the episode costs not yet used by an update.
+
+``monitor.csv`` holds the penalised returns PPO maximised; the task return is in ``lagrangian.csv``.
+``best/`` is chosen by the evaluation's return, which does not see the cost: the shipped policy is
+the final model. With ``env.terminate_on_violation: true`` an episode ends at its first violation,
+so its cost stops there: a from-scratch agent should set it false and pay for the whole excursion.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
+
+from ..config import ConfigError, TrainConfig, check, from_dict, read_yaml_mapping, to_dict
+from ..runs import CsvLog, side_file_of, write_atomic, write_json
+from .run import Hooks
+from .run import train as train_run
+
+__all__ = [
+    "CONFIG_FILE",
+    "CSV_FIELDS",
+    "CSV_FILE",
+    "CostPenaltyVecEnv",
+    "DualAscentCallback",
+    "DualState",
+    "LagrangianConfig",
+    "LagrangianHooks",
+    "LagrangianRunConfig",
+    "cost_limit_of",
+    "dual_ascent",
+    "keep_history",
+    "load_lagrangian_config",
+    "multiplier_path_of",
+    "read_dual_of",
+    "read_history",
+    "save_lagrangian_config",
+    "train",
+]
+
+CONFIG_FILE = "lagrangian.yaml"
+
+
+CSV_FILE = "lagrangian.csv"
+
+
+STATE_FILE = "lagrangian.json"
+
+
+CSV_FIELDS = ("timesteps", "episodes", "episode_cost", "task_return", "lambda")
+
+
+# Written into every multiplier file, so a future layout change is detected rather than misread.
+STATE_FORMAT = "nmr_formation.lagrangian/1"
+
+
+# ---------------------------------------------------------------------------
+# configuration
+# ---------------------------------------------------------------------------
+
+
+def _require(ok: bool, key: str, value: Any, allowed: str) -> None:
+    check(ok, f"lagrangian.{key}", value, allowed)
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isnan(v)
+
+
+@dataclass(frozen=True)
+class LagrangianConfig:
+    """The constraint and its multiplier (the ``lagrangian`` section of a run config)."""
+
+    cost_limit: float
+    """Allowed mean episode cost per follower, in cost-steps (an agent step wholly past the margin
+    costs 1, a violation 1 more); no default: the limit is the experiment's choice."""
+    lr_lambda: float = 0.01
+    """Dual step size: lambda changes by lr_lambda per cost-step of mean excess over the limit, after
+    each rollout in which episodes ended (0: lambda stays lambda_init)."""
+    lambda_init: float = 0.0
+    """The multiplier at the start of a fresh run (0 with lr_lambda 0 is plain PPO, cost logged)."""
+    lambda_max: float = 100.0
+    """Upper clip of lambda, so an infeasible early stretch cannot bury the task reward for good
+    (the rule lowers lambda by at most lr_lambda * cost_limit per update)."""
+
+    def __post_init__(self):
+        _require(_number(self.cost_limit) and math.isfinite(self.cost_limit) and self.cost_limit >= 0,
+                 "cost_limit", self.cost_limit, "a finite number >= 0")
+        _require(_number(self.lr_lambda) and math.isfinite(self.lr_lambda) and self.lr_lambda >= 0,
+                 "lr_lambda", self.lr_lambda, "a finite number >= 0")
+        _require(_number(self.lambda_max) and self.lambda_max > 0, "lambda_max", self.lambda_max,
+                 "a number > 0 (.inf: no clip)")
+        _require(_number(self.lambda_init) and 0 <= self.lambda_init <= self.lambda_max, "lambda_init",
+                 self.lambda_init, f"a number in [0, lambda_max = {self.lambda_max}]")
+
+
+@dataclass(frozen=True)
+class LagrangianRunConfig:
+    """A run: the :class:`~training.config.TrainConfig` keys at the top level of the YAML file, and
+    the ``lagrangian`` section (:class:`LagrangianConfig`)."""
+
+    train: TrainConfig
+    """Env, PPO, normalisation, evaluation and bookkeeping, as for ``training.train``."""
+    lagrangian: LagrangianConfig
+    """The cost limit and the dual ascent."""
+
+
+def load_lagrangian_config(path: str | Path, **overrides: Any) -> LagrangianRunConfig:
+    """Read a run config; keyword ``overrides`` replace top-level training keys (``total_timesteps``)."""
+    path = Path(path)
+    data = read_yaml_mapping(path)
+    if "lagrangian" not in data:
+        raise ConfigError(f"{path}: no 'lagrangian' section (it needs at least lagrangian.cost_limit)")
+    section = data.pop("lagrangian")
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    try:
+        return LagrangianRunConfig(from_dict(TrainConfig, data), from_dict(LagrangianConfig, section, "lagrangian"))
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None
+
+
+def save_lagrangian_config(cfg: LagrangianRunConfig, path: str | Path) -> None:
+    """Write ``cfg`` in the format :func:`load_lagrangian_config` reads (atomically)."""
+    # asdict, not to_dict: YAML writes a float inf as .inf itself, to_dict would make it a string.
+    doc = {**to_dict(cfg.train), "lagrangian": asdict(cfg.lagrangian)}
+    write_atomic(Path(path), yaml.safe_dump(doc, sort_keys=False).encode())
+
+
+def cost_limit_of(run_dir: Path) -> float | None:
+    """The cost limit of a PPO-Lagrangian run directory (its ``lagrangian.yaml``); None for a plain run."""
+    if not (run_dir / CONFIG_FILE).exists():
+        return None
+    return load_lagrangian_config(run_dir / CONFIG_FILE).lagrangian.cost_limit
+
+
+# ---------------------------------------------------------------------------
+# the multiplier
+# ---------------------------------------------------------------------------
+
+
+def dual_ascent(lam: float, episode_costs: Sequence[float], cfg: LagrangianConfig) -> float:
+    """One projected dual step: ``clip(lam + lr_lambda (mean(episode_costs) - cost_limit), 0,
+    lambda_max)``; ``lam`` unchanged when no episode ended."""
+    if len(episode_costs) == 0:
+        return lam
+    step = cfg.lr_lambda * (float(np.mean(episode_costs)) - cfg.cost_limit)
+    return float(min(max(lam + step, 0.0), cfg.lambda_max))
+
+
+@dataclass(frozen=True)
+class DualState:
+    """What ``--resume`` needs of the dual ascent: the content of a multiplier file."""
+
+    lam: float
+    """The multiplier in use."""
+    pending: tuple[float, ...] = ()
+    """Costs of the episodes that ended since the last update (used by the next one)."""
+    timesteps: int = 0
+    """Agent steps of the model at which the state was taken."""
+
+    def __post_init__(self):
+        if not (_number(self.lam) and math.isfinite(self.lam) and self.lam >= 0):
+            raise ValueError(f"lam = {self.lam!r} is invalid; allowed: a finite number >= 0")
+        if not all(_number(c) and math.isfinite(c) and c >= 0 for c in self.pending):
+            raise ValueError(f"pending = {self.pending!r} is invalid; allowed: finite episode costs >= 0")
+        if isinstance(self.timesteps, bool) or not isinstance(self.timesteps, int) or self.timesteps < 0:
+            raise ValueError(f"timesteps = {self.timesteps!r} is invalid; allowed: an integer >= 0")
+
+    def save(self, path: str | Path) -> None:
+        write_json(Path(path), {"format": STATE_FORMAT, "lambda": self.lam, "pending": list(self.pending),
+                                "timesteps": self.timesteps})
+
+    @classmethod
+    def load(cls, path: str | Path) -> DualState:
+        path = Path(path)
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, ValueError) as e:
+            raise ValueError(f"{path}: not a readable multiplier file ({type(e).__name__}: {e})") from None
+        if not isinstance(doc, dict) or doc.get("format") != STATE_FORMAT:
+            found = doc.get("format") if isinstance(doc, dict) else None
+            raise ValueError(f"{path}: format = {found!r}; expected {STATE_FORMAT!r}")
+        try:
+            return cls(doc["lambda"], tuple(doc["pending"]), doc["timesteps"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(f"{path}: {type(e).__name__}: {e}") from None
+
+
+def multiplier_path_of(model_path: str | Path) -> Path:
+    """Where the multiplier of a model file lives: ``<prefix>_lagrangian_<N>_steps.json`` beside a
+    checkpoint ``<prefix>_<N>_steps.zip``, else ``lagrangian.json`` in the model's directory."""
+    return side_file_of(model_path, "lagrangian", STATE_FILE)
+
+
+def read_dual_of(model_path: str | Path) -> DualState:
+    """The multiplier saved with ``model_path``; a checkpoint without one (of ``training.train``)
+    cannot continue a Lagrangian run, since lambda would restart from lambda_init."""
+    path = multiplier_path_of(model_path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: missing; a Lagrangian run resumes from one of its own checkpoints, "
+                                "whose multiplier file lies beside the model")
+    return DualState.load(path)
+
+
+class CostPenaltyVecEnv(VecEnvWrapper):
+    """Rewards ``r - lam * c`` per slot, ``c`` the step's ``info["cost"]``.
+
+    At the end of a slot's episode its info also holds ``episode_cost`` (the sum of ``c``, the env's
+    episode metric ``cost``) and ``episode_task_return`` (the sum of ``r``, without the penalty).
+    ``lam`` is set by :class:`DualAscentCallback` between rollouts.
+    """
+
+    def __init__(self, venv: VecEnv, lam: float = 0.0):
+        super().__init__(venv)
+        self.lam = float(lam)
+        self._cost = np.zeros(self.num_envs)
+        self._task = np.zeros(self.num_envs)
+
+    def reset(self) -> VecEnvObs:
+        self._cost[:] = 0.0
+        self._task[:] = 0.0
+        return self.venv.reset()
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        try:
+            cost = np.array([info["cost"] for info in infos], dtype=np.float64)
+        except KeyError:
+            raise KeyError("CostPenaltyVecEnv needs info['cost'] in every slot's info (nmr_env >= the safety "
+                           "cost); the wrapped env gives none") from None
+        self._cost += cost
+        self._task += rewards
+        for slot in np.flatnonzero(dones):
+            infos[slot]["episode_cost"] = float(self._cost[slot])
+            infos[slot]["episode_task_return"] = float(self._task[slot])
+        self._cost[dones] = 0.0
+        self._task[dones] = 0.0
+        return obs, (rewards - self.lam * cost).astype(rewards.dtype), dones, infos
+
+
+class DualAscentCallback(BaseCallback):
+    """Collect the finished episodes' costs at each step; at the end of each rollout update the
+    multiplier (:func:`dual_ascent`), hand it to ``penalty``, log ``lagrangian/*`` and append a row to
+    ``csv_path``."""
+
+    def __init__(self, cfg: LagrangianConfig, penalty: CostPenaltyVecEnv, csv_path: Path):
+        super().__init__()
+        self.cfg = cfg
+        self.penalty = penalty
+        self.log = CsvLog(csv_path, CSV_FIELDS)
+        self.pending: list[float] = []
+        self.returns: list[float] = []
+
+    def restore(self, state: DualState) -> None:
+        self.penalty.lam = state.lam
+        self.pending = list(state.pending)
+
+    def state(self) -> DualState:
+        return DualState(self.penalty.lam, tuple(self.pending), int(self.model.num_timesteps))
+
+    def _on_step(self) -> bool:
+        for info in self.locals["infos"]:
+            if "episode_cost" in info:
+                self.pending.append(info["episode_cost"])
+                self.returns.append(info["episode_task_return"])
+        return True
+
+    def _on_rollout_end(self) -> None:
+        lam = dual_ascent(self.penalty.lam, self.pending, self.cfg)
+        n = len(self.pending)
+        cost = float(np.mean(self.pending)) if n else math.nan
+        task = float(np.mean(self.returns)) if self.returns else math.nan
+        self.penalty.lam = lam
+        self.logger.record("lagrangian/lambda", lam)
+        self.logger.record("lagrangian/cost_limit", self.cfg.cost_limit)
+        self.logger.record("lagrangian/episodes", n)
+        if n:
+            self.logger.record("lagrangian/episode_cost", cost)
+        if self.returns:
+            self.logger.record("lagrangian/task_return", task)
+        self.log.append([int(self.model.num_timesteps), n, cost, task, lam])
+        self.pending, self.returns = [], []
+
+
+def read_history(path: str | Path) -> list[dict[str, float]]:
+    """The rows of a ``lagrangian.csv`` as numbers, without a killed run's partial last line."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such multiplier history")
+    return [{k: float(v) for k, v in zip(CSV_FIELDS, r, strict=True)} for r in CsvLog(path, CSV_FIELDS).rows()]
+
+
+def keep_history(path: Path, start: int) -> None:
+    """A resumed run's ``lagrangian.csv``: the rows before the checkpoint (an abandoned continuation's
+    later rows go). A checkpoint at the last step of a rollout is written before that rollout's dual
+    update (SB3 calls ``on_step`` before ``on_rollout_end``), so the row at ``start`` records an
+    update the checkpoint's multiplier does not have: it goes too, and the resumed run redoes it."""
+    log = CsvLog(path, CSV_FIELDS)
+    log.restart([r for r in log.rows() if int(r[0]) < start])
+
+
+# ---------------------------------------------------------------------------
+# the run's hooks
+# ---------------------------------------------------------------------------
+
+
+class LagrangianHooks(Hooks):
+    """PPO-Lagrangian as a filler of the SB3 run's hooks: the penalty wrapper below the monitor,
+    the dual ascent as a callback, the multiplier beside every checkpoint and at the end."""
+
+    own_files = (CONFIG_FILE, CSV_FILE, STATE_FILE)
+
+    def __init__(self, cfg: LagrangianRunConfig):
+        self.cfg = cfg
+        self.penalty: CostPenaltyVecEnv | None = None
+        self.ascent: DualAscentCallback | None = None
+        self.resumed: DualState | None = None
+
+    @property
+    def label(self) -> str:
+        lam = self.cfg.lagrangian.lambda_init if self.penalty is None else self.penalty.lam
+        return f" (PPO-Lagrangian, cost_limit {self.cfg.lagrangian.cost_limit:g}, lambda {lam:g})"
+
+    def check_resume(self, resume: Path) -> None:
+        self.resumed = read_dual_of(resume)
+
+    def start(self, out: Path) -> None:
+        save_lagrangian_config(self.cfg, out / CONFIG_FILE)
+
+    def wrap_env(self, venv: VecEnv) -> VecEnv:
+        self.penalty = CostPenaltyVecEnv(venv, self.cfg.lagrangian.lambda_init)
+        return self.penalty
+
+    def callbacks(self, out: Path, model: PPO) -> list[BaseCallback]:
+        keep_history(out / CSV_FILE, model.num_timesteps)
+        self.ascent = DualAscentCallback(self.cfg.lagrangian, self.penalty, out / CSV_FILE)
+        if self.resumed is not None:
+            self.ascent.restore(self.resumed)
+        return [self.ascent]
+
+    def checkpoint_files(self, model_path: Path) -> None:
+        self.ascent.state().save(multiplier_path_of(model_path))
+
+    def finish(self, out: Path, model: PPO) -> dict[str, Any]:
+        final = self.ascent.state()
+        final.save(out / STATE_FILE)  # before model.zip: a run whose model exists has its multiplier
+        history = read_history(out / CSV_FILE)
+        measured = [r for r in history if r["episodes"] > 0]
+        return {"lagrangian": {"cost_limit": self.cfg.lagrangian.cost_limit, "lambda": final.lam,
+                               "lambda_peak": max((r["lambda"] for r in history), default=final.lam),
+                               "last_episode_cost": measured[-1]["episode_cost"] if measured else None}}
+
+
+def train(cfg: LagrangianRunConfig, out: str | Path, resume: str | Path | None = None,
+          force: bool = False) -> Path:
+    """Train (or resume from checkpoint ``resume``) and save the run under ``out``; returns ``out``.
+
+    The SB3 run (:func:`training.sb3.run.train`) with :class:`LagrangianHooks`: nothing is written
+    before the device, ``out``, the checkpoint, its statistics and its multiplier and every env copy
+    are checked.
+    """
+    return train_run(cfg.train, out, resume, force, LagrangianHooks(cfg))
