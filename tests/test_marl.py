@@ -15,16 +15,10 @@ pytest.importorskip("torchrl")
 
 from training.config import ConfigError, from_dict, load_config  # noqa: E402
 from training.evaluate import SCENARIOS, evaluate_suite, make_policy, run_episodes  # noqa: E402
-from training.marl import (  # noqa: E402
-    MARLAgent,
-    MARLConfig,
-    ReturnScaler,
-    RunningNorm,
-    load_marl_config,
-    marl_act,
-    save_checkpoint,
-    train,
-)
+from training.marl.agent import MARLAgent, ReturnScaler, RunningNorm, marl_act  # noqa: E402
+from training.marl.checkpoint import save_checkpoint  # noqa: E402
+from training.marl.config import MARLConfig, load_marl_config  # noqa: E402
+from training.marl.train import train  # noqa: E402
 from training.marl_eval import marl_policy, table_markdown  # noqa: E402
 
 # torchrl 0.14 announces its weight-updater renames at import of the collectors; not ours to fix
@@ -165,7 +159,7 @@ def _learns(tmp_path, algo: str, budget: int, seeds: list[int], margin: float) -
     cfg = _cfg(algo=algo, total_timesteps=budget)
     run = tmp_path / algo
     train(cfg, run)
-    from training.marl import load_agent
+    from training.marl.checkpoint import load_agent
 
     _, agent, _ = load_agent(run)
     init = MARLAgent(algo, 4, 16, 45, cfg.ppo, cfg.normalize)
@@ -196,7 +190,7 @@ def test_the_shipped_config_beats_the_expert(tmp_path, algo):
     cfg = load_marl_config(ROOT / "configs" / "marl" / f"{algo}.yaml", total_timesteps=300_000,
                            checkpoint_freq=0, progress_bar=False)
     train(cfg, tmp_path / algo)
-    from training.marl import load_agent
+    from training.marl.checkpoint import load_agent
 
     _, agent, _ = load_agent(tmp_path / algo)
     kw = {**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.env.items()}, "param_spread": 0.2}

@@ -13,14 +13,14 @@ import argparse
 from collections.abc import Mapping
 from typing import Any
 
+from nmr_env.formation_v0 import parallel_env
+
 ENV_NAME = "nmr_formation_v0"
 POLICY = "shared"
 
 
 def _make_env(env_config: Mapping[str, Any]):
-    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
-
-    from nmr_env.formation_v0 import parallel_env
+    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv  # ray: the ray extra (its own venv)
 
     return ParallelPettingZooEnv(parallel_env(**dict(env_config)))
 
@@ -33,6 +33,7 @@ def build_config(env_kwargs: Mapping[str, Any] | None = None, *, seed: int = 0,
                  train_batch_size: int = 4000, minibatch_size: int = 500, num_epochs: int = 5,
                  num_env_runners: int = 0):
     """The ``PPOConfig``: our env, every follower on one shared policy, CPU only."""
+    # ray: the ray extra (its own venv)
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.tune.registry import register_env
 
@@ -55,7 +56,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--address", default=None, help="Ray cluster address (default: local; env RAY_ADDRESS)")
     ap.add_argument("--train-batch-size", type=int, default=4000)
     args = ap.parse_args(argv)
-    import ray
+    import ray  # ray: the ray extra (its own venv)
 
     ray.init(address=args.address, include_dashboard=False, ignore_reinit_error=True)
     algo = build_config(train_batch_size=args.train_batch_size).build_algo()

@@ -46,32 +46,6 @@ accumulators and the collected agent steps. ``--resume CKPT`` continues it with 
 The package: :mod:`~training.marl.config` (the run config, on the shared PPO fields),
 :mod:`~training.marl.agent` (normalisers, actor, critic), :mod:`~training.marl.checkpoint`
 (checkpoint files), :mod:`~training.marl.train` (the run: collect, update, log) and the command
-line in ``__main__``.
+line in ``__main__``. This file imports none of them: an evaluation loads a MARL agent
+(``agent``, ``checkpoint``) without importing torchrl, which only training and loading need.
 """
-
-from __future__ import annotations
-
-from .agent import ACTIVATIONS, MARLAgent, ReturnScaler, RunningNorm, marl_act
-from .checkpoint import CHECKPOINT_FORMAT, MODEL_FILE, load_agent, read_checkpoint, save_checkpoint
-from .config import ALGOS, RESUMABLE_KEYS, MARLConfig, MARLPPOConfig, load_marl_config
-from .train import PROGRESS_FIELDS, train
-
-__all__ = [
-    "ACTIVATIONS",
-    "ALGOS",
-    "CHECKPOINT_FORMAT",
-    "MODEL_FILE",
-    "PROGRESS_FIELDS",
-    "RESUMABLE_KEYS",
-    "MARLAgent",
-    "MARLConfig",
-    "MARLPPOConfig",
-    "ReturnScaler",
-    "RunningNorm",
-    "load_agent",
-    "load_marl_config",
-    "marl_act",
-    "read_checkpoint",
-    "save_checkpoint",
-    "train",
-]

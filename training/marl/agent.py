@@ -10,8 +10,6 @@ import numpy as np
 import torch
 from torch import nn
 
-from nmr_env.torchrl_env import GROUP
-
 from ..config import NormalizeConfig
 from .config import ALGOS, MARLPPOConfig
 
@@ -139,9 +137,11 @@ def modules(agent: MARLAgent) -> tuple[Any, Any, Any, Any]:
     The collection policy writes the normalised inputs into the rollout; the loss's actor and critic
     read those stored entries, so the PPO ratio starts at exactly 1.
     """
-    # tensordict, torchrl: the torchrl extra, needed only to train
+    # tensordict, torchrl (and nmr_env.torchrl_env, built on them): the torchrl extra, needed only to train
     from tensordict.nn import TensorDictModule, TensorDictSequential
     from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
+
+    from nmr_env.torchrl_env import GROUP
 
     obs, obs_n = (GROUP, "observation"), (GROUP, "observation_norm")
     norms = [TensorDictModule(agent.obs_norm, in_keys=[obs], out_keys=[obs_n])]

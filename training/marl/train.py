@@ -17,8 +17,13 @@ from typing import Any
 import torch
 import yaml
 from torch import nn
+from torch.utils.tensorboard import SummaryWriter
+from torchrl.collectors import Collector
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+from tqdm.auto import tqdm
 
-from nmr_env.torchrl_env import GROUP
+from nmr_env.torchrl_env import GROUP, FormationTorchRLEnv
 
 from ..config import env_kwargs, to_dict
 from ..runs import CHECKPOINTS_DIR, CONFIG_FILE, INFO_FILE, LOGS_DIR, CsvLog, versions, write_atomic, write_json
@@ -66,13 +71,6 @@ class Learner:
 def learner(cfg: MARLConfig, ckpt: Mapping[str, Any] | None, frames: int) -> Learner:
     """The run's envs, networks, loss and optimiser; a checkpoint's state restored, and the envs
     seeded on from the ``frames`` it collected (a resumed run draws new episodes)."""
-    # torchrl: the torchrl extra, needed only to train
-    from torchrl.collectors import Collector
-    from torchrl.objectives import ClipPPOLoss
-    from torchrl.objectives.value import GAE
-
-    from nmr_env.torchrl_env import FormationTorchRLEnv
-
     pc = cfg.ppo
     B = cfg.teams_per_scenario
     envs = [FormationTorchRLEnv(B, **env_kwargs(cfg, copy=s)) for s in range(len(cfg.train_scenarios))]
@@ -191,10 +189,6 @@ def _next_checkpoint(cfg: MARLConfig, frames: int) -> int | None:
 
 def train(cfg: MARLConfig, out: str | Path, resume: str | Path | None = None, force: bool = False) -> dict:
     """Train ``cfg`` into ``out``; returns the ``train_info.json`` contents."""
-    # torch.utils.tensorboard needs tensorboard (the train extra); tqdm its progress bar
-    from torch.utils.tensorboard import SummaryWriter
-    from tqdm.auto import tqdm
-
     out = Path(out)
     ckpt = None
     if resume is not None:
