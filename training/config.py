@@ -61,6 +61,7 @@ __all__ = [
     "PPOFields",
     "TrainConfig",
     "check",
+    "check_run_fields",
     "env_kwargs",
     "field_docs",
     "from_dict",
@@ -205,7 +206,7 @@ class EvalConfig:
         check(self.video_every >= 0, "eval.video_every", self.video_every, ">= 0")
         check(self.n_seeds >= 1, "eval.n_seeds", self.n_seeds, ">= 1")
         check(0 <= self.first_seed <= MAX_SEED + 1 - self.n_seeds, "eval.first_seed", self.first_seed,
-               f"0 .. {MAX_SEED + 1} - eval.n_seeds")
+              f"0 .. {MAX_SEED + 1} - eval.n_seeds")
 
 
 @dataclass(frozen=True)
@@ -248,26 +249,32 @@ class TrainConfig:
 
     def __post_init__(self):
         check(bool(self.name) and "/" not in self.name, "name", self.name, "a non-empty name without '/'")
-        # Env copy c is seeded with seed + c and a resumed run with seed + timesteps (numpy: < 2**32).
-        check(0 <= self.seed <= MAX_SEED // 2, "seed", self.seed, f"0 .. {MAX_SEED // 2}")
-        check(self.total_timesteps >= 1, "total_timesteps", self.total_timesteps, ">= 1")
+        check_run_fields(self)
         check(self.n_envs >= 1, "n_envs", self.n_envs, ">= 1")
-        check(len(self.train_scenarios) >= 1, "train_scenarios", self.train_scenarios,
-               "a non-empty list (use [{}] for none)")
-        check(self.checkpoint_freq >= 0, "checkpoint_freq", self.checkpoint_freq, ">= 0")
-        check(self.torch_threads >= 1, "torch_threads", self.torch_threads, ">= 1")
         check(DEVICE.fullmatch(self.device) is not None, "device", self.device, "cpu, cuda, cuda:N, mps or auto")
         validate_env_kwargs(self.env, "env")
         for i, over in enumerate(self.train_scenarios):
             validate_env_kwargs({**self.env, **over}, f"train_scenarios[{i}]")
         validate_env_kwargs({**self.env, **self.eval.scenario}, "eval.scenario")
         check(self.ppo.trigger_log_std_init is None or bool(self.env.get("trigger_action")),
-               "ppo.trigger_log_std_init", self.ppo.trigger_log_std_init,
+              "ppo.trigger_log_std_init", self.ppo.trigger_log_std_init,
                "null unless env.trigger_action is true (without it the policy has no trigger entries)")
         if self.world is not None:
             check(not self.batched, "batched", self.batched,
-                   "false with a world (a batched vector env's teams share one leader track and formation)")
+                  "false with a world (a batched vector env's teams share one leader track and formation)")
             validate_world(self.world, self.env, self.train_scenarios)
+
+
+def check_run_fields(cfg: Any) -> None:
+    """The checks of the fields every run config (SB3's :class:`TrainConfig`, MARL's) has: ``seed``,
+    ``total_timesteps``, ``train_scenarios``, ``checkpoint_freq`` and ``torch_threads``."""
+    # Env copy c is seeded with seed + c and a resumed run with seed + timesteps (numpy: < 2**32).
+    check(0 <= cfg.seed <= MAX_SEED // 2, "seed", cfg.seed, f"0 .. {MAX_SEED // 2}")
+    check(cfg.total_timesteps >= 1, "total_timesteps", cfg.total_timesteps, ">= 1")
+    check(len(cfg.train_scenarios) >= 1, "train_scenarios", cfg.train_scenarios,
+          "a non-empty list (use [{}] for none)")
+    check(cfg.checkpoint_freq >= 0, "checkpoint_freq", cfg.checkpoint_freq, ">= 0")
+    check(cfg.torch_threads >= 1, "torch_threads", cfg.torch_threads, ">= 1")
 
 
 def validate_world(world: Mapping[str, Any], env: Mapping[str, Any],

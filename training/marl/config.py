@@ -11,11 +11,11 @@ from nmr_env.env import split_kwargs
 from nmr_env.scenario import ScenarioConfig
 
 from ..config import (
-    MAX_SEED,
     ConfigError,
     NormalizeConfig,
     PPOFields,
     check,
+    check_run_fields,
     from_dict,
     read_yaml_mapping,
     validate_env_kwargs,
@@ -70,27 +70,22 @@ class MARLConfig:
     def __post_init__(self):
         check(self.algo in ALGOS, "algo", self.algo, " or ".join(ALGOS))
         check(self.name is None or (bool(self.name) and "/" not in self.name), "name", self.name,
-               "null or a non-empty name without '/'")
-        check(0 <= self.seed <= MAX_SEED // 2, "seed", self.seed, f"0 .. {MAX_SEED // 2}")
-        check(self.total_timesteps >= 1, "total_timesteps", self.total_timesteps, ">= 1")
+              "null or a non-empty name without '/'")
+        check_run_fields(self)
         check(self.teams_per_scenario >= 1, "teams_per_scenario", self.teams_per_scenario, ">= 1")
-        check(len(self.train_scenarios) >= 1, "train_scenarios", self.train_scenarios,
-               "a non-empty list (use [{}] for none)")
-        check(self.checkpoint_freq >= 0, "checkpoint_freq", self.checkpoint_freq, ">= 0")
-        check(self.torch_threads >= 1, "torch_threads", self.torch_threads, ">= 1")
         validate_env_kwargs(self.env, "env")
         counts = set()
         for i, over in enumerate(self.train_scenarios):
             kw = {**self.env, **over}
             validate_env_kwargs(kw, f"train_scenarios[{i}]")
             check(kw.get("render_mode") is None, f"train_scenarios[{i}].render_mode", kw.get("render_mode"),
-                   "null (training does not render)")
+                  "null (training does not render)")
             counts.add(_n_followers(kw))
         # one network serves every world, so every world must have the same followers
         check(len(counts) == 1, "train_scenarios", self.train_scenarios, "worlds with the same n_followers")
         n = counts.pop()
         check(self.ppo.batch_size % n == 0, "ppo.batch_size", self.ppo.batch_size,
-               f"a multiple of n_followers = {n} (minibatches are whole team-steps)")
+              f"a multiple of n_followers = {n} (minibatches are whole team-steps)")
 
     @property
     def run_name(self) -> str:
