@@ -47,6 +47,7 @@ from nmr_env.scenario import Rollout, ScenarioConfig, simulate
 
 from . import make_baseline
 from .config import PaperControllerConfig
+from .jsonable import jsonable
 
 __all__ = [
     "COMPARISON_BASELINES",
@@ -152,21 +153,6 @@ def run(name: str, scenario: ScenarioConfig, config: PaperControllerConfig | Non
     """One logged episode of baseline ``name`` (see :data:`baselines.BASELINES`)."""
     controller, trigger = make_baseline(name, config)
     return simulate(scenario, controller, trigger, seed=seed)
-
-
-def _clean(value: Any) -> Any:
-    """JSON-safe copy: numpy scalars to Python, non-finite floats to ``None`` (strict JSON)."""
-    if isinstance(value, Mapping):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    return value
 
 
 def error_band(rollout: Rollout, settle_s: float = SETTLE_S) -> dict[str, Any]:
@@ -583,7 +569,7 @@ def reproduce(out: Path | str, figures: bool = True, progress: Callable[[str], N
                            "max_abs_zd_after_settle": error_band(r)["max_abs_zd"]})
     steady = steady_state_check(main_run, cfg)
 
-    results = _clean({
+    results = jsonable({
         "command": "python -m baselines.reproduce_paper --out DIR",
         "scenario": {"n_followers": scenario.n_followers, "leader": "paper (x0 = y0 = sin t)",
                      "episode_seconds": scenario.episode_seconds, "dt": dt, "n_samples": scenario.n_steps,
