@@ -126,3 +126,7 @@ nav:
       - training.config: api/training.config.md
       - training.worlds: api/training.worlds.md
       - training.lagrangian: api/training.lagrangian.md
+      - training.runs: api/training.runs.md
+      - training.sb3.run: api/training.sb3.run.md
+      - training.sb3.lagrangian: api/training.sb3.lagrangian.md
+      - training.evaluation.policies: api/training.evaluation.policies.md
