@@ -165,17 +165,8 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
     ``n_seeds``); the results' ``meta`` names them under ``sweeps``. ``workers`` > 1 runs the
     policies and sweep points in that many processes (:func:`_run_jobs`), with the same results.
     """
-    _check_count("n_seeds", n_seeds, 1, MAX_SEED)
-    _check_count("first_seed", first_seed, 0, MAX_SEED + 1 - n_seeds)  # every seed <= MAX_SEED
     sweep_seeds = n_seeds if sweep_seeds is None else sweep_seeds
-    _check_count("sweep_seeds", sweep_seeds, 1, n_seeds)
-    _check_count("workers", workers, 1, 256)
-    if not policies and not lambda_sweep_values:
-        raise ValueError("policies is empty; name at least one (e.g. expert)")
-    names = list(SUITE) if not scenarios else list(scenarios)
-    unknown = [s for s in names if s not in SUITE]
-    if unknown:
-        raise ValueError(f"unknown scenario(s) {unknown}; known: {list(SUITE)}")
+    names = _check_plan(policies, n_seeds, first_seed, scenarios, lambda_sweep_values, sweep_seeds, workers)
     sweep = lambda_sweep(lambda_sweep_values)
     torch.set_num_threads(1)  # small MLPs: one thread is several times faster than two
     pols = [make_policy(p, model) for p in policies]
@@ -213,19 +204,7 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
             "models": {p.name: str(p.model_dir) for p in pols if p.model_dir is not None},
             "cost_limits": {p.name: p.cost_limit for p in pols if p.cost_limit is not None},
             "wall_s": time.perf_counter() - t0}
-    sweeps = {}
-    if sweep:
-        # the expert's own point (lambda 0.01) joins its curve when it was evaluated
-        points = {p.name: p.env["trigger"]["lam"] for p in sweep}
-        if "expert" in meta["policies"]:
-            points["expert"] = expert_lambda()
-        sweeps["expert"] = {"parameter": "trigger.lam", "seeds": seeds[:sweep_seeds],
-                            "points": dict(sorted(points.items(), key=lambda kv: kv[1]))}
-    for name, points in fixed.items():
-        # the exponents of the fixed points; the learned trigger itself is drawn apart from its curve
-        values = {q.name: float(s) for q, s in zip(points, trigger_sweep_values, strict=True)}
-        sweeps[name] = {"parameter": "fixed trigger exponent", "seeds": seeds[:sweep_seeds],
-                        "points": dict(sorted(values.items(), key=lambda kv: kv[1]))}
+    sweeps = _sweeps_meta(sweep, fixed, trigger_sweep_values, seeds[:sweep_seeds], "expert" in meta["policies"])
     if sweeps:
         if t_sweep is not None:  # with workers the sweeps run beside the policies: no time of their own
             for entry in sweeps.values():
@@ -237,6 +216,41 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
     write_report(out, doc, results, plots=plots, training_runs=runs, extra=extra)
     print(f"wrote {out}/report.md ({time.perf_counter() - t0:.0f} s)", flush=True)
     return doc
+
+
+def _check_plan(policies: Sequence[str], n_seeds: int, first_seed: int, scenarios: Sequence[str] | None,
+                lambda_sweep_values: Sequence[float], sweep_seeds: int, workers: int) -> list[str]:
+    """Refuse a plan :func:`evaluate_main` cannot run, naming the bad value; the scenario names."""
+    _check_count("n_seeds", n_seeds, 1, MAX_SEED)
+    _check_count("first_seed", first_seed, 0, MAX_SEED + 1 - n_seeds)  # every seed <= MAX_SEED
+    _check_count("sweep_seeds", sweep_seeds, 1, n_seeds)
+    _check_count("workers", workers, 1, 256)
+    if not policies and not lambda_sweep_values:
+        raise ValueError("policies is empty; name at least one (e.g. expert)")
+    names = list(SUITE) if not scenarios else list(scenarios)
+    unknown = [s for s in names if s not in SUITE]
+    if unknown:
+        raise ValueError(f"unknown scenario(s) {unknown}; known: {list(SUITE)}")
+    return names
+
+
+def _sweeps_meta(sweep: Sequence[Policy], fixed: Mapping[str, Sequence[Policy]], exponents: Sequence[float],
+                 seeds: Sequence[int], with_expert: bool) -> dict[str, Any]:
+    """What the results' ``meta["sweeps"]`` says of each curve: its parameter, seeds and points."""
+    sweeps = {}
+    if sweep:
+        # the expert's own point (lambda 0.01) joins its curve when it was evaluated
+        points = {p.name: p.env["trigger"]["lam"] for p in sweep}
+        if with_expert:
+            points["expert"] = expert_lambda()
+        sweeps["expert"] = {"parameter": "trigger.lam", "seeds": list(seeds),
+                            "points": dict(sorted(points.items(), key=lambda kv: kv[1]))}
+    for name, fixed_points in fixed.items():
+        # the exponents of the fixed points; the learned trigger itself is drawn apart from its curve
+        values = {q.name: float(s) for q, s in zip(fixed_points, exponents, strict=True)}
+        sweeps[name] = {"parameter": "fixed trigger exponent", "seeds": list(seeds),
+                        "points": dict(sorted(values.items(), key=lambda kv: kv[1]))}
+    return sweeps
 
 
 @dataclass(frozen=True)
