@@ -33,7 +33,7 @@ from .config import load_config
 from .evaluation.policies import CLASSICAL
 from .evaluation.suite import default_workers, evaluate_main
 from .evaluation.sweeps import LAMBDA_SWEEP, TRIGGER_SWEEP
-from .runs import INFO_FILE
+from .runs import INFO_FILE, MODEL_FILE
 from .sb3.run import train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -84,7 +84,7 @@ def main(argv: Sequence[str] | None = None) -> Path:
     runs = {"ppo_residual": run}
     for name, sub in SHIPPED.items():
         shipped = Path(a.shipped_dir) / sub
-        if (shipped / "model.zip").exists():
+        if (shipped / MODEL_FILE).exists():
             policies.append(f"{name}={shipped}")
             runs[name] = shipped
     extra = (f"Main job: `{cfg.name}` trained for {info['timesteps']} agent steps in "

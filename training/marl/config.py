@@ -36,6 +36,12 @@ class MARLPPOConfig(PPOFields):
     """Agent steps collected per team between updates (rollout = n_steps * teams * followers)."""
     batch_size: int = 1024
     """Minibatch size in agent samples (a multiple of the follower count: whole team-steps)."""
+    vf_coef: float = 0.5
+    """Value loss coefficient (squared error, as SB3)."""
+    net_arch: tuple[int, ...] = (64, 64)
+    """Hidden layer sizes of both the actor and the critic (separate networks)."""
+    zero_init_residual: bool = True
+    """Zero the actor's output layer so the initial mean action is exactly 0 (= the expert)."""
 
 
 @dataclass(frozen=True)
