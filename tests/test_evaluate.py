@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -158,3 +159,16 @@ def test_worker_processes_give_the_serial_results(zero_model, tmp_path):
     assert [e["policy"] for e in parallel["episodes"]][::4] == ["expert", "ppo_residual", "expert_lam0.05"]
     with pytest.raises(ValueError, match=r"workers = 0 is invalid"):
         evaluate_main(pols, tmp_path / "x", workers=0, **kw)
+
+
+def test_without_a_config_or_a_model_the_reward_is_the_shipped_configs():
+    """An evaluation of experts only is scored with ``configs/ppo_residual.yaml`` (its reward
+    weights and env), not with the dataclass defaults: the path is written once,
+    :data:`training.config.DEFAULT_CONFIG`, and a missing file is an error, not a fallback."""
+    from training.config import DEFAULT_CONFIG, load_config
+    from training.evaluate import make_policy, reference_config
+
+    assert DEFAULT_CONFIG.is_file()
+    assert reference_config(None, [make_policy("expert")]) == load_config(DEFAULT_CONFIG)
+    shipped = Path(__file__).resolve().parents[1] / "configs" / "ppo_residual.yaml"
+    assert reference_config(None, []) == load_config(shipped)

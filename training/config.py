@@ -52,6 +52,8 @@ from .runs import write_atomic
 from .worlds import check_world_env
 
 __all__ = [
+    "CONFIGS_DIR",
+    "DEFAULT_CONFIG",
     "MAX_SEED",
     "ConfigError",
     "EvalConfig",
@@ -73,6 +75,10 @@ __all__ = [
 
 # numpy's seed limit (2**32 - 1).
 MAX_SEED = 2**32 - 1
+CONFIGS_DIR = Path(__file__).resolve().parents[1] / "configs"
+"""The shipped training configs."""
+DEFAULT_CONFIG = CONFIGS_DIR / "ppo_residual.yaml"
+"""The main job's training config, and the reward every evaluation scores with unless told."""
 # torch devices a run may name; whether one is present is checked when training starts.
 DEVICE = re.compile(r"cpu|cuda(:\d+)?|mps|auto")
 

@@ -29,7 +29,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .cli import int_in
-from .config import load_config
+from .config import DEFAULT_CONFIG, load_config
 from .evaluation.policies import CLASSICAL
 from .evaluation.suite import default_workers, evaluate_main
 from .evaluation.sweeps import LAMBDA_SWEEP, TRIGGER_SWEEP
@@ -37,7 +37,6 @@ from .runs import INFO_FILE, MODEL_FILE
 from .sb3.run import train
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_CONFIG = ROOT / "configs" / "ppo_residual.yaml"
 DEFAULT_SHIPPED = ROOT / "models"
 SHIPPED = {"ppo_residual_shipped": "ppo_residual", "ppo_residual_procedural": "ppo_residual_procedural",
            "ppo_trigger": "ppo_trigger", "ppo_lagrangian": "ppo_lagrangian"}

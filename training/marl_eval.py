@@ -29,7 +29,7 @@ from pathlib import Path
 import torch
 
 from .cli import int_in
-from .config import MAX_SEED, env_kwargs, load_config
+from .config import DEFAULT_CONFIG, MAX_SEED, env_kwargs, load_config
 from .evaluation.policies import marl_policy, resolve_policy
 from .evaluation.results import reward_weights, write_results
 from .evaluation.suite import SCENARIOS, evaluate_suite
@@ -37,7 +37,7 @@ from .reports.marl_table import TABLE_METRICS, table_markdown
 
 __all__ = ["TABLE_METRICS", "evaluate_marl", "main", "marl_policy", "resolve_policy", "table_markdown"]
 
-DEFAULT_REFERENCE = Path(__file__).resolve().parents[1] / "configs" / "ppo_residual.yaml"
+
 def evaluate_marl(specs: Sequence[str], out: str | Path, n_seeds: int = 20, first_seed: int = 100_000,
                   scenarios: Sequence[str] | None = None, config: str | Path | None = None,
                   traces: bool = False) -> dict:
@@ -56,7 +56,7 @@ def evaluate_marl(specs: Sequence[str], out: str | Path, n_seeds: int = 20, firs
     dup = sorted({p.name for p in policies if [q.name for q in policies].count(p.name) > 1})
     if dup:
         raise ValueError(f"policy names must be unique, {dup} repeat")
-    ref_path = Path(config) if config else DEFAULT_REFERENCE
+    ref_path = Path(config) if config else DEFAULT_CONFIG
     reference = env_kwargs(load_config(ref_path))
     seeds = list(range(first_seed, first_seed + n_seeds))
     print(f"evaluating {[p.name for p in policies]} on {names}, seeds {seeds[0]}..{seeds[-1]}", flush=True)

@@ -27,7 +27,7 @@ from nmr_env.env import EnvConfig, FormationEnv
 from nmr_env.named_scenarios import SCENARIOS as NAMED_SCENARIOS
 from nmr_env.worlds import HELD_OUT_SEEDS, ProceduralWorldConfig, held_out_worlds
 
-from ..config import MAX_SEED, TrainConfig, env_kwargs, from_dict, load_config
+from ..config import DEFAULT_CONFIG, MAX_SEED, TrainConfig, env_kwargs, load_config
 from ..reports.report import write_report
 from ..rollout.episodes import EpisodeRecording, run_episodes
 from ..rollout.video import video_name, write_video
@@ -143,8 +143,7 @@ def reference_config(path: str | Path | None, policies: Sequence[Policy]) -> Tra
     for p in policies:
         if p.model_dir is not None:
             return load_config(p.model_dir / CONFIG_FILE)
-    default = Path(__file__).resolve().parents[1] / "configs" / "ppo_residual.yaml"
-    return load_config(default) if default.exists() else from_dict(TrainConfig, {})
+    return load_config(DEFAULT_CONFIG)
 
 
 def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = None,

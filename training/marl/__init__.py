@@ -49,3 +49,22 @@ The package: :mod:`~training.marl.config` (the run config, on the shared PPO fie
 line in ``__main__``. This file imports none of them: an evaluation loads a MARL agent
 (``agent``, ``checkpoint``) without importing torchrl, which only training and loading need.
 """
+
+import importlib
+from typing import Any
+
+_HOME = {"ALGOS": "config", "MARLConfig": "config", "MARLPPOConfig": "config", "load_marl_config": "config",
+         "MARLAgent": "agent", "ReturnScaler": "agent", "RunningNorm": "agent", "marl_act": "agent",
+         "CHECKPOINT_FORMAT": "checkpoint", "load_agent": "checkpoint"}
+"""The names ``training.marl`` (one module before the package) exported, and where each lives now;
+its ``train`` function is :func:`training.marl.train.train` (``training.marl.train`` is that module)."""
+
+__all__ = sorted(_HOME)
+
+
+def __getattr__(name: str) -> Any:
+    # PEP 562: `from training.marl import MARLConfig` keeps working and imports only that submodule
+    # (the module docstring's "imports none of them" holds until a name is asked for)
+    if name not in _HOME:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{_HOME[name]}"), name)
