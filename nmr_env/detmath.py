@@ -100,6 +100,7 @@ _NAN = float("nan")
 # Adding and subtracting 1.5 * 2^52 rounds a double of magnitude below 2^51 to the nearest integer
 # (ties to even) with two correctly rounded operations.
 _ROUND = 6755399441055744.0
+_ROUND_BITS = 0x4338000000000000  # its bits: a sum _ROUND + k (|k| < 2^51) has the bits _ROUND_BITS + k
 
 # ---------------------------------------------------------------------------
 # exp (fdlibm e_exp.c)
@@ -130,17 +131,21 @@ def exp(x):
     # the out-of-range results
     xc = x if x < 710.0 else 710.0
     xc = xc if xc > -746.0 else -746.0
-    kf = (xc * _INV_LN2 + _ROUND) - _ROUND
+    tk = xc * _INV_LN2 + _ROUND
+    kf = tk - _ROUND
     hi = xc - kf * _LN2_HI
     lo = kf * _LN2_LO
     r = hi - lo
     t = r * r
     c = r - t * (_P1 + t * (_P2 + t * (_P3 + t * (_P4 + t * _P5))))
     y = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi)
-    # y * 2^k in two exact steps (2^k itself may not be a double; the second step rounds once
-    # into the subnormals where the result is one)
-    k = int(kf)
-    k1 = k >> 1
+    # y * 2^k in two steps, k = k1 + k2 with |k1|, |k2| <= 538 (2^k itself may not be a double):
+    # y * 2^k1 is normal, so exact, and the second step rounds once (into the subnormals where the
+    # result is one), so any such split gives round(y 2^k). The integers are read from the bits
+    # of the rounding sums, not converted: AVX2 has no packed double -> int64 conversion (nor an
+    # int64 arithmetic shift), and one per lane made LLVM scalarise the whole loop's exponent step.
+    k = _bits(tk) - _ROUND_BITS
+    k1 = _bits(kf * 0.5 + _ROUND) - _ROUND_BITS
     y = y * _pow2(k1) * _pow2(k - k1)
     y = _INF if x > _O_THRESHOLD else y
     y = 0.0 if x < _U_THRESHOLD else y
@@ -249,7 +254,8 @@ _C6 = -1.13596475577881948265e-11
 def _reduce(x):
     """``(n, y0, y1)`` with ``x = n pi/2 + y0 + y1``, ``|y0 + y1| <= pi/4`` (``e_rem_pio2.c``'s
     medium-size reduction, all three steps). Requires ``|x| <= MAX_TRIG_ARG``."""
-    fn = (x * _INV_PIO2 + _ROUND) - _ROUND
+    tn = x * _INV_PIO2 + _ROUND
+    fn = tn - _ROUND
     t = x - fn * _PIO2_1  # fn * _PIO2_1 is exact (|fn| < 2^20) and so is the difference
     w = fn * _PIO2_2
     r = t - w
@@ -260,7 +266,7 @@ def _reduce(x):
     w = fn * _PIO2_3T - ((t - r) - w3)
     y0 = r - w
     y1 = (r - y0) - w
-    return int(fn), y0, y1
+    return _bits(tn) - _ROUND_BITS, y0, y1  # n from the bits, as in exp (no int64 conversion)
 
 
 @njit(**HOT_INLINE)
@@ -408,11 +414,16 @@ _TQ2 = 4.84406305325125486048e3
 def tanh(x):
     """``tanh x`` (Cephes ``tanh.c``, under 1 ulp)."""
     s = x * x
-    small = x + x * s * ((_TP0 * s + _TP1) * s + _TP2) / (((s + _TQ0) * s + _TQ1) * s + _TQ2)
+    small = abs(x) < 0.625
     e = exp(2.0 * abs(x))
-    big = 1.0 - 2.0 / (e + 1.0)
+    # both branches' quotients as one division (the slowest operation here; the same operands,
+    # so the same bits as two): x + x s P(s) / Q(s) below 0.625, 1 - 2 / (e^2|x| + 1) above
+    num = x * s * ((_TP0 * s + _TP1) * s + _TP2) if small else 2.0
+    den = (((s + _TQ0) * s + _TQ1) * s + _TQ2) if small else e + 1.0
+    q = num / den
+    big = 1.0 - q
     big = -big if x < 0.0 else big
-    r = small if abs(x) < 0.625 else big
+    r = x + q if small else big
     return x if x == 0.0 else r
 
 
