@@ -60,7 +60,7 @@ from nmr_env.controller import (
 from nmr_env.formation import virtual_controls
 from nmr_env.jit import CACHED
 from nmr_env.trigger import TriggerConfig
-from nmr_env.vecmath import EXP, TANH, map_unary
+from nmr_env.vecmath import map_exp, map_tanh
 
 from .backstepping import et_arguments, et_from_tanh, rho_omega, rho_v, robust_gain
 from .config import PaperControllerConfig
@@ -140,7 +140,7 @@ def _paper_kernel(meas, params, state, out, n):
         for j in range(n):
             st[(S_G1 + k) * L + j] = 0.0 if m[MEAS.first * L + j] != 0.0 else st[(S_G1 + k) * L + j]
     for row in (X_G1, X_Q1, X_P1, X_G2, X_Q2, X_P2):
-        map_unary(EXP, x, row * L, row * L, n)
+        map_exp(x, row * L, row * L, n)
     # the filter decay exp(-dt / delta) once per call (the engine's lanes share dt); a lane
     # with another sample period gets its own
     dt0 = m[MEAS.dt * L] if n > 0 else 0.0
@@ -188,7 +188,7 @@ def _paper_kernel(meas, params, state, out, n):
         x[X_PHI2 * L + j], x[(X_PHI2 + 1) * L + j], x[(X_PHI2 + 2) * L + j] = phi2[0], phi2[1], phi2[2]
         x[(X_PHI2 + 3) * L + j], x[(X_PHI2 + 4) * L + j] = phi2[3], phi2[4]
     for row in (X_T1, X_T2, X_T3, X_T4):
-        map_unary(TANH, x, row * L, row * L, n)
+        map_tanh(x, row * L, row * L, n)
     lam, gain, sigma, sign = params[P_LAM], params[P_GAIN], params[P_SIGMA], params[P_SIGMA_SIGN]
     for j in range(n):
         o[OUT_WV * L + j] = et_from_tanh(x[X_RV * L + j], x[X_T1 * L + j], x[X_T2 * L + j], lam, lambar)

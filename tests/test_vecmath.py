@@ -10,8 +10,8 @@ from numba import njit
 from nmr_env import detmath, vecmath
 from nmr_env.vecmath import exp4, tanh4
 
-SCALAR = {vecmath.EXP: detmath.exp_array, vecmath.TANH: detmath.tanh_array, vecmath.LOG: detmath.log_array,
-          vecmath.SIN: detmath.sin_array, vecmath.COS: detmath.cos_array}
+SCALAR = {vecmath.map_exp: detmath.exp_array, vecmath.map_tanh: detmath.tanh_array,
+          vecmath.map_log: detmath.log_array, vecmath.map_sin: detmath.sin_array, vecmath.map_cos: detmath.cos_array}
 
 
 @njit
@@ -31,10 +31,10 @@ def test_rows_equal_the_scalar_functions_and_leave_other_lanes_alone(n):
     rng = np.random.default_rng(n)
     a = rng.uniform(-3, 3, 5 * L)
     a[L:2 * L] = rng.uniform(0.1, 5, L)
-    for fn, scalar in SCALAR.items():
-        src = L if fn == vecmath.LOG else 0
+    for row_fn, scalar in SCALAR.items():
+        src = L if row_fn is vecmath.map_log else 0
         before = a.copy()
-        vecmath.map_unary(fn, a, src, 2 * L, n)
+        row_fn(a, src, 2 * L, n)
         np.testing.assert_array_equal(a[2 * L:2 * L + n], scalar(a[src:src + n]))
         np.testing.assert_array_equal(np.delete(a, np.arange(2 * L, 2 * L + n)),
                                       np.delete(before, np.arange(2 * L, 2 * L + n)))

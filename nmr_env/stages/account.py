@@ -15,7 +15,7 @@ from numba import njit
 from ..formation import blf_capped_sum, blf_limit, blf_ratio
 from ..jit import HOT, HOT_INLINE
 from ..layout import L, R
-from ..vecmath import LOG, map_unary
+from ..vecmath import map_log
 
 __all__ = ["BLF_CAP", "account"]
 
@@ -51,7 +51,7 @@ def _barrier(sc, nl):
         sc[R.blf_q * L + r] = q
         sc[R.blf_ok * L + r] = 1.0 if uncapped else 0.0
         n_capped += 0 if uncapped else 1
-    map_unary(LOG, sc, R.blf_q * L, R.blf * L, nl)
+    map_log(sc, R.blf_q * L, R.blf * L, nl)
     if n_capped > 0:  # rare, and guarded: LLVM would vectorise the loop and take every lane's logs
         for r in range(nl):
             if sc[R.blf_ok * L + r] == 0.0 and sc[R.mask * L + r] > 0.0:

@@ -17,7 +17,7 @@ from numba import njit
 from ..dynamics import SERIES_MAX, rk4_stages, wheel_torques
 from ..jit import HOT, HOT_INLINE
 from ..layout import L, R
-from ..vecmath import SIN, map_unary
+from ..vecmath import map_sin
 
 __all__ = ["integrate", "shaking"]
 
@@ -98,7 +98,7 @@ def integrate(sc, nl, dt, shake):
             ph = 2.0 * math.pi * sc[R.dist_freq * L + r] * sc[R.time * L + r]
             sc[R.dist_arg1 * L + r] = ph + sc[R.dist_phase1 * L + r]
             sc[R.dist_arg2 * L + r] = ph + sc[R.dist_phase2 * L + r]
-        map_unary(SIN, sc, R.dist_arg1 * L, R.dist_sin1 * L, nl)
-        map_unary(SIN, sc, R.dist_arg2 * L, R.dist_sin2 * L, nl)
+        map_sin(sc, R.dist_arg1 * L, R.dist_sin1 * L, nl)
+        map_sin(sc, R.dist_arg2 * L, R.dist_sin2 * L, nl)
     if _rk4(sc, nl, dt):
         _fix_rk4(sc, nl, dt)

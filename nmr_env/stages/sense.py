@@ -42,7 +42,7 @@ from ..sensing import (
     STREAM_SPEED,
     STREAM_TURN,
 )
-from ..vecmath import LOG, map_atan2, map_sincos, map_unary
+from ..vecmath import map_atan2, map_log, map_sincos
 
 __all__ = ["BARRIER_EXIT", "COLLIDED", "DIVERGED", "EXACT", "NOISY", "RUNNING", "VARIANTS", "VIOLATED", "proximity",
            "sense"]
@@ -169,8 +169,8 @@ def _noisy(sc, nb, nl, sp):
             sc[R.noise_t1 * L + r] = tau * uniform_at(c, STREAM_BEARING)
             sc[R.noise_u2 * L + r] = 1.0 - uniform_at(c, STREAM_SPEED)
             sc[R.noise_t2 * L + r] = tau * uniform_at(c, STREAM_TURN)
-    map_unary(LOG, sc, R.noise_u1 * L, R.noise_u1 * L, nl)
-    map_unary(LOG, sc, R.noise_u2 * L, R.noise_u2 * L, nl)
+    map_log(sc, R.noise_u1 * L, R.noise_u1 * L, nl)
+    map_log(sc, R.noise_u2 * L, R.noise_u2 * L, nl)
     map_sincos(sc, R.noise_t1 * L, R.noise_s1 * L, R.noise_c1 * L, nl)
     map_sincos(sc, R.noise_t2 * L, R.noise_s2 * L, R.noise_c2 * L, nl)
     for r in range(nl):
