@@ -142,14 +142,18 @@ def static_event(code, w, u, first, p):
 
 
 @njit(**HOT_INLINE)
-def dynamic_event(w, u, eta, first, p):
-    """Girard's dynamic rule: ``(event, eta after the sample)`` for command ``w``, held ``u`` and
-    the internal variable ``eta`` (``eta0`` at the first sample; module docstring)."""
+def dynamic_event(w, u, eta, first, p, sent):
+    """Girard's dynamic rule: ``(event, eta after the sample)`` for the compared point ``w``, held
+    ``u``, the internal variable ``eta`` (``eta0`` at the first sample; module docstring) and
+    ``sent``, what ``u`` becomes on an event. ``sent`` is ``w`` itself except for an agent that
+    scales its thresholds (``stages.actuate``), where ``w`` is a point whose gap to ``u`` is the
+    command's gap over the scale: after a send the gap is 0 and the margin is that of the command
+    now held, ``lam |sent| + lam2``, not of the scaled point."""
     lam, lam2 = p[T_LAMBDA], p[T_LAMBDA2]
     eta_now = p[T_ETA0] if first else eta
     margin = lam * abs(u) + lam2 - abs(w - u)
     event = first or eta_now + p[T_THETA] * margin < 0.0
-    margin_after = lam * abs(w) + lam2 if event else margin
+    margin_after = lam * abs(sent) + lam2 if event else margin
     return event, p[T_DECAY] * eta_now + p[T_GAIN] * margin_after
 
 
@@ -164,7 +168,7 @@ def decide(code, w, u, eta, first, p):
     """One channel's sample under any rule: ``(event, eta_next)`` (``eta_next`` is 0 for the
     stateless rules)."""
     if code == MODE_DYNAMIC:
-        return dynamic_event(w, u, eta, first, p)
+        return dynamic_event(w, u, eta, first, p, w)
     return static_event(code, w, u, first, p), 0.0
 
 

@@ -258,3 +258,27 @@ def test_integrate_with_sinusoidal_disturbances_is_the_plant_step(block):
     want = step(states, u, RobotParams(), dt=1e-3, tau_dist=dist)
     got = np.stack([_get(sc, n) for n in ("x", "y", "psi", "w1", "w2")], axis=1)
     np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13)  # libmvec's sin vs libm's
+
+
+def test_the_dynamic_rule_with_scaled_thresholds_keeps_the_margin_of_the_command_it_sent():
+    """Issue 19: with an agent's threshold scale s (``trigger_action``) the rule compares the point
+    ``t = u + (cmd - u) / s``; after a send the held torque is ``cmd``, so ``eta`` must grow by the
+    margin ``lam |cmd| + lam2`` (the gap is then 0), not ``lam |t| + lam2``."""
+    rule = TriggerConfig("dynamic", lam=0.2, lam2=0.05, beta=5.0, theta=0.02, eta0=0.0)
+    tp = rule.params(1e-3)
+    decay, gain = math.exp(-rule.beta * 1e-3), (1.0 - math.exp(-rule.beta * 1e-3)) / rule.beta
+    sc = np.zeros(N_ROWS * L)
+    _put(sc, "mask", 1.0)
+    _put(sc, "th_scale_v", 4.0)
+    _put(sc, "th_scale_omega", 0.5)
+    _put(sc, "u_v", 1.0)
+    _put(sc, "u_omega", 1.0)
+    _put(sc, "w_v", np.linspace(3.0, 9.0, NL))  # every lane far past its threshold: an event
+    _put(sc, "w_omega", np.linspace(-6.0, -2.0, NL))
+    actuate(sc, rule.code, tp, NL, True)  # the first sample always sends
+    assert np.all(_get(sc, "event_v") > 0) and np.all(_get(sc, "event_omega") > 0)
+    for row, eta in (("v", "eta_v"), ("omega", "eta_omega")):
+        cmd = _get(sc, f"cmd_{row}")
+        np.testing.assert_array_equal(_get(sc, f"u_{row}"), cmd)
+        np.testing.assert_allclose(_get(sc, eta), decay * rule.eta0 + gain * (rule.lam * np.abs(cmd) + rule.lam2),
+                                   rtol=1e-12)

@@ -40,8 +40,8 @@ def actuate(sc, code, tp, nl, scaled=False):
         t_v = u_v + (c_v - u_v) / sc[R.th_scale_v * L + r] if scaled else c_v
         t_w = u_w + (c_w - u_w) / sc[R.th_scale_omega * L + r] if scaled else c_w
         if stateful:
-            ev_v, eta_v = dynamic_event(t_v, u_v, sc[R.eta_v * L + r], first, tp)
-            ev_w, eta_w = dynamic_event(t_w, u_w, sc[R.eta_omega * L + r], first, tp)
+            ev_v, eta_v = dynamic_event(t_v, u_v, sc[R.eta_v * L + r], first, tp, c_v)
+            ev_w, eta_w = dynamic_event(t_w, u_w, sc[R.eta_omega * L + r], first, tp, c_w)
             sc[R.eta_v * L + r] = eta_v if alive else sc[R.eta_v * L + r]
             sc[R.eta_omega * L + r] = eta_w if alive else sc[R.eta_omega * L + r]
         else:
