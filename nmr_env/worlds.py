@@ -61,8 +61,10 @@ __all__ = [
     "TRAIN_SEEDS",
     "WORLD_KEYS",
     "WORLD_KINDS",
+    "MAX_WORLD_DRAWS",
     "WORLD_STREAM",
     "ProceduralWorldConfig",
+    "acceptance",
     "draw_disturbance",
     "draw_formation",
     "draw_initial_poses",
@@ -75,6 +77,7 @@ __all__ = [
     "sample_world",
     "sample_world_kwargs",
     "world_infeasibility",
+    "world_kwargs",
 ]
 
 TRAIN_SEEDS = range(0, 2**32)
@@ -86,6 +89,11 @@ WORLD_STREAM = 0x776F726C64
 episode's drawn from the same integer seed."""
 MAX_DRAWS = 1000
 """Redraws of a formation or of initial poses before a configuration is declared infeasible."""
+MAX_WORLD_DRAWS = 16
+"""Draws of a whole world (:func:`sample_world`) before its seed is declared infeasible: a draw
+that :class:`~nmr_env.scenario.ScenarioConfig` refuses (two desired positions closer than two
+body radii, say, when ``min_separation`` is below that) is drawn again from the seed's next
+stream."""
 
 WORLD_KEYS = ("n_followers", "parents", "d_des", "phi_des", "d_col", "d_con", "phi_con", "leader", "leader_kwargs",
               "initial_poses", "plants", "disturbance_amplitude", "disturbance_frequency", "disturbance_bias",
@@ -372,17 +380,20 @@ def _world_seed(seed: Any) -> int:
     return integer("world seed", seed, 0, HELD_OUT_SEEDS.stop - 1)
 
 
-def sample_world_kwargs(config: ProceduralWorldConfig, seed: int) -> dict[str, Any]:
-    """World ``seed`` of ``config`` as ``ScenarioConfig`` keyword arguments (:data:`WORLD_KEYS`):
-    JSON-able numbers, lists and mappings. A pure function: the same arguments give the same world
-    to the bit.
+def sample_world_kwargs(config: ProceduralWorldConfig, seed: int, draw: int = 0) -> dict[str, Any]:
+    """Draw ``draw`` of world ``seed`` of ``config`` as ``ScenarioConfig`` keyword arguments
+    (:data:`WORLD_KEYS`): JSON-able numbers, lists and mappings, not yet checked by
+    ``ScenarioConfig`` (:func:`sample_world` and :func:`world_kwargs` check them and draw again).
+    A pure function: the same arguments give the same world to the bit.
 
     Each part draws from its own child stream of the seed, so a change to how one part is drawn
-    (more harmonics, say) leaves the others of every seed as they were.
+    (more harmonics, say) leaves the others of every seed as they were; draw ``k > 0`` has streams
+    of its own (draw 0's are those of every world before the redraw rule).
     """
     config = make_world_config(config)
+    entropy = [WORLD_STREAM, _world_seed(seed)] + ([integer("draw", draw, 0, MAX_WORLD_DRAWS - 1)] if draw else [])
     leader_rng, formation_rng, plant_rng, dist_rng, pose_rng = (
-        np.random.default_rng(s) for s in np.random.SeedSequence([WORLD_STREAM, _world_seed(seed)]).spawn(5))
+        np.random.default_rng(s) for s in np.random.SeedSequence(entropy).spawn(5))
     leader = draw_leader(config, leader_rng)
     geo = draw_formation(config, formation_rng)
     spec = FormationSpec(config.n_followers, config.parents, geo["d_des"], geo["phi_des"], geo["d_col"],
@@ -401,16 +412,61 @@ def sample_world_kwargs(config: ProceduralWorldConfig, seed: int) -> dict[str, A
     }
 
 
-def sample_world(config: ProceduralWorldConfig, seed: int, **overrides: Any) -> ScenarioConfig:
-    """World ``seed`` as a :class:`~nmr_env.scenario.ScenarioConfig`; ``overrides`` set the fields the
-    world leaves alone (``sensing``, ``channel``, ...; a field of :data:`WORLD_KEYS` raises)."""
+def _drawn(config: ProceduralWorldConfig, seed: int, overrides: Mapping[str, Any]
+           ) -> tuple[ScenarioConfig, dict[str, Any], int, str | None]:
+    """``(scenario, its world kwargs, the draw that gave it, why the first draw was refused)``: the
+    first of :data:`MAX_WORLD_DRAWS` draws of world ``seed`` that ``ScenarioConfig`` (with
+    ``overrides``) accepts."""
     clash = sorted(set(overrides) & set(WORLD_KEYS))
     if clash:
         raise ValueError(f"{clash} are set by the procedural world; override only other ScenarioConfig fields")
-    kwargs = sample_world_kwargs(config, seed)
-    if kwargs["parents"] is not None:
-        kwargs["parents"] = tuple(kwargs["parents"])
-    return ScenarioConfig(**kwargs, **overrides)
+    config = make_world_config(config)
+    first = None
+    for draw in range(MAX_WORLD_DRAWS):
+        kwargs = sample_world_kwargs(config, seed, draw)
+        fields_ = {**kwargs, "parents": None if kwargs["parents"] is None else tuple(kwargs["parents"])}
+        try:
+            return ScenarioConfig(**fields_, **overrides), kwargs, draw, first
+        except ValueError as e:
+            reason = e
+            first = first or str(e)
+    raise ValueError(f"world seed {seed}: none of {MAX_WORLD_DRAWS} draws is a valid scenario (the last: {reason}); "
+                     "the world's ranges (or min_separation) cannot make one here")
+
+
+def sample_world(config: ProceduralWorldConfig, seed: int, **overrides: Any) -> ScenarioConfig:
+    """World ``seed`` as a :class:`~nmr_env.scenario.ScenarioConfig`; ``overrides`` set the fields the
+    world leaves alone (``sensing``, ``channel``, ...; a field of :data:`WORLD_KEYS` raises). A draw
+    the scenario refuses is drawn again (:data:`MAX_WORLD_DRAWS`, reproducibly from the seed)."""
+    return _drawn(config, seed, overrides)[0]
+
+
+def world_kwargs(config: ProceduralWorldConfig, seed: int, **overrides: Any) -> dict[str, Any]:
+    """The keyword arguments of :func:`sample_world`'s world ``seed`` (its accepted draw)."""
+    return _drawn(config, seed, overrides)[1]
+
+
+def acceptance(config: ProceduralWorldConfig, seeds: Sequence[int], **overrides: Any) -> dict[str, Any]:
+    """How often the first draw of a world is valid, over ``seeds``: ``{"seeds", "first_draw",
+    "redrawn", "infeasible", "rate", "max_draws", "reason"}`` (``reason``: the first refusal seen).
+    A seed none of whose draws is valid counts as infeasible (training would fail on it)."""
+    first = redrawn = infeasible = worst = 0
+    reason = None
+    config = make_world_config(config)
+    for seed in seeds:
+        try:
+            _, _, draw, refused = _drawn(config, seed, overrides)
+        except ValueError as e:
+            infeasible += 1
+            reason = reason or str(e)
+            continue
+        worst = max(worst, draw + 1)
+        first += draw == 0
+        redrawn += draw > 0
+        reason = reason or refused
+    n = len(seeds)
+    return {"seeds": n, "first_draw": first, "redrawn": redrawn, "infeasible": infeasible,
+            "rate": first / n if n else math.nan, "max_draws": worst, "reason": reason}
 
 
 def draw_training_seed(rng: np.random.Generator) -> int:
@@ -424,8 +480,7 @@ def held_out_worlds(config: ProceduralWorldConfig, n: int, first: int = 0) -> di
     (an evaluation scenario each)."""
     n = integer("n", n, 1)
     first = integer("first", first, 0, len(HELD_OUT_SEEDS) - n)
-    return {f"procedural_{k:04d}": sample_world_kwargs(config, HELD_OUT_SEEDS.start + k)
-            for k in range(first, first + n)}
+    return {f"procedural_{k:04d}": world_kwargs(config, HELD_OUT_SEEDS.start + k) for k in range(first, first + n)}
 
 
 def world_infeasibility(scenario: ScenarioConfig, min_separation: float) -> str | None:

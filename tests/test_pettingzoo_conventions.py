@@ -24,6 +24,17 @@ def test_space_dicts_hold_the_cached_spaces():
     assert all(s.shape == (4,) for s in four.action_spaces.values())
 
 
+def test_the_procedural_training_env_has_the_space_dicts_too():
+    from training.worlds import procedural_env
+
+    env = procedural_env({"kind": "procedural"}, **FAST)
+    assert list(env.observation_spaces) == env.possible_agents == list(env.action_spaces)
+    for a in env.possible_agents:
+        assert env.observation_spaces[a] is env.observation_space(a)
+        assert env.action_spaces[a] is env.action_space(a)
+    assert env.max_cycles == env.env.max_cycles > 0
+
+
 def test_pettingzoos_max_cycles_test():
     max_cycles_test(formation_v0)
 

@@ -330,3 +330,32 @@ def test_an_unreachable_separation_fails_loudly():
 def test_statistics_script_runs(capsys):
     rows = main(["--n", "2"])
     assert len(rows) == 2 and "completed without a stop" in capsys.readouterr().out
+
+
+def test_a_world_the_scenario_refuses_is_drawn_again_reproducibly():
+    """Issue 21: with a star and min_separation 1.4 (below two body radii, 1.5 m), 188 of 300
+    worlds were refused by ScenarioConfig and training stopped at the autoreset that met one. A
+    refused draw is drawn again from the seed's next stream, the same every time."""
+    from nmr_env.worlds import acceptance, sample_world_kwargs, world_kwargs
+
+    star = ProceduralWorldConfig(parents=(0, 0, 0, 0), min_separation=1.4)
+    rate = acceptance(star, range(300))
+    assert rate["infeasible"] == 0 and rate["redrawn"] > 100 and rate["first_draw"] + rate["redrawn"] == 300
+    assert "closer than two body radii" in rate["reason"]
+    for seed in range(20):
+        sample_world(star, seed)  # every seed gives a valid scenario
+        assert world_kwargs(star, seed) == world_kwargs(star, seed)
+    default = ProceduralWorldConfig()
+    assert acceptance(default, range(50))["rate"] == 1.0
+    assert world_kwargs(default, 7) == sample_world_kwargs(default, 7)  # draw 0: the worlds as before
+
+
+def test_training_refuses_worlds_no_draw_makes_valid_before_it_starts():
+    from training.worlds import CHECKED_WORLDS, check_world_env
+
+    with pytest.raises(ValueError, match=rf"world: {CHECKED_WORLDS} of {CHECKED_WORLDS} sampled training worlds "
+                                         r"are infeasible and only 0 valid at their first draw \(.*world seed 0: "
+                                         r"none of 16 draws is a valid scenario"):
+        check_world_env({"kind": "procedural"}, {"robot_radius": 5.0, "base_controller": "computed_torque"})
+    check_world_env({"kind": "procedural", "parents": [0, 0, 0, 0], "min_separation": 1.4},
+                    {"base_controller": "computed_torque"})

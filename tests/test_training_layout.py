@@ -32,7 +32,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     # the commands: each imports only the layers below, never another command
     ("training.train", "training.lagrangian", "training.evaluate", "training.marl_eval", "training.main",
      "training.sweep", "training.throughput", "training.convert_stats", "training.rllib_example",
-     "training.readme_tables"),
+     "training.readme_tables", "training.world_acceptance"),
 )
 """Lowest first. Within a layer a module may import the ones listed before it, except in the
 last layer (the commands), whose modules never import each other."""

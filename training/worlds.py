@@ -43,14 +43,16 @@ from nmr_env.worlds import (
     HELD_OUT_SEEDS,
     WORLD_KEYS,
     ProceduralWorldConfig,
+    acceptance,
     draw_training_seed,
     make_world_config,
     sample_world,
 )
 
-__all__ = ["ProceduralFormationEnv", "check_world_env", "procedural_env"]
+__all__ = ["CHECKED_WORLDS", "ProceduralFormationEnv", "check_world_env", "procedural_env", "world_acceptance"]
 
 _FIRST_WORLD = 0
+_CHECK_STREAM = 0x636865636B  # "check": the seeds check_world_env samples
 """World seed of the env built at construction (it answers spaces and agents until the first reset)."""
 
 
@@ -65,13 +67,31 @@ def _split(kwargs: Mapping[str, Any]) -> tuple[dict[str, Any], EnvConfig]:
     return scen_kw, EnvConfig(**env_kw)
 
 
+CHECKED_WORLDS = 64
+"""Training worlds :func:`check_world_env` draws before a run starts (seeds drawn from a fixed
+stream, so the check is the same every time)."""
+
+
 def check_world_env(world: Mapping[str, Any] | ProceduralWorldConfig, kwargs: Mapping[str, Any]) -> None:
     """Raise ``ValueError`` (or ``TypeError`` for a clash) when ``world`` and the env keyword
     arguments ``kwargs`` cannot make a training env: a bad world field, a field both set, or a
-    world that the extra scenario fields make invalid (checked on the first training world)."""
-    config = make_world_config(world)
+    sample of :data:`CHECKED_WORLDS` training worlds of which one is infeasible (none of its
+    :data:`~nmr_env.worlds.MAX_WORLD_DRAWS` draws a valid scenario), which would otherwise stop
+    training at the autoreset that meets it. The message gives the sample's acceptance rate."""
+    rate = world_acceptance(make_world_config(world), kwargs, CHECKED_WORLDS)
+    if rate["infeasible"]:
+        raise ValueError(f"world: {rate['infeasible']} of {rate['seeds']} sampled training worlds are infeasible and "
+                         f"only {rate['first_draw']} valid at their first draw ({rate['reason']})")
+
+
+def world_acceptance(world: Mapping[str, Any] | ProceduralWorldConfig, kwargs: Mapping[str, Any],
+                     n: int) -> dict[str, Any]:
+    """:func:`nmr_env.worlds.acceptance` of ``n`` training worlds of ``world`` with the env keyword
+    arguments ``kwargs`` (world 0, then seeds from a fixed stream: the same sample every time)."""
     scen_kw, _ = _split(kwargs)
-    sample_world(config, _FIRST_WORLD, **scen_kw)
+    rng = np.random.default_rng(_CHECK_STREAM)
+    seeds = [_FIRST_WORLD, *(draw_training_seed(rng) for _ in range(n - 1))]
+    return acceptance(make_world_config(world), seeds, **scen_kw)
 
 
 class ProceduralFormationEnv(ParallelEnv):
@@ -103,6 +123,8 @@ class ProceduralFormationEnv(ParallelEnv):
         first = self.possible_agents[0]
         self._obs_space: spaces.Box = self._env.observation_space(first)
         self._act_space: spaces.Box = self._env.action_space(first)
+        self.observation_spaces = dict.fromkeys(self.possible_agents, self._obs_space)  # PettingZoo's dicts
+        self.action_spaces = dict.fromkeys(self.possible_agents, self._act_space)
         self.state_space = self._env.state_space
 
     def _build(self, world_seed: int) -> FormationEnv:
@@ -129,6 +151,11 @@ class ProceduralFormationEnv(ParallelEnv):
     @property
     def time(self) -> float:
         return self._env.time
+
+    @property
+    def max_cycles(self) -> int:
+        """Agent steps of the current world's episode (the world draws its length; read only)."""
+        return self._env.max_cycles
 
     def observation_space(self, agent: str) -> spaces.Box:
         self._env.observation_space(agent)  # the unknown-agent error of the env
