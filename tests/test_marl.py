@@ -120,7 +120,8 @@ def test_checkpoints_resume_and_refuse_to_overwrite(tmp_path):
     info = train(longer, run, resume=run / "checkpoints" / "ckpt_1024.pt")
     assert info["resumed_from"] == 1024 and info["agent_steps"] == 4096 and info["iterations"] == 4
     assert [int(r["agent_steps"]) for r in _rows(run)] == [1024, 2048, 3072, 4096]  # one curve
-    with pytest.raises(ConfigError, match=r"differs from the checkpoint's in \['ppo'\]"):
+    with pytest.raises(ConfigError, match=r"differs from the run's in \['ppo\.learning_rate'\] "
+                                          r"\(ppo\.learning_rate: 0\.001 -> 0\.0001\)"):
         train(_cfg(algo="ippo", total_timesteps=4096, ppo={**FAST_PPO, "learning_rate": 1e-4}), run,
               resume=run / "model.pt")
     with pytest.raises(ValueError, match="expected 'nmr_formation.marl/1'"):
@@ -199,3 +200,19 @@ def test_the_shipped_config_beats_the_expert(tmp_path, algo):
     expert = [t for t, _, _ in run_episodes(kw, None, seeds)]
     assert all(t["violations"] == 0 for t in learned)
     assert np.mean([t["return"] for t in learned]) > np.mean([t["return"] for t in expert])
+
+
+@pytest.mark.parametrize("algo", ["mappo", "ippo"])
+def test_a_run_with_the_learned_trigger_acts_with_four_entries(tmp_path, algo):
+    """Issue 21: with ``env.trigger_action`` the actor had two outputs and the first collection
+    crashed after the run files were written; its actions now follow the env's spec (residual and
+    two trigger exponents), and the checkpoint loads into a policy that the evaluation runs."""
+    cfg = _cfg(algo=algo, total_timesteps=1024, env={**SCRATCH, "trigger_action": True})
+    info = train(cfg, tmp_path / "run")
+    assert info["agent_steps"] == 1024
+    marl, _ = marl_policy(algo, tmp_path / "run")
+    obs = np.zeros((8, 16), np.float32)
+    assert marl.act(obs).shape == (8, 4)
+    res = evaluate_suite([marl], {"short": {**SCENARIOS["paper"], "episode_seconds": 0.2}}, [100_000],
+                         {"reward": {"error": 20.0}}, progress=False)
+    assert res[0].team["length"] > 0

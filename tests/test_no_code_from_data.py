@@ -76,7 +76,7 @@ def test_training_configs_refuse_module_paths(sandbox, env, field):
 def test_a_model_directory_refuses_module_paths(sandbox):
     from training.config import ConfigError
     from training.evaluate import load_model
-    from training.run_files import MODEL_FILE
+    from training.runs import MODEL_FILE
 
     model = sandbox / "model"
     model.mkdir()

@@ -138,7 +138,7 @@ def test_bad_blocks_are_named(tmp_path, summary):
 
 
 def test_the_committed_report_tables_agree_with_the_results_file(summary):
-    # docs/results/report.md is written by training.report from the same doc as results.json: its
+    # docs/results/report.md is written by training.reports.report from the same doc as results.json: its
     # per-scenario rows must be what that doc renders to (a hand edit, or files from two runs, fail)
     from training.reports.report import TABLE_METRICS, _fmt
 

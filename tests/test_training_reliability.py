@@ -107,7 +107,9 @@ def test_resume_keeps_the_best_model_and_the_schedule(run, tmp_path, record):
     rows = eval_rows(d)
     if record == "best_json":
         info = json.loads((d / "best" / "best.json").read_text())
-        (d / "best" / "best.json").write_text(json.dumps({**info, "return": 1e6}))
+        # an evaluation the resumed run keeps (at or before its checkpoint; a later one is rewound,
+        # test_a_best_model_saved_after_the_checkpoint_is_rewound_to_the_checkpoints)
+        (d / "best" / "best.json").write_text(json.dumps({**info, "return": 1e6, "timesteps": 64}))
     else:  # a run from before best.json: best/ holds the best row's model
         (d / "best" / "best.json").unlink(missing_ok=True)
         rows[1][1] = "1000000.0"
@@ -119,6 +121,65 @@ def test_resume_keeps_the_best_model_and_the_schedule(run, tmp_path, record):
     assert timesteps(d) == [0, 64, 128, 192, 256, 320, 384]
     assert eval_rows(d)[:3] == rows[:3]
     assert snapshot(d / "best") == best_before
+
+
+def test_a_best_model_saved_after_the_checkpoint_is_rewound_to_the_checkpoints(run, tmp_path):
+    """Issue 21: with checkpoints rarer than evaluations, a run killed after a new best (saved at
+    192, say) and resumed from its last checkpoint (128) kept a best/ whose score no row of the
+    trimmed evaluations.csv has. The checkpoint keeps a copy of best/ as it was, and the resume
+    restores it."""
+    d = copy_run(run, tmp_path / "killed")
+    for name in ("model.zip", "train_info.json"):
+        (d / name).unlink()
+    copy = d / "checkpoints" / "rl_model_128_steps.best"
+    assert json.loads((copy / "best.json").read_text())["timesteps"] <= 128
+    future = json.loads((d / "best" / "best.json").read_text())
+    (d / "best" / "best.json").write_text(json.dumps({**future, "timesteps": 192, "return": 1e6}))
+    T.train(cfg_of(total_timesteps=256), d, resume=d / "checkpoints" / "rl_model_128_steps.zip")
+    best = json.loads((d / "best" / "best.json").read_text())
+    assert best["return"] < 1e6
+    rows = {int(r[0]): float(r[1]) for r in eval_rows(d)}
+    assert rows[best["timesteps"]] == best["return"] == max(rows.values())
+
+
+def test_resume_with_a_changed_config_is_refused_naming_the_fields(run, tmp_path):
+    """Issue 21: a resume with another reward (or expert, seeds, gamma) was accepted and mixed two
+    runs in one evaluations.csv; only total steps, checkpoint frequency, progress bar and threads
+    may change."""
+    d = copy_run(run, tmp_path / "killed")
+    for name in ("model.zip", "train_info.json"):
+        (d / name).unlink()
+    before = snapshot(d)
+    ckpt = d / "checkpoints" / "rl_model_128_steps.zip"
+    changed = cfg_of(env={**RUN["env"], "reward": {"error": 99.0}}, ppo={**RUN.get("ppo", {}), "gamma": 0.5})
+    with pytest.raises(C.ConfigError, match=r"differs from the run's in \['env\.reward', 'ppo\.gamma'\] "
+                                            r"\(env\.reward: None -> \{'error': 99\.0\}; ppo\.gamma: .* -> 0\.5\)"):
+        T.train(changed, d, resume=ckpt)
+    assert snapshot(d) == before
+    T.train(cfg_of(total_timesteps=320, progress_bar=False), d, resume=ckpt)  # what may change, changes
+
+
+def test_two_runs_into_one_directory_cannot_mix(tmp_path):
+    """Issue 21: two runs started into one --out both ran and interleaved their files. The second
+    fails at once while the first holds the directory's lock; the kernel drops a lock when its
+    process dies, so a run killed with SIGKILL leaves none behind."""
+    from training.runs import RunLock, RunLockedError
+
+    out = tmp_path / "run"
+    with RunLock(out), pytest.raises(RunLockedError, match=rf"--out {out} is being written by another run \(pid "
+                                                          rf"{os.getpid()}\)"):
+        T.train(cfg_of(), out)
+    assert sorted(p.name for p in out.iterdir()) == [".run.lock"]  # the second run wrote nothing
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from training.runs import RunLock; "
+                               f"RunLock({str(out)!r}).__enter__(); print('locked', flush=True); time.sleep(60)"],
+                              cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "locked"
+    with pytest.raises(RunLockedError, match=rf"pid {holder.pid}\)"), RunLock(out):
+        pass
+    holder.send_signal(signal.SIGKILL)
+    holder.wait()
+    with RunLock(out):  # no stale lock
+        pass
 
 
 def test_resume_writes_the_evaluation_a_killed_run_missed(run, tmp_path):

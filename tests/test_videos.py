@@ -152,3 +152,18 @@ def test_nothing_to_render_is_an_error():
         next(video_frames(EpisodeRecording(), FPS))
     with pytest.raises(ValueError, match="no frames to encode"):
         gif_bytes([], FPS)
+
+
+def test_a_video_folder_that_cannot_be_made_loses_no_results(tmp_path):
+    """Issue 21: videos were written inside the evaluation, before the results, so a video folder
+    that could not be created lost the whole evaluation. The results are written first; each
+    video that fails is a warning naming it."""
+    from training.evaluate import evaluate_main
+
+    out = tmp_path / "eval"
+    out.mkdir()
+    (out / "videos").write_text("a file where the video folder would go")
+    with pytest.warns(RuntimeWarning, match=r"video .*videos/computed_torque__paper\.mp4 not written"):
+        doc = evaluate_main(["computed_torque"], out, n_seeds=1, scenarios=["paper"], plots=False, video=True)
+    assert (out / "results.json").is_file() and (out / "report.md").is_file()
+    assert [r["policy"] for r in doc["summary"]] == ["computed_torque"]

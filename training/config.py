@@ -55,6 +55,7 @@ __all__ = [
     "CONFIGS_DIR",
     "DEFAULT_CONFIG",
     "MAX_SEED",
+    "RESUMABLE_KEYS",
     "ConfigError",
     "EvalConfig",
     "NormalizeConfig",
@@ -63,6 +64,7 @@ __all__ = [
     "PPOFields",
     "TrainConfig",
     "check",
+    "check_resume_config",
     "check_run_fields",
     "env_kwargs",
     "field_docs",
@@ -423,6 +425,40 @@ def to_dict(cfg: Any) -> dict[str, Any]:
         return v
 
     return plain(cfg)
+
+
+RESUMABLE_KEYS = ("total_timesteps", "checkpoint_freq", "progress_bar", "torch_threads")
+"""The config fields a resumed run may change, in every stack (SB3, PPO-Lagrangian, MARL): how
+long it runs, how often it saves and what it prints. Anything else (the reward, the env, the
+expert, the evaluation seeds, gamma, ...) would make one run's logs and best model a mix of two."""
+
+
+def differing_fields(mine: Mapping[str, Any], theirs: Mapping[str, Any], prefix: str = "") -> list[str]:
+    """Dotted names of the fields of two config dicts (:func:`to_dict`) whose values differ."""
+    out = []
+    for key in sorted(set(mine) | set(theirs)):
+        a, b, name = mine.get(key), theirs.get(key), f"{prefix}{key}"
+        if isinstance(a, Mapping) and isinstance(b, Mapping):
+            out += differing_fields(a, b, f"{name}.")
+        elif a != b:
+            out.append(name)
+    return out
+
+
+def check_resume_config(mine: Mapping[str, Any], theirs: Mapping[str, Any], where: str) -> None:
+    """Refuse to resume the run ``where`` (config dict ``theirs``) with the config dict ``mine``
+    when they differ in more than :data:`RESUMABLE_KEYS`, naming every differing field with both
+    values."""
+    diff = [k for k in differing_fields(mine, theirs) if k.split(".")[0] not in RESUMABLE_KEYS]
+    if diff:
+        def value(d: Mapping[str, Any], dotted: str) -> Any:
+            for part in dotted.split("."):
+                d = d.get(part) if isinstance(d, Mapping) else None
+            return d
+
+        shown = "; ".join(f"{k}: {value(theirs, k)!r} -> {value(mine, k)!r}" for k in diff)
+        raise ConfigError(f"--resume {where}: the config differs from the run's in {diff} ({shown}); only "
+                          f"{list(RESUMABLE_KEYS)} may change on resume (start a new run with --out for the rest)")
 
 
 def read_yaml_mapping(path: Path) -> dict[str, Any]:

@@ -51,6 +51,7 @@ __all__ = [
     "EVALUATIONS_FILE",
     "FINISHED_FILES",
     "INFO_FILE",
+    "LOCK_FILE",
     "LOGS_DIR",
     "MODEL_FILE",
     "MONITOR_FILE",
@@ -59,6 +60,8 @@ __all__ = [
     "CsvLog",
     "NormStats",
     "PickledStatsError",
+    "RunLock",
+    "RunLockedError",
     "check_out",
     "checkpoint_name",
     "clear_run",
@@ -66,6 +69,7 @@ __all__ = [
     "pickled_entries",
     "read_model_data",
     "read_stats_of",
+    "run_dir_of",
     "side_file_of",
     "stats_path_of",
     "versions",
@@ -141,6 +145,56 @@ def side_file_of(model_path: str | Path, kind: str, run_file: str) -> Path:
 # ---------------------------------------------------------------------------
 # the output directory
 # ---------------------------------------------------------------------------
+
+LOCK_FILE = ".run.lock"
+"""The lock file of a run directory (:class:`RunLock`); it stays after the run, unlocked."""
+
+
+class RunLockedError(RuntimeError):
+    """Another process is writing the run directory."""
+
+
+class RunLock:
+    """An exclusive lock on a run directory while a run writes it: ``flock`` on
+    ``out/.run.lock``, taken without waiting. A second run into the same directory fails at once,
+    naming the process that holds it; the kernel releases the lock when its process ends, however
+    it ends (a run killed with SIGKILL leaves no stale lock), so no lock is ever cleaned up by hand.
+    Where ``flock`` does not exist (Windows) the directory is not locked."""
+
+    def __init__(self, out: Path):
+        self.out = Path(out)
+        self._fd: int | None = None
+
+    def __enter__(self) -> RunLock:
+        try:
+            import fcntl
+        except ImportError:  # no flock (Windows): runs there are not guarded against each other
+            return self
+        self.out.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.out / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 64).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise RunLockedError(f"--out {self.out} is being written by another run (pid {holder}); wait for it "
+                                 "to end or choose another --out") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        self._fd = fd
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor releases the flock
+            self._fd = None
+
+
+def run_dir_of(checkpoint: Path) -> Path:
+    """The run directory a checkpoint belongs to: ``RUN/checkpoints/<name>.zip`` -> ``RUN``, a
+    ``RUN/model.zip`` (or another file in it) -> ``RUN``."""
+    checkpoint = Path(checkpoint)
+    return checkpoint.parent.parent if checkpoint.parent.name == CHECKPOINTS_DIR else checkpoint.parent
 
 
 def check_out(out: Path, resume: Path | None, force: bool, unfinished: Sequence[str] = ()) -> None:

@@ -13,6 +13,7 @@ import json
 import multiprocessing
 import os
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
@@ -37,7 +38,7 @@ from .results import EpisodeResult, reward_weights, write_results
 from .sweeps import expert_lambda, fixed_point, fixed_trigger_sweep, lambda_point, lambda_sweep
 
 __all__ = ["HELD_OUT", "SCENARIOS", "SHAPING_TERMS", "SUITE", "HeldOutWorlds", "default_workers", "evaluate_main",
-           "evaluate_suite", "reference_config", "scoring_env"]
+           "evaluate_suite", "reference_config", "scoring_env", "write_videos"]
 
 # The evaluation suite: name -> scenario overrides (ScenarioConfig fields), the named worlds of
 # nmr_env.named_scenarios: the six the shipped policies were first evaluated on, then the network,
@@ -87,9 +88,12 @@ def evaluate_suite(
     reference_env: Mapping[str, Any],
     progress: bool = True,
     video_dir: Path | None = None,
+    recordings: dict[tuple[str, str], EpisodeRecording] | None = None,
 ) -> list[EpisodeResult]:
     """Every policy on every scenario with the same seeds; the first seed's episode is traced
-    and, with ``video_dir``, written to ``video_dir/<policy>__<scenario>.mp4`` (:func:`video_name`).
+    and, with ``recordings``, recorded there under ``(policy, scenario)`` (:func:`write_videos`
+    writes them), or with ``video_dir`` written at once to ``video_dir/<policy>__<scenario>.mp4``
+    (:func:`video_name`; a video that cannot be written is a warning naming it).
 
     A scenario is ``ScenarioConfig`` overrides, or a :class:`HeldOutWorlds` set (one world per seed)."""
     reward_keys = {k: v for k, v in reference_env.items()
@@ -100,7 +104,7 @@ def evaluate_suite(
         for sname, scen in scenarios.items():
             t0 = time.perf_counter()
             kwargs = {**reward_keys, **({} if sname in worlds else dict(scen)), **policy.env}
-            rec = EpisodeRecording() if video_dir is not None else None
+            rec = EpisodeRecording() if video_dir is not None or recordings is not None else None
             episodes = run_episodes(kwargs, policy.act, seeds, trace_first=True, record=rec, worlds=worlds.get(sname))
             for seed, (team, per, trace) in zip(seeds, episodes, strict=True):
                 results.append(EpisodeResult(policy.name, sname, int(seed), team, per, trace))
@@ -110,15 +114,32 @@ def evaluate_suite(
                       f"events {np.mean([m['events'] for m in mine]):8.0f}  "
                       f"return {np.mean([m['return'] for m in mine]):8.2f}  "
                       f"({time.perf_counter() - t0:.1f} s)", flush=True)
-            if rec is not None:
-                t1 = time.perf_counter()
-                path = video_dir / video_name(policy.name, sname)
-                n_frames = write_video(rec, path, FormationEnv.metadata["render_fps"],
-                                       title=f"{policy.name} on {sname}, seed {seeds[0]}")
-                if progress:
-                    print(f"  {'':>18s} video {path} ({n_frames} frames, {time.perf_counter() - t1:.1f} s)",
-                          flush=True)
+            if rec is not None and recordings is not None:
+                recordings[(policy.name, sname)] = rec
+            elif rec is not None:
+                write_videos({(policy.name, sname): rec}, video_dir, seeds[0], progress)
     return results
+
+
+def write_videos(recordings: Mapping[tuple[str, str], EpisodeRecording], video_dir: Path, seed: int,
+                 progress: bool = True) -> list[Path]:
+    """``video_dir/<policy>__<scenario>.mp4`` of each recorded episode (of ``seed``); the paths
+    written. A video that cannot be written (a folder that cannot be made, no encoder) is a
+    warning naming the file, and the others are still written."""
+    written = []
+    for (policy, scenario), rec in recordings.items():
+        t1 = time.perf_counter()
+        path = video_dir / video_name(policy, scenario)
+        try:
+            n_frames = write_video(rec, path, FormationEnv.metadata["render_fps"],
+                                   title=f"{policy} on {scenario}, seed {seed}")
+        except (OSError, ImportError, ValueError, RuntimeError) as e:
+            warnings.warn(f"video {path} not written: {type(e).__name__}: {e}", RuntimeWarning, stacklevel=2)
+            continue
+        written.append(path)
+        if progress:
+            print(f"  {'':>18s} video {path} ({n_frames} frames, {time.perf_counter() - t1:.1f} s)", flush=True)
+    return written
 
 
 SHAPING_TERMS = ("smoothness",)
@@ -184,17 +205,17 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
     scens: dict[str, Mapping[str, Any] | HeldOutWorlds] = {
         s: HeldOutWorlds() if s == HELD_OUT else SCENARIOS[s] for s in names}
     scoring = scoring_env(ref)
-    video_dir = out / "videos" if video else None
+    recordings: dict[tuple[str, str], EpisodeRecording] | None = {} if video else None
     if workers == 1:
-        results = evaluate_suite(pols, scens, seeds, scoring, video_dir=video_dir)
+        results = evaluate_suite(pols, scens, seeds, scoring, recordings=recordings)
         t_sweep = time.perf_counter()
         results += evaluate_suite(swept, scens, seeds[:sweep_seeds], scoring)
     else:
-        jobs = [_Job(partial(make_policy, spec, model), seeds, video_dir) for spec in policies]
+        jobs = [_Job(partial(make_policy, spec, model), seeds, video) for spec in policies]
         jobs += [_Job(partial(lambda_point, lam), seeds[:sweep_seeds]) for lam in lambda_sweep_values]
         jobs += [_Job(partial(fixed_point, spec, model, float(s)), seeds[:sweep_seeds])
                  for spec, p in zip(policies, pols, strict=True) if p.name in fixed for s in trigger_sweep_values]
-        results = _run_jobs(jobs, scens, scoring, workers)
+        results = _run_jobs(jobs, scens, scoring, workers, recordings)
         t_sweep = None
     meta = {"policies": [p.name for p in pols + swept],
             "scenarios": {s: v for s, v in scens.items() if not isinstance(v, HeldOutWorlds)},
@@ -209,7 +230,9 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
             for entry in sweeps.values():
                 entry["wall_s"] = time.perf_counter() - t_sweep
         meta["sweeps"] = sweeps
-    doc = write_results(results, out, meta)
+    doc = write_results(results, out, meta)  # first: a video or a figure that fails loses nothing
+    if recordings:
+        write_videos(recordings, out / "videos", seeds[0])
     runs = dict(training_runs or {})
     runs.update({p.name: p.model_dir for p in pols if p.model_dir is not None and p.name not in runs})
     write_report(out, doc, results, plots=plots, training_runs=runs, extra=extra)
@@ -259,16 +282,21 @@ class _Job:
 
     build: Callable[[], Policy]
     seeds: Sequence[int]
-    video_dir: Path | None = None
+    record: bool = False
+    """Record each scenario's first episode (for a video, written by the parent after the results)."""
 
 
-def _run_job(job: _Job, scenarios: Mapping[str, Any], scoring: Mapping[str, Any]) -> list[EpisodeResult]:
+def _run_job(job: _Job, scenarios: Mapping[str, Any], scoring: Mapping[str, Any]
+             ) -> tuple[list[EpisodeResult], dict[tuple[str, str], EpisodeRecording]]:
     torch.set_num_threads(1)
-    return evaluate_suite([job.build()], scenarios, job.seeds, scoring, video_dir=job.video_dir)
+    recordings: dict[tuple[str, str], EpisodeRecording] | None = {} if job.record else None
+    results = evaluate_suite([job.build()], scenarios, job.seeds, scoring, recordings=recordings)
+    return results, recordings or {}
 
 
 def _run_jobs(jobs: Sequence[_Job], scenarios: Mapping[str, Any], scoring: Mapping[str, Any],
-              workers: int) -> list[EpisodeResult]:
+              workers: int, recordings: dict[tuple[str, str], EpisodeRecording] | None = None
+              ) -> list[EpisodeResult]:
     """The jobs' episodes in job order, ``workers`` processes at a time.
 
     Each worker rebuilds its policy from the job and runs it as :func:`evaluate_suite` would; an
@@ -278,8 +306,11 @@ def _run_jobs(jobs: Sequence[_Job], scenarios: Mapping[str, Any], scoring: Mappi
     started can hang.
     """
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        done = pool.map(_run_job, jobs, [scenarios] * len(jobs), [scoring] * len(jobs))
-        return [r for chunk in done for r in chunk]
+        done = list(pool.map(_run_job, jobs, [scenarios] * len(jobs), [scoring] * len(jobs)))
+    if recordings is not None:
+        for _, recorded in done:
+            recordings.update(recorded)
+    return [r for chunk, _ in done for r in chunk]
 
 
 def default_workers() -> int:

@@ -17,7 +17,7 @@ log-std is a state-independent parameter starting at ``ppo.log_std_init``.
 Networks (``ppo.net_arch`` hidden layers, ``ppo.activation``), all :class:`~torchrl.modules.MultiAgentMLP`
 with ``share_params=True`` (one network for every follower):
 
-* actor: local observation ``(n, 16)`` -> mean ``(n, 2)``; the std is
+* actor: local observation ``(n, 16)`` -> mean ``(n, 2)`` (``(n, 4)`` with the env's ``trigger_action``); the std is
   :class:`~tensordict.nn.AddStateIndependentNormalScale` (``exp(log_std)``, as SB3), the
   distribution an unsquashed :class:`~torchrl.modules.IndependentNormal` (the env clips to [-1, 1]).
 * MAPPO critic: the global ``"state"`` broadcast to every follower and concatenated with its own

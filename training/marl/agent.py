@@ -97,7 +97,7 @@ class MARLAgent(nn.Module):
     """Normalisers, actor and critic of one run (the ``model`` entry of a checkpoint)."""
 
     def __init__(self, algo: str, n: int, obs_dim: int, state_dim: int, ppo: MARLPPOConfig,
-                 normalize: NormalizeConfig):
+                 normalize: NormalizeConfig, act_dim: int = 2):
         # tensordict, torchrl: the torchrl extra, needed only by a MARL agent
         from tensordict.nn import AddStateIndependentNormalScale
         from torchrl.modules import MultiAgentMLP
@@ -105,13 +105,14 @@ class MARLAgent(nn.Module):
         super().__init__()
         if algo not in ALGOS:
             raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
-        self.algo, self.n = algo, n
+        self.algo, self.n, self.act_dim = algo, n, act_dim
         arch, act = list(ppo.net_arch), ACTIVATIONS[ppo.activation]
         self.obs_norm = RunningNorm(obs_dim, normalize.clip_obs, normalize.obs)
         self.state_norm = RunningNorm(state_dim, normalize.clip_obs, normalize.obs and algo == "mappo")
-        self.actor_mlp = MultiAgentMLP(obs_dim, 2, n, centralized=False, share_params=True, depth=len(arch),
-                                       num_cells=arch, activation_class=act)
-        self.log_std = AddStateIndependentNormalScale(2, scale_mapping="exp", init_value=ppo.log_std_init)
+        # act_dim: 2 residual torques, and with the env's trigger_action 2 trigger exponents more
+        self.actor_mlp = MultiAgentMLP(obs_dim, act_dim, n, centralized=False, share_params=True,
+                                       depth=len(arch), num_cells=arch, activation_class=act)
+        self.log_std = AddStateIndependentNormalScale(act_dim, scale_mapping="exp", init_value=ppo.log_std_init)
         critic_in = obs_dim + (state_dim if algo == "mappo" else 0)
         critic_mlp = MultiAgentMLP(critic_in, 1, n, centralized=False, share_params=True, depth=len(arch),
                                    num_cells=arch, activation_class=act)
@@ -127,7 +128,7 @@ class MARLAgent(nn.Module):
 
     @torch.no_grad()
     def mean_action(self, obs: torch.Tensor) -> torch.Tensor:
-        """Deterministic actions ``(..., n, 2)`` of raw observations ``(..., n, obs_dim)``."""
+        """Deterministic actions ``(..., n, act_dim)`` of raw observations ``(..., n, obs_dim)``."""
         return self.actor_mlp(self.obs_norm(obs))
 
 
@@ -159,13 +160,13 @@ def modules(agent: MARLAgent) -> tuple[Any, Any, Any, Any]:
 
 def marl_act(agent: MARLAgent) -> Callable[[np.ndarray], np.ndarray]:
     """An evaluation's ``act`` (:data:`training.rollout.episodes.Act`): stacked observations
-    ``(m, obs_dim)`` (teams of ``n`` in follower order) -> deterministic actions ``(m, 2)``."""
+    ``(m, obs_dim)`` (teams of ``n`` in follower order) -> deterministic actions ``(m, act_dim)``."""
 
     def act(obs: np.ndarray) -> np.ndarray:
         x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
         if x.ndim != 2 or x.shape[0] % agent.n:
             raise ValueError(f"observations must be (m, obs_dim) with m a multiple of {agent.n} followers, "
                              f"got {tuple(x.shape)}")
-        return agent.mean_action(x.reshape(-1, agent.n, x.shape[1])).reshape(-1, 2).numpy()
+        return agent.mean_action(x.reshape(-1, agent.n, x.shape[1])).reshape(-1, agent.act_dim).numpy()
 
     return act

@@ -11,10 +11,10 @@ import torch
 
 from nmr_env.formation_v0 import parallel_env
 
-from ..config import ConfigError, env_kwargs, from_dict, to_dict
+from ..config import check_resume_config, env_kwargs, from_dict, to_dict
 from ..runs import write_atomic
 from .agent import MARLAgent, ReturnScaler
-from .config import RESUMABLE_KEYS, MARLConfig
+from .config import MARLConfig
 
 __all__ = ["CHECKPOINT_FORMAT", "MODEL_FILE", "check_compatible", "checkpoint_name", "load_agent",
            "read_checkpoint", "save_checkpoint"]
@@ -57,10 +57,12 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
 
 
 def _dims(cfg: MARLConfig) -> tuple[int, int, int]:
-    """``(n, obs_dim, state_dim)`` of the config's env, from its spaces (no engine is compiled)."""
+    """``(n, obs_dim, state_dim, act_dim)`` of the config's env, from its spaces (no engine is
+    compiled)."""
     env = parallel_env(**env_kwargs(cfg))
     agent = env.possible_agents[0]
-    dims = len(env.possible_agents), env.observation_space(agent).shape[0], env.state_space.shape[0]
+    dims = (len(env.possible_agents), env.observation_space(agent).shape[0], env.state_space.shape[0],
+            env.action_space(agent).shape[0])
     env.close()
     return dims
 
@@ -70,16 +72,13 @@ def load_agent(path: str | Path) -> tuple[MARLConfig, MARLAgent, dict[str, Any]]
     path = Path(path)
     ckpt = read_checkpoint(path / MODEL_FILE if path.is_dir() else path)
     cfg = from_dict(MARLConfig, ckpt["config"])
-    agent = MARLAgent(cfg.algo, *_dims(cfg), cfg.ppo, cfg.normalize)
+    n, obs_dim, state_dim, act_dim = _dims(cfg)
+    agent = MARLAgent(cfg.algo, n, obs_dim, state_dim, cfg.ppo, cfg.normalize, act_dim)
     agent.load_state_dict(ckpt["model"])
     return cfg, agent.eval(), ckpt
 
 
 def check_compatible(cfg: MARLConfig, saved: Mapping[str, Any], path: Path) -> None:
     """Refuse to resume the checkpoint at ``path`` (config ``saved``) with a config that differs in
-    more than :data:`~training.marl.config.RESUMABLE_KEYS`."""
-    mine, theirs = to_dict(cfg), dict(saved)
-    diff = sorted(k for k in set(mine) | set(theirs) if k not in RESUMABLE_KEYS and mine.get(k) != theirs.get(k))
-    if diff:
-        raise ConfigError(f"--resume {path}: the config differs from the checkpoint's in {diff} (only "
-                          f"{list(RESUMABLE_KEYS)} may change on resume)")
+    more than :data:`training.config.RESUMABLE_KEYS` (:func:`training.config.check_resume_config`)."""
+    check_resume_config(to_dict(cfg), dict(saved), str(path))

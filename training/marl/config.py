@@ -21,11 +21,9 @@ from ..config import (
     validate_env_kwargs,
 )
 
-__all__ = ["ALGOS", "RESUMABLE_KEYS", "MARLConfig", "MARLPPOConfig", "load_marl_config"]
+__all__ = ["ALGOS", "MARLConfig", "MARLPPOConfig", "load_marl_config"]
 
 ALGOS = ("mappo", "ippo")
-# keys a resumed run may change; anything else must equal the checkpoint's config
-RESUMABLE_KEYS = ("total_timesteps", "checkpoint_freq", "progress_bar", "torch_threads")
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,17 @@ from tqdm.auto import tqdm
 from nmr_env.torchrl_env import GROUP, FormationTorchRLEnv
 
 from ..config import env_kwargs, to_dict
-from ..runs import CHECKPOINTS_DIR, CONFIG_FILE, INFO_FILE, LOGS_DIR, CsvLog, versions, write_atomic, write_json
+from ..runs import (
+    CHECKPOINTS_DIR,
+    CONFIG_FILE,
+    INFO_FILE,
+    LOGS_DIR,
+    CsvLog,
+    RunLock,
+    versions,
+    write_atomic,
+    write_json,
+)
 from .agent import MARLAgent, ReturnScaler, modules
 from .checkpoint import MODEL_FILE, check_compatible, checkpoint_name, read_checkpoint, save_checkpoint
 from .config import MARLConfig
@@ -77,7 +87,8 @@ def learner(cfg: MARLConfig, ckpt: Mapping[str, Any] | None, frames: int) -> Lea
     n = envs[0].n_agents
     obs_dim = envs[0].observation_spec[GROUP, "observation"].shape[-1]
     state_dim = envs[0].observation_spec["state"].shape[-1]
-    agent = MARLAgent(cfg.algo, n, obs_dim, state_dim, pc, cfg.normalize)
+    act_dim = envs[0].action_spec[GROUP, "action"].shape[-1]  # 4 with the env's trigger_action
+    agent = MARLAgent(cfg.algo, n, obs_dim, state_dim, pc, cfg.normalize, act_dim)
     scaler = ReturnScaler(B * len(envs), n, pc.gamma, cfg.normalize.clip_reward, cfg.normalize.reward)
     policy, actor, critic, normalise = modules(agent)
     # advantages are standardised per minibatch below, over every follower at once as SB3 does
@@ -197,6 +208,14 @@ def train(cfg: MARLConfig, out: str | Path, resume: str | Path | None = None, fo
     elif not force and any((out / f).exists() for f in (MODEL_FILE, INFO_FILE)):
         raise FileExistsError(f"{out} holds a finished run ({MODEL_FILE} or {INFO_FILE}); pass --force to "
                               f"replace it or --resume {out / MODEL_FILE} to continue it")
+    with RunLock(out):  # until the run ends: a second run into out fails at once
+        if resume is None and not force and any((out / f).exists() for f in (MODEL_FILE, INFO_FILE)):
+            raise FileExistsError(f"{out} holds a run that finished meanwhile; pass --force to replace it")
+        return _train_locked(cfg, out, ckpt)
+
+
+def _train_locked(cfg: MARLConfig, out: Path, ckpt: Mapping[str, Any] | None) -> dict:
+    """:func:`train` once ``out`` is checked and locked."""
     torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
     frames = int(ckpt["frames"]) if ckpt else 0

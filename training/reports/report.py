@@ -29,7 +29,8 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Mapping, Sequence
+import warnings
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -442,8 +443,9 @@ def write_report(out: Path, doc: Mapping[str, Any], results: Sequence[Any] | Non
     if plots:
         sweeps = {owner: _sweep_points(meta, owner) for owner in meta.get("sweeps", {})}
         for scen in all_scenarios(meta):
-            fig = _plot_pareto(out / f"fig_pareto_{scen}.png", pareto_points(doc, scen), sweeps, scen)
-            lines.append(f"![{fig.stem}]({fig.name})")
+            fig = _drawn(_plot_pareto, out / f"fig_pareto_{scen}.png", pareto_points(doc, scen), sweeps, scen)
+            if fig is not None:
+                lines.append(f"![{fig.stem}]({fig.name})")
         lines.append("")
     lines += _trigger_section(results, meta)
     lines += ["## Results by scenario: the named worlds", ""]
@@ -487,14 +489,25 @@ def plot_all(out: Path, results: Sequence[Any], policies: Sequence[str], scenari
         tr = {p: traces[(p, scen)] for p in policies if (p, scen) in traces}
         if not tr:
             continue
-        figs.append(_plot_errors(out / f"fig_errors_{scen}.png", tr, scen))
-        figs.append(_plot_triggers(out / f"fig_triggers_{scen}.png", tr, scen))
-        figs.append(_plot_trajectories(out / f"fig_trajectories_{scen}.png", tr, scen))
+        for kind, plot in (("errors", _plot_errors), ("triggers", _plot_triggers),
+                           ("trajectories", _plot_trajectories)):
+            figs.append(_drawn(plot, out / f"fig_{kind}_{scen}.png", tr, scen))
     for name, run in training_runs.items():
-        f = _plot_training(out / f"fig_training_{name}.png", Path(run), name)
-        if f is not None:
-            figs.append(f)
-    return figs
+        figs.append(_drawn(_plot_training, out / f"fig_training_{name}.png", Path(run), name))
+    return [f for f in figs if f is not None]
+
+
+def _drawn(plot: Callable[..., Path | None], path: Path, *args: Any) -> Path | None:
+    """``plot(path, *args)``, or ``None`` and a warning naming the file when drawing or writing it
+    fails: the results and the report are written whatever becomes of a figure."""
+    try:
+        return plot(path, *args)
+    except Exception as e:  # noqa: BLE001 - any failure of matplotlib or the file system
+        import matplotlib.pyplot as plt  # matplotlib: drawn only with figures (--no-plots skips them)
+
+        plt.close("all")
+        warnings.warn(f"figure {path} not written: {type(e).__name__}: {e}", RuntimeWarning, stacklevel=2)
+        return None
 
 
 def _save(fig, path: Path) -> Path:

@@ -78,11 +78,12 @@ class FixedSeedEvalCallback(BaseCallback):
 
     FIELDS = ("timesteps", "return", "rms_zd", "rms_zphi", "events", "violations")
 
-    def __init__(self, cfg: TrainConfig, out: Path, resumed: bool = False):
+    def __init__(self, cfg: TrainConfig, out: Path, resumed: bool = False, resume: Path | None = None):
         super().__init__()
         self.cfg = cfg
         self.out = out
-        self.resumed = resumed
+        self.resumed = resumed or resume is not None
+        self.resume = resume
         self.seeds = list(range(cfg.eval.first_seed, cfg.eval.first_seed + cfg.eval.n_seeds))
         self.kwargs = env_kwargs(cfg, cfg.eval.scenario)
         self.best = -np.inf
@@ -111,7 +112,8 @@ class FixedSeedEvalCallback(BaseCallback):
         self.log.restart(kept)
         if self.resumed:
             _recover_best(self.out)
-            self.best = _best_score(self.out / BEST_DIR, rows)
+            _rewind_best(self.out, start, None if self.resume is None else best_copy_of(self.resume))
+            self.best = _best_score(self.out / BEST_DIR, kept)
         self.last_eval = int(kept[-1][0]) if kept else None
         self.n_evals = len(kept)
         self.next_eval = start if self.last_eval is None else self._due_after(self.last_eval)
@@ -181,6 +183,28 @@ def _best_score(best: Path, rows: list[list[str]]) -> float:
     return -np.inf
 
 
+def best_copy_of(model_path: Path) -> Path:
+    """Where a checkpoint keeps the ``best/`` of its moment: ``rl_model_<N>_steps.best/``."""
+    return model_path.with_name(model_path.stem + ".best")
+
+
+def _rewind_best(out: Path, start: int, copy: Path | None) -> None:
+    """Make ``best/`` a model of the evaluations up to ``start`` (those a resumed run keeps): a
+    ``best/`` saved after the checkpoint (by the continuation a resume abandons: with checkpoints
+    rarer than evaluations, a killed run's) is replaced by the checkpoint's copy, or removed when
+    the checkpoint has none (the next evaluation saves one)."""
+    best = out / BEST_DIR
+    if not (best / BEST_FILE).exists() or int(json.loads((best / BEST_FILE).read_text())["timesteps"]) <= start:
+        return
+    shutil.rmtree(best)
+    if copy is not None and (copy / BEST_FILE).exists():
+        shutil.copytree(copy, best)
+        tqdm_write(f"best/ was saved after the checkpoint at {start} steps: restored the checkpoint's ({copy})")
+    else:
+        tqdm_write(f"best/ was saved after the checkpoint at {start} steps and the checkpoint has no copy of "
+                   "its own: removed; the next evaluation saves it")
+
+
 def _save_best(model: PPO, cfg: TrainConfig, out: Path, evaluation: dict[str, float]) -> None:
     """Replace ``best/`` as a whole: written beside it, then swapped in by two renames."""
     new, old, best = out / ".best.tmp", out / ".best.old", out / BEST_DIR
@@ -213,14 +237,18 @@ class RunCheckpointCallback(BaseCallback):
     Unlike SB3's ``CheckpointCallback`` the statistics are data only (no pickle), they are written
     before the model and each file atomically (a checkpoint whose model exists is complete), and
     the schedule counts agent steps, so a resumed run keeps it. ``side_files(model_path)`` writes a
-    variant's own files of the checkpoint, before the statistics and the model.
+    variant's own files of the checkpoint, before the statistics and the model, and with
+    ``best_dir`` a copy of ``best/`` as it is then goes beside it (:func:`best_copy_of`), so that
+    a run resumed here keeps a ``best/`` that its ``evaluations.csv`` describes.
     """
 
-    def __init__(self, freq: int, path: Path, side_files: Callable[[Path], None] | None = None):
+    def __init__(self, freq: int, path: Path, side_files: Callable[[Path], None] | None = None,
+                 best_dir: Path | None = None):
         super().__init__()
         self.freq = freq
         self.path = path
         self.side_files = side_files
+        self.best_dir = best_dir
         self.next_save = freq
 
     def _init_callback(self) -> None:
@@ -232,6 +260,13 @@ class RunCheckpointCallback(BaseCallback):
             model_path = self.path / checkpoint_name(self.num_timesteps)
             if self.side_files is not None:
                 self.side_files(model_path)
+            if self.best_dir is not None and (self.best_dir / BEST_FILE).exists():
+                # the best model of this moment: a resume from here restores it (_rewind_best)
+                copy, part = best_copy_of(model_path), model_path.with_name(model_path.stem + ".best.part")
+                shutil.rmtree(part, ignore_errors=True)
+                shutil.copytree(self.best_dir, part)
+                shutil.rmtree(copy, ignore_errors=True)
+                part.rename(copy)
             vecnorm = self.model.get_vec_normalize_env()
             if vecnorm is not None:
                 NormStats.of(vecnorm).save(stats_path_of(model_path))

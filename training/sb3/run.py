@@ -32,8 +32,20 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv
 
-from ..config import TrainConfig, save_config
-from ..runs import CHECKPOINTS_DIR, CONFIG_FILE, INFO_FILE, LOGS_DIR, check_out, clear_run, versions, write_json
+from ..config import ConfigError, TrainConfig, check_resume_config, load_config, save_config, to_dict
+from ..runs import (
+    BEST_DIR,
+    CHECKPOINTS_DIR,
+    CONFIG_FILE,
+    INFO_FILE,
+    LOGS_DIR,
+    RunLock,
+    check_out,
+    clear_run,
+    run_dir_of,
+    versions,
+    write_json,
+)
 from .callbacks import EpisodeMetricsCallback, FixedSeedEvalCallback, RunCheckpointCallback
 from .envs import make_vec_env
 from .model import check_device, load_ppo, model_for, resume_stats, save_run
@@ -89,6 +101,28 @@ def train(cfg: TrainConfig, out: str | Path, resume: str | Path | None = None, f
     check_out(out, resume, force, hooks.own_files)
     if resume is not None and not resume.is_file():
         raise FileNotFoundError(f"--resume {resume}: the checkpoint does not exist")
+    if resume is not None:
+        _check_same_run(cfg, resume, out)
+    with RunLock(out):
+        check_out(out, resume, force, hooks.own_files)  # again under the lock: a run that finished meanwhile
+        return _train(cfg, out, resume, force, hooks)
+
+
+def _check_same_run(cfg: TrainConfig, resume: Path, out: Path) -> None:
+    """Refuse a resume whose config differs from the run's (the checkpoint's run directory, and
+    ``out``'s when it holds another) in more than :data:`training.config.RESUMABLE_KEYS`."""
+    runs = dict.fromkeys([run_dir_of(resume), out])
+    saved = [run / CONFIG_FILE for run in runs if (run / CONFIG_FILE).is_file()]
+    if not saved:
+        raise ConfigError(f"--resume {resume}: no {CONFIG_FILE} in its run directory {run_dir_of(resume)}, so "
+                          "the config it was trained with cannot be checked; resume from a run's checkpoints/")
+    for path in saved:
+        # through the dataclass, so a config.yaml without a field added since reads as its default
+        check_resume_config(to_dict(cfg), to_dict(load_config(path)), str(path.parent))
+
+
+def _train(cfg: TrainConfig, out: Path, resume: Path | None, force: bool, hooks: Hooks) -> Path:
+    """:func:`train` once ``out`` is checked and locked."""
     torch.set_num_threads(cfg.torch_threads)
     base = make_vec_env(cfg)  # builds every env copy, so the env's own checks run now
     stats = None
@@ -112,10 +146,11 @@ def train(cfg: TrainConfig, out: str | Path, resume: str | Path | None = None, f
 
     callbacks: list[BaseCallback] = [*hooks.callbacks(out, model), EpisodeMetricsCallback()]
     if cfg.checkpoint_freq:
-        callbacks.append(RunCheckpointCallback(cfg.checkpoint_freq, out / CHECKPOINTS_DIR, hooks.checkpoint_files))
+        callbacks.append(RunCheckpointCallback(cfg.checkpoint_freq, out / CHECKPOINTS_DIR, hooks.checkpoint_files,
+                                               best_dir=out / BEST_DIR))
     evaluator = None
     if cfg.eval.freq:
-        evaluator = FixedSeedEvalCallback(cfg, out, resumed=resume is not None)
+        evaluator = FixedSeedEvalCallback(cfg, out, resume=resume)
         callbacks.append(evaluator)
     remaining = max(cfg.total_timesteps - start, 0)
     print(f"training {cfg.name}{hooks.label}: {remaining} agent steps, {cfg.n_envs} env copies x "
