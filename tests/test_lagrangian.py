@@ -4,6 +4,7 @@ run directory and what training.evaluate makes of it, resume, config errors, rea
 from __future__ import annotations
 
 import csv
+import json
 import math
 from pathlib import Path
 
@@ -203,8 +204,10 @@ def test_wrapper_reward_is_r_minus_lambda_c(batched):
 
 def test_short_run_moves_lambda_and_writes_the_files(run_dir):
     for name in ("model.zip", "vecnormalize.npz", "config.yaml", "lagrangian.yaml", "lagrangian.csv",
-                 "lagrangian.json", "train_info.json", "monitor.csv", "evaluations.csv", "best/model.zip"):
+                 "lagrangian.json", "train_info.json", "monitor.csv", "evaluations.csv"):
         assert (run_dir / name).exists(), name
+    # limit 0 and every step past the cost margin: no evaluation is within the limit, so no best/
+    assert not (run_dir / "best").exists()
     assert list((run_dir / "checkpoints").glob("rl_model_lagrangian_*_steps.json"))
     history = read_history(run_dir / CSV_FILE)
     measured = [r for r in history if r["episodes"] > 0]
@@ -217,6 +220,23 @@ def test_short_run_moves_lambda_and_writes_the_files(run_dir):
     assert list(run_dir.glob("logs/segment_0/events.out.tfevents.*"))
     assert C.load_config(run_dir / "config.yaml") == tiny().train
     assert load_lagrangian_config(run_dir / "lagrangian.yaml") == tiny()
+
+
+def test_best_is_the_best_return_within_the_cost_limit(tmp_path):
+    """Issue 21: best/ of a Lagrangian run is the best model within its cost limit, not the best
+    return whatever it costs. A limit the tiny run's evaluations keep (every one of them) gives
+    a best/ whose best.json records its cost; the return alone no longer decides."""
+    from training.sb3.lagrangian import LagrangianHooks
+
+    hooks = LagrangianHooks(tiny({"cost_limit": 3.0}))
+    assert hooks.best_admissible({"return": -1.0, "cost_per_follower": 3.0})
+    assert not hooks.best_admissible({"return": 9.0, "cost_per_follower": 3.5})
+    run = train(tiny({"cost_limit": 1e9}), tmp_path / "loose")
+    best = json.loads((run / "best" / "best.json").read_text())
+    assert best["cost_per_follower"] > 0
+    with open(run / "evaluations.csv", newline="") as f:
+        rows = {int(r["timesteps"]): float(r["return"]) for r in csv.DictReader(f)}
+    assert rows[best["timesteps"]] == best["return"] == max(rows.values())
 
 
 def test_run_loads_in_evaluate_without_the_expert(run_dir):

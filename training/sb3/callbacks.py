@@ -66,7 +66,9 @@ class FixedSeedEvalCallback(BaseCallback):
     of ``freq`` agent steps; once at the start the callback also runs the zero action on the
     same seeds (``expert_*``: the expert alone, or zero torque when training from scratch). It
     logs ``eval/*`` to TensorBoard, appends a row to ``evaluations.csv`` and keeps the best
-    model by mean return in ``best/`` (that evaluation in ``best/best.json``). Every
+    model by mean return in ``best/`` (that evaluation in ``best/best.json``), among the models
+    ``admissible`` accepts (a PPO-Lagrangian run's: those within its cost limit; ``extra_metrics``
+    are averaged for it and recorded in ``best.json``). Every
     ``eval.video_every``-th evaluation (counted over the rows of ``evaluations.csv``) also logs
     the first seed's episode as ``eval/video`` (:meth:`log_video`).
 
@@ -78,12 +80,15 @@ class FixedSeedEvalCallback(BaseCallback):
 
     FIELDS = ("timesteps", "return", "rms_zd", "rms_zphi", "events", "violations")
 
-    def __init__(self, cfg: TrainConfig, out: Path, resumed: bool = False, resume: Path | None = None):
+    def __init__(self, cfg: TrainConfig, out: Path, resumed: bool = False, resume: Path | None = None,
+                 extra_metrics: tuple[str, ...] = (), admissible: Callable[[dict[str, float]], bool] | None = None):
         super().__init__()
         self.cfg = cfg
         self.out = out
         self.resumed = resumed or resume is not None
         self.resume = resume
+        self.extra_metrics = tuple(m for m in extra_metrics if m not in self.FIELDS)
+        self.admissible = admissible
         self.seeds = list(range(cfg.eval.first_seed, cfg.eval.first_seed + cfg.eval.n_seeds))
         self.kwargs = env_kwargs(cfg, cfg.eval.scenario)
         self.best = -np.inf
@@ -99,7 +104,10 @@ class FixedSeedEvalCallback(BaseCallback):
 
     def _summary(self, act: Act | None, record: EpisodeRecording | None = None) -> dict[str, float]:
         teams = [t for t, _, _ in run_episodes(self.kwargs, act, self.seeds, record=record)]
-        return {k: float(np.mean([t[k] for t in teams])) for k in self.FIELDS[1:]}
+        return {k: float(np.mean([t[k] for t in teams])) for k in (*self.FIELDS[1:], *self.extra_metrics)}
+
+    def _row(self, res: dict[str, float]) -> list[float]:
+        return [res[k] for k in self.FIELDS[1:]]  # the CSV keeps its columns; extra metrics go to best.json
 
     def _due_after(self, timesteps: int) -> int:
         return (timesteps // self.cfg.eval.freq + 1) * self.cfg.eval.freq
@@ -139,10 +147,10 @@ class FixedSeedEvalCallback(BaseCallback):
         for k, v in res.items():
             self.logger.record(f"eval/{k}", v)
             self.logger.record(f"eval/expert_{k}", self.expert[k])
-        self.log.append([steps, *res.values(), *self.expert.values()])
+        self.log.append([steps, *self._row(res), *self._row(self.expert)])
         self.last_eval = steps
         self.next_eval = self._due_after(steps)
-        if res["return"] > self.best:
+        if res["return"] > self.best and (self.admissible is None or self.admissible(res)):
             self.best = res["return"]
             _save_best(self.model, self.cfg, self.out, {"timesteps": steps, **res})
         tqdm_write(f"[eval @ {steps}] return {res['return']:.3f} "

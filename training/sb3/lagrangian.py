@@ -42,8 +42,9 @@ fixed-seed evaluations, ``best/`` and the checkpoints. A run directory holds wha
   before it, so ``--resume`` restores ``lambda`` and the episode costs not yet used by an update.
 
 ``monitor.csv`` holds the penalised returns PPO maximised; the task return is in ``lagrangian.csv``.
-``best/`` is chosen by the evaluation's return, which does not see the cost: the shipped policy is
-the final model. With ``env.terminate_on_violation: true`` an episode ends at its first violation,
+``best/`` is the best evaluation return among the evaluations within the cost limit (``best.json``
+has the evaluation's ``cost_per_follower``); before that rule it was the return alone. The shipped
+policy is the final model. With ``env.terminate_on_violation: true`` an episode ends at its first violation,
 so its cost stops there: a from-scratch agent should set it false and pay for the whole excursion.
 """
 
@@ -360,6 +361,7 @@ class LagrangianHooks(Hooks):
     the dual ascent as a callback, the multiplier beside every checkpoint and at the end."""
 
     own_files = (CONFIG_FILE, CSV_FILE, STATE_FILE)
+    best_metrics = ("cost_per_follower",)
 
     def __init__(self, cfg: LagrangianRunConfig):
         self.cfg = cfg
@@ -388,6 +390,11 @@ class LagrangianHooks(Hooks):
         if self.resumed is not None:
             self.ascent.restore(self.resumed)
         return [self.ascent]
+
+    def best_admissible(self, evaluation: dict[str, float]) -> bool:
+        """``best/`` is the best return among the evaluations within the cost limit (the mean
+        episode cost per follower on the evaluation seeds, the limit's own unit)."""
+        return evaluation["cost_per_follower"] <= self.cfg.lagrangian.cost_limit
 
     def checkpoint_files(self, model_path: Path) -> None:
         self.ascent.state().save(multiplier_path_of(model_path))

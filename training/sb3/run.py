@@ -77,6 +77,14 @@ class Hooks:
         """Callbacks that run before the run's own, on the model about to learn."""
         return []
 
+    best_metrics: tuple[str, ...] = ()
+    """Team metrics (:data:`training.evaluation.results.REPORT_METRICS` names) the fixed-seed
+    evaluation also averages, for :meth:`best_admissible` and ``best/best.json``."""
+
+    def best_admissible(self, evaluation: dict[str, float]) -> bool:
+        """Whether the evaluated model may become ``best/`` (the best return among those that may)."""
+        return True
+
     def checkpoint_files(self, model_path: Path) -> None:
         """Write the variant's files of the checkpoint ``model_path``, before its statistics and model."""
 
@@ -150,7 +158,8 @@ def _train(cfg: TrainConfig, out: Path, resume: Path | None, force: bool, hooks:
                                                best_dir=out / BEST_DIR))
     evaluator = None
     if cfg.eval.freq:
-        evaluator = FixedSeedEvalCallback(cfg, out, resume=resume)
+        evaluator = FixedSeedEvalCallback(cfg, out, resume=resume, extra_metrics=hooks.best_metrics,
+                                          admissible=hooks.best_admissible)
         callbacks.append(evaluator)
     remaining = max(cfg.total_timesteps - start, 0)
     print(f"training {cfg.name}{hooks.label}: {remaining} agent steps, {cfg.n_envs} env copies x "
