@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --upgrade pip
 	$(BIN)/pip install torch==2.13.0
-	$(BIN)/pip install -e ".[train,dev,torchrl]"
+	$(BIN)/pip install -e ".[train,dev,torchrl,examples]"
 	$(BIN)/python -m nmr_env warmup
 	touch $(STAMP)
 
@@ -42,7 +42,7 @@ test: $(STAMP) $(RAY_STAMP) $(DOCS_STAMP)
 	$(RAY_BIN)/python -m pytest -q tests/test_ray.py tests/test_env_api.py
 
 sweep: $(RAY_STAMP)
-	$(RAY_BIN)/python -m training.sweep --config configs/ppo_residual.yaml --out runs/sweep
+	$(RAY_BIN)/python -m training.sweep --config ppo_residual --out runs/sweep
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -17,7 +17,7 @@ PACKAGE = ROOT / "training"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
     # helpers: a run directory, command-line types, procedural worlds
-    ("training", "training.runs", "training.cli", "training.worlds"),
+    ("training", "training.shipped", "training.runs", "training.cli", "training.worlds"),
     ("training.config",),
     ("training.rollout", "training.rollout.episodes", "training.rollout.video"),
     # the two stacks, side by side

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
+from pathlib import Path
 
-__all__ = ["float_list", "int_in", "run_arguments"]
+from .shipped import config_path
+
+__all__ = ["config_arg", "float_list", "int_in", "run_arguments"]
 
 
 def int_in(low: int, high: int | None = None) -> Callable[[str], int]:
@@ -37,10 +40,19 @@ def float_list(text: str) -> tuple[float, ...]:
     return tuple(values)
 
 
+def config_arg(text: str) -> Path:
+    """argparse type: a config file's path, or a shipped config's name (``ppo_residual``,
+    ``marl/mappo``; :func:`training.shipped.config_path`)."""
+    try:
+        return config_path(text)
+    except FileNotFoundError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix(f"--config {text}: ")) from None
+
+
 def run_arguments(description: str, config_help: str) -> argparse.ArgumentParser:
     """The command line of an SB3 training run (``training.train``, ``training.lagrangian``)."""
     p = argparse.ArgumentParser(description=description)
-    p.add_argument("--config", required=True, help=config_help)
+    p.add_argument("--config", required=True, type=config_arg, help=config_help)
     p.add_argument("--total-timesteps", type=int, default=None, help="override total_timesteps")
     p.add_argument("--seed", type=int, default=None, help="override seed")
     p.add_argument("--out", default=None, help="output directory (default runs/<name>)")

@@ -49,6 +49,7 @@ from nmr_env.scenario import ScenarioConfig
 from nmr_env.worlds import make_world_config
 
 from .runs import write_atomic
+from .shipped import CONFIGS_DIR
 from .worlds import check_world_env
 
 __all__ = [
@@ -77,8 +78,6 @@ __all__ = [
 
 # numpy's seed limit (2**32 - 1).
 MAX_SEED = 2**32 - 1
-CONFIGS_DIR = Path(__file__).resolve().parents[1] / "configs"
-"""The shipped training configs."""
 DEFAULT_CONFIG = CONFIGS_DIR / "ppo_residual.yaml"
 """The main job's training config, and the reward every evaluation scores with unless told."""
 # torch devices a run may name; whether one is present is checked when training starts.

@@ -56,7 +56,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
-from .cli import float_list, int_in
+from .cli import config_arg, float_list, int_in
 from .config import MAX_SEED
 from .evaluation.policies import AGENT_INTERFACE_KEYS, ALIASES, CLASSICAL, Policy, make_policy
 from .evaluation.results import REPORT_METRICS, EpisodeResult, summarize, write_results
@@ -132,7 +132,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--scenarios", default=None,
                    help=f"comma-separated subset of {list(SUITE)} (default all; {HELD_OUT!r} is the held-out "
                         "procedural set, one world per seed)")
-    p.add_argument("--config", default=None, help="config whose reward weights score every policy")
+    p.add_argument("--config", default=None, type=config_arg,
+                   help="config whose reward weights score every policy (a path or a shipped config's name)")
     p.add_argument("--no-plots", action="store_true", help="skip the matplotlib figures")
     p.add_argument("--video", action="store_true",
                    help="also write OUT/videos/<policy>__<scenario>.mp4 of each first seed's episode")

@@ -28,16 +28,16 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from .cli import int_in
+from .cli import config_arg, int_in
 from .config import DEFAULT_CONFIG, load_config
 from .evaluation.policies import CLASSICAL
-from .evaluation.suite import default_workers, evaluate_main
+from .evaluation.suite import SUITE, default_workers, evaluate_main
 from .evaluation.sweeps import LAMBDA_SWEEP, TRIGGER_SWEEP
 from .runs import INFO_FILE, MODEL_FILE
 from .sb3.run import train
+from .shipped import MODELS_DIR
 
-ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_SHIPPED = ROOT / "models"
+DEFAULT_SHIPPED = MODELS_DIR
 SHIPPED = {"ppo_residual_shipped": "ppo_residual", "ppo_residual_procedural": "ppo_residual_procedural",
            "ppo_trigger": "ppo_trigger", "ppo_lagrangian": "ppo_lagrangian"}
 """Evaluation name -> directory under ``--shipped-dir`` of the shipped policies the main job evaluates."""
@@ -52,7 +52,8 @@ DEFAULT_SWEEP_SEEDS = 5
 def main(argv: Sequence[str] | None = None) -> Path:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", default="runs/report", help="output directory")
-    p.add_argument("--config", default=str(DEFAULT_CONFIG), help="training config")
+    p.add_argument("--config", default=str(DEFAULT_CONFIG), type=config_arg,
+                   help="training config (a path, or a shipped config's name: ppo_residual)")
     p.add_argument("--total-timesteps", type=int_in(1), default=DEFAULT_BUDGET,
                    help="training budget in agent steps")
     p.add_argument("--n-seeds", type=int_in(1), default=20, help="evaluation seeds per scenario")
@@ -61,6 +62,8 @@ def main(argv: Sequence[str] | None = None) -> Path:
                         f"{DEFAULT_SWEEP_SEEDS}, at most --n-seeds)")
     p.add_argument("--shipped-dir", default=str(DEFAULT_SHIPPED),
                    help=f"directory of the shipped policies {list(SHIPPED.values())}, each evaluated when it exists")
+    p.add_argument("--scenarios", default=None,
+                   help=f"comma-separated subset of the evaluation suite {list(SUITE)} (default: all)")
     p.add_argument("--workers", type=int_in(1), default=default_workers(),
                    help=f"evaluation processes (default {default_workers()}: the cores this process may use)")
     p.add_argument("--force", action="store_true", help="overwrite the training run of an earlier job in OUT/train")
@@ -69,6 +72,10 @@ def main(argv: Sequence[str] | None = None) -> Path:
     if a.sweep_seeds is not None and a.sweep_seeds > a.n_seeds:
         p.error(f"--sweep-seeds {a.sweep_seeds} is invalid; allowed: 1 .. --n-seeds ({a.n_seeds})")
     sweep_seeds = min(DEFAULT_SWEEP_SEEDS, a.n_seeds) if a.sweep_seeds is None else a.sweep_seeds
+    scenarios = [s for s in a.scenarios.split(",") if s] if a.scenarios else None
+    unknown = [s for s in scenarios or [] if s not in SUITE]
+    if unknown:  # before training, not after it
+        p.error(f"--scenarios: unknown {unknown}; known: {list(SUITE)}")
     out = Path(a.out)
     t0 = time.perf_counter()
 
@@ -90,10 +97,11 @@ def main(argv: Sequence[str] | None = None) -> Path:
              f"{info['wall_s']:.0f} s ({info['agent_steps_per_s']:.0f} agent-steps/s end to end, "
              f"{info['slots']} slots, seed {cfg.seed}); job started {time.strftime('%Y-%m-%d %H:%M')}. "
              f"Reproduce: `python -m training.main --out {out} --total-timesteps {a.total_timesteps} "
-             f"--n-seeds {a.n_seeds} --sweep-seeds {sweep_seeds}`.")
+             f"--n-seeds {a.n_seeds} --sweep-seeds {sweep_seeds}"
+             + (f" --scenarios {','.join(scenarios)}" if scenarios else "") + "`.")
     evaluate_main(policies, out, n_seeds=a.n_seeds, config=a.config, training_runs=runs, extra=extra,
                   lambda_sweep_values=LAMBDA_SWEEP, sweep_seeds=sweep_seeds, trigger_sweep_values=TRIGGER_SWEEP,
-                  workers=a.workers)
+                  workers=a.workers, scenarios=scenarios)
     print(f"main job done in {time.perf_counter() - t0:.0f} s: {out / 'report.md'}", flush=True)
     return out
 

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import torch
 
-from .cli import int_in
+from .cli import config_arg, int_in
 from .config import DEFAULT_CONFIG, MAX_SEED, env_kwargs, load_config
 from .evaluation.policies import marl_policy, resolve_policy
 from .evaluation.results import reward_weights, write_results
@@ -85,8 +85,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--n-seeds", type=int_in(1), default=20, help="episodes per scenario")
     p.add_argument("--first-seed", type=int_in(0, MAX_SEED), default=100_000, help="first evaluation seed (held out)")
     p.add_argument("--scenarios", default=None, help=f"comma-separated subset of {list(SCENARIOS)}")
-    p.add_argument("--config", default=None, help="TrainConfig whose reward weights score every policy "
-                                                   "(default configs/ppo_residual.yaml)")
+    p.add_argument("--config", default=None, type=config_arg,
+                   help="TrainConfig whose reward weights score every policy (default configs/ppo_residual.yaml)")
     p.add_argument("--traces", action="store_true", help="keep the first seed's traces (traces.npz)")
     p.add_argument("--table", default=None, metavar="RESULTS_JSON", help="only rewrite table.md beside this file")
     a = p.parse_args(argv)

@@ -23,6 +23,7 @@ from typing import Any
 
 import yaml
 
+from .cli import config_arg
 from .config import ConfigError, TrainConfig, env_kwargs, from_dict
 from .evaluation.policies import make_policy
 from .evaluation.results import summarize
@@ -120,7 +121,7 @@ def write_tables(out: Path, summary: Sequence[Mapping[str, Any]]) -> None:
 
 def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--config", default="configs/ppo_residual.yaml")
+    ap.add_argument("--config", default="ppo_residual", type=config_arg, help="a path or a shipped config's name")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--grid", action="append", default=[], help="KEY=V1,V2 (dotted keys into the config)")
     ap.add_argument("--total-timesteps", type=int, default=None)

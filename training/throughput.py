@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
+from .cli import config_arg
 from .config import load_config
 from .sb3.envs import make_vec_env, wrap
 from .sb3.model import build_model
@@ -98,7 +99,7 @@ def ppo_rate(cfg, venv, total: int) -> float:
 
 def main(argv: Sequence[str] | None = None) -> dict[str, float]:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--config", default="configs/ppo_residual.yaml")
+    p.add_argument("--config", default="ppo_residual", type=config_arg, help="a path or a shipped config's name")
     p.add_argument("--steps", type=int, default=200_000, help="agent steps per PPO measurement")
     p.add_argument("--repeats", type=int, default=2, help="interleaved repeats (best is reported)")
     p.add_argument("--n-envs", type=int, default=None, help="env copies (default: the config's)")

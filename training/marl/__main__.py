@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from ..cli import config_arg
 from ..config import describe
 from .checkpoint import MODEL_FILE
 from .config import ALGOS, MARLConfig, load_marl_config
@@ -17,7 +18,8 @@ def main(argv: Sequence[str] | None = None) -> dict | None:
     p = argparse.ArgumentParser(description="MAPPO and IPPO on TorchRL: residual policies shared by every "
                                             "follower, on top of the expert.")
     p.add_argument("--algo", choices=ALGOS, default=None, help="override the config's algo")
-    p.add_argument("--config", default=None, help="YAML MARLConfig (configs/marl/mappo.yaml, configs/marl/ippo.yaml)")
+    p.add_argument("--config", default=None, type=config_arg,
+                   help="YAML MARLConfig: a path, or a shipped config's name (marl/mappo, marl/ippo)")
     p.add_argument("--total-timesteps", type=int, default=None, help="override the budget (agent steps)")
     p.add_argument("--name", default=None, help="override the run name")
     p.add_argument("--out", default=None, help="run directory (default runs/<name>)")

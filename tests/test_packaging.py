@@ -1,0 +1,96 @@
+"""The package as users install it (issue 21, item 7): the wheel holds every package and the
+shipped configs and models, and the main job runs from it, outside the source tree."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import tomllib
+from setuptools import find_packages
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _data_packages(folder: str, package: str) -> set[str]:
+    base = ROOT / folder
+    return {package} | {f"{package}.{d.relative_to(base).as_posix().replace('/', '.')}"
+                         for d in base.rglob("*") if d.is_dir() and not d.name.startswith((".", "__"))}
+
+
+def test_the_package_list_is_the_source_tree_and_its_data():
+    setup = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    code = set(find_packages(str(ROOT), include=["nmr_env*", "baselines*", "training*"]))
+    data = _data_packages("configs", "training.configs") | _data_packages("models", "training.models")
+    assert set(setup["packages"]) == code | data, "update [tool.setuptools] packages in pyproject.toml"
+    assert setup["package-dir"] == {"training.configs": "configs", "training.models": "models"}
+    assert set(data) - {"training.configs", "training.models"} <= set(setup["package-data"])
+
+
+def test_a_shipped_config_is_taken_by_name():
+    from training.cli import config_arg
+    from training.shipped import CONFIGS_DIR, config_path, shipped_config_names
+
+    assert config_path("ppo_residual") == CONFIGS_DIR / "ppo_residual.yaml"
+    assert config_path("marl/mappo") == CONFIGS_DIR / "marl" / "mappo.yaml"
+    assert config_path("configs/ppo_trigger.yaml") == Path("configs/ppo_trigger.yaml")  # a path stays a path
+    assert {"ppo_residual", "ppo_trigger", "lagrangian/ppo_lagrangian", "marl/ippo"} <= set(shipped_config_names())
+    with pytest.raises(FileNotFoundError, match=r"--config ppo_nothing: neither a file nor a shipped config; "
+                                                r"shipped: \['ablation/base'"):
+        config_path("ppo_nothing")
+    import argparse
+
+    with pytest.raises(argparse.ArgumentTypeError, match=r"^neither a file nor a shipped config"):
+        config_arg("ppo_nothing")
+
+
+_PROBE = """
+import json, sys
+sys.path.insert(0, sys.argv[1])
+import nmr_env, training
+from training.shipped import CONFIGS_DIR, MODELS_DIR
+print(json.dumps({"nmr_env": nmr_env.__file__, "training": training.__file__, "configs": str(CONFIGS_DIR),
+                  "models": str(MODELS_DIR)}))
+"""
+
+_MAIN = """
+import runpy, sys
+sys.path.insert(0, sys.argv.pop(1))
+sys.argv[0] = "training.main"
+runpy.run_module("training.main", run_name="__main__", alter_sys=True)
+"""
+
+
+@pytest.mark.slow
+def test_the_wheel_runs_the_main_job_from_any_folder(tmp_path):
+    """Built, installed apart from the source tree (its dependencies come from this environment),
+    and run with ``python -I`` from a folder outside it: the packages and the shipped configs and
+    models come from the install, and the main job's smallest configuration writes its report."""
+    wheels, site, elsewhere = tmp_path / "wheels", tmp_path / "site", tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
+    subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", str(wheels), str(ROOT)], check=True,
+                   capture_output=True, timeout=600)
+    (wheel,) = wheels.glob("nmr_formation-*.whl")
+    subprocess.run([*pip, "install", "--no-deps", "--target", str(site), str(wheel)], check=True,
+                   capture_output=True, timeout=600)
+    probe = subprocess.run([sys.executable, "-I", "-c", _PROBE, str(site)], cwd=elsewhere, capture_output=True,
+                           text=True, check=True)
+    where = json.loads(probe.stdout)
+    for name, path in where.items():
+        assert Path(path).resolve().is_relative_to(site.resolve()), f"{name} came from {path}, not the install"
+    out = elsewhere / "report"
+    run = subprocess.run([sys.executable, "-I", "-c", _MAIN, str(site), "--out", str(out), "--config", "ppo_residual",
+                          "--total-timesteps", "64", "--n-seeds", "1", "--sweep-seeds", "1", "--scenarios", "paper",
+                          "--workers", "1", "--no-progress-bar"], cwd=elsewhere, capture_output=True, text=True,
+                         timeout=1800)
+    assert run.returncode == 0, run.stderr[-3000:]
+    report = (out / "report.md").read_text()
+    doc = json.loads((out / "results.json").read_text())
+    assert {"expert", "ppo_residual", "ppo_trigger", "ppo_lagrangian"} <= set(doc["meta"]["policies"])
+    assert all(Path(p).resolve().is_relative_to(site.resolve()) for n, p in doc["meta"]["models"].items()
+               if n != "ppo_residual")  # the shipped models are the installed ones
+    assert "ppo_trigger" in report
