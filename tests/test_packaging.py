@@ -4,6 +4,7 @@ shipped configs and models, and the main job runs from it, outside the source tr
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -36,7 +37,11 @@ def test_a_shipped_config_is_taken_by_name():
 
     assert config_path("ppo_residual") == CONFIGS_DIR / "ppo_residual.yaml"
     assert config_path("marl/mappo") == CONFIGS_DIR / "marl" / "mappo.yaml"
-    assert config_path("configs/ppo_trigger.yaml") == Path("configs/ppo_trigger.yaml")  # a path stays a path
+    assert config_path("ppo_trigger.yaml") == CONFIGS_DIR / "ppo_trigger.yaml"
+    assert config_path(str(CONFIGS_DIR / "ppo_trigger.yaml")) == CONFIGS_DIR / "ppo_trigger.yaml"  # a file: itself
+    for outside in ("/tmp/ppo_residual", "../ppo_residual", "configs/nothing.yaml"):
+        with pytest.raises(FileNotFoundError, match="neither a file nor a shipped config"):
+            config_path(outside)
     assert {"ppo_residual", "ppo_trigger", "lagrangian/ppo_lagrangian", "marl/ippo"} <= set(shipped_config_names())
     with pytest.raises(FileNotFoundError, match=r"--config ppo_nothing: neither a file nor a shipped config; "
                                                 r"shipped: \['ablation/base'"):
@@ -71,8 +76,12 @@ def test_the_wheel_runs_the_main_job_from_any_folder(tmp_path):
     models come from the install, and the main job's smallest configuration writes its report."""
     wheels, site, elsewhere = tmp_path / "wheels", tmp_path / "site", tmp_path / "elsewhere"
     elsewhere.mkdir()
+    # built from a copy: setuptools reuses a tree's build/ and would ship a module removed since
+    source = tmp_path / "source"
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(".git", ".venv*", "build", "runs", "site", "*.egg-info",
+                                                                 "__pycache__", "docs"))
     pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
-    subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", str(wheels), str(ROOT)], check=True,
+    subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", str(wheels), str(source)], check=True,
                    capture_output=True, timeout=600)
     (wheel,) = wheels.glob("nmr_formation-*.whl")
     subprocess.run([*pip, "install", "--no-deps", "--target", str(site), str(wheel)], check=True,

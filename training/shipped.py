@@ -1,25 +1,30 @@
 """Where the shipped training configs and models live.
 
-In a source checkout they are the folders ``configs/`` and ``models/`` beside the packages; in an
-installed wheel they are package data, ``training.configs`` and ``training.models`` (the same
-folders, mapped into the package by ``pyproject.toml``), read through :mod:`importlib.resources`.
-A command line takes a shipped config by name (``--config ppo_residual``,
-``--config marl/mappo``) as well as by path (:func:`config_path`).
+In a source checkout they are the folders ``configs/`` and ``models/`` beside the packages (the
+checkout is recognised by its ``pyproject.toml``); in an installed wheel they are package data,
+``training.configs`` and ``training.models`` (the same folders, mapped into the package by
+``pyproject.toml``), found through :mod:`importlib` (they are namespace packages, data only). A
+command line takes a shipped config by name (``--config ppo_residual``, ``--config marl/mappo``)
+as well as by path (:func:`config_path`).
 """
 
 from __future__ import annotations
 
-import importlib.resources
+import importlib.util
 from pathlib import Path
 
 __all__ = ["CONFIGS_DIR", "MODELS_DIR", "config_path", "shipped_config_names"]
 
+_CHECKOUT = Path(__file__).resolve().parents[1]
+
 
 def _shipped(folder: str, package: str) -> Path:
-    source = Path(__file__).resolve().parents[1] / folder
-    if source.is_dir():  # a checkout (or an editable install of one): the folder itself
-        return source
-    return Path(str(importlib.resources.files(package)))
+    if (_CHECKOUT / "pyproject.toml").is_file() and (_CHECKOUT / folder).is_dir():
+        return _CHECKOUT / folder  # a checkout, or an editable install of one
+    spec = importlib.util.find_spec(package)
+    if spec is None or not spec.submodule_search_locations:
+        raise ImportError(f"{package} (the shipped {folder}) is not installed with this package")
+    return Path(next(iter(spec.submodule_search_locations)))
 
 
 CONFIGS_DIR = _shipped("configs", "training.configs")
@@ -35,13 +40,14 @@ def shipped_config_names() -> list[str]:
 
 
 def config_path(spec: str | Path) -> Path:
-    """A config file: ``spec`` itself when it is an existing file or looks like a path (has a
-    suffix), else the shipped config of that name; ``FileNotFoundError`` naming the shipped ones."""
+    """A config file: ``spec`` itself when it is an existing file, else the shipped config of that
+    name (``ppo_residual`` or ``ppo_residual.yaml``, ``marl/mappo``); anything else is a
+    ``FileNotFoundError`` naming the shipped ones (a name never reaches outside :data:`CONFIGS_DIR`)."""
     path = Path(spec)
-    if path.is_file() or path.suffix:
+    if path.is_file():
         return path
-    shipped = CONFIGS_DIR / f"{path.as_posix()}.yaml"
-    if shipped.is_file():
-        return shipped
+    name = path.as_posix().removesuffix(".yaml")
+    if name in shipped_config_names():
+        return CONFIGS_DIR / f"{name}.yaml"
     raise FileNotFoundError(f"--config {spec}: neither a file nor a shipped config; shipped: "
                             f"{shipped_config_names()} (in {CONFIGS_DIR})")

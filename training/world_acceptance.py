@@ -1,6 +1,6 @@
 """How often a shipped training config's procedural worlds are valid at their first draw.
 
-    python -m training.world_acceptance [--n 1000] [--out docs/results/world_acceptance.md] [CONFIG ...]
+    python -m training.world_acceptance [--n 1000] [--out docs/world_acceptance.md] [CONFIG ...]
 
 For every config with a ``world:`` section (default: every YAML file under ``configs/``) and each
 of its env copies (``train_scenarios``), ``n`` training worlds are drawn as training draws them
@@ -17,7 +17,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from .cli import int_in
+from .cli import config_arg, int_in
 from .config import CONFIGS_DIR, env_kwargs, load_config, read_yaml_mapping
 from .runs import write_atomic
 from .worlds import world_acceptance
@@ -58,7 +58,8 @@ def _markdown(rows: Sequence[dict], n: int, root: Path) -> str:
 
 def main(argv: Sequence[str] | None = None) -> list[dict]:
     p = argparse.ArgumentParser(prog="python -m training.world_acceptance", description=__doc__.split("\n")[0])
-    p.add_argument("configs", nargs="*", type=Path, help="training configs (default: every configs/**/*.yaml)")
+    p.add_argument("configs", nargs="*", type=config_arg,
+                   help="training configs: paths or shipped names (default: every shipped one)")
     p.add_argument("--n", type=int_in(1), default=1000, help="training worlds per env copy (default 1000)")
     p.add_argument("--out", type=Path, default=None, help="also write the table here (markdown)")
     args = p.parse_args(argv)
