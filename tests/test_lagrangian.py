@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -251,22 +252,37 @@ def test_run_loads_in_evaluate_without_the_expert(run_dir):
 
 
 def test_resume_restores_lambda(run_dir, tmp_path):
-    ckpt = sorted((run_dir / "checkpoints").glob("rl_model_*_steps.zip"))[0]
+    """The checkpoint's multiplier, not lambda_init, is where a resumed run's dual ascent goes on
+    from: the checkpoint's multiplier file is set to 42 (the tiny run's own is below 1, and with
+    its limit 0 the ascent only rises), and every update after the checkpoint starts there. The
+    resume uses the run's own config (anything else but the allowed fields is refused)."""
+    run = tmp_path / "run"
+    shutil.copytree(run_dir, run)
+    for name in ("model.zip", "train_info.json"):  # as if killed after its first checkpoint
+        (run / name).unlink()
+    ckpt = sorted((run / "checkpoints").glob("rl_model_*_steps.zip"))[0]
     saved = DualState.load(multiplier_path_of(ckpt))
-    assert saved.lam > 0
-    out = tmp_path / "resumed"
-    out.mkdir()
-    # Continue into a copy of the run's history, with the dual step switched off: every row after
-    # the checkpoint must show the restored multiplier, which a fresh run (lambda_init 0) would not.
-    rows = (run_dir / CSV_FILE).read_text().splitlines()
-    (out / CSV_FILE).write_text("\n".join(rows + ["99999,0,nan,nan,7.0"]) + "\n")  # an abandoned row
-    train(tiny({"lr_lambda": 0.0}, total_timesteps=768, eval={"freq": 0}), out, resume=ckpt)
-    history = read_history(out / CSV_FILE)
+    assert 0 < saved.lam < 42.0
+    DualState(42.0, saved.pending, saved.timesteps).save(multiplier_path_of(ckpt))
+    rows = (run / CSV_FILE).read_text().splitlines()
+    (run / CSV_FILE).write_text("\n".join(rows + ["99999,0,nan,nan,7.0"]) + "\n")  # an abandoned row
+    train(tiny(total_timesteps=768), run, resume=ckpt)
+    history = read_history(run / CSV_FILE)
     before = [r for r in history if r["timesteps"] <= saved.timesteps]
     after = [r for r in history if r["timesteps"] > saved.timesteps]
     assert before and after and all(r["timesteps"] != 99999 for r in history)
-    assert all(r["lambda"] == saved.lam for r in after)
-    assert DualState.load(out / "lagrangian.json").lam == saved.lam
+    assert all(r["lambda"] >= 42.0 for r in after)
+    assert DualState.load(run / "lagrangian.json").lam >= 42.0
+
+
+def test_resume_with_other_lagrangian_settings_is_refused(run_dir, tmp_path):
+    """Issue 21: the allowed list covers the Lagrangian section too: a resume with another cost
+    limit or dual step would mix two constrained problems in one run."""
+    ckpt = sorted((run_dir / "checkpoints").glob("rl_model_*_steps.zip"))[0]
+    with pytest.raises(C.ConfigError, match=r"differs from the run's in \['cost_limit', 'lr_lambda'\] "
+                                            r"\(cost_limit: 0\.0 -> 5\.0; lr_lambda: 0\.05 -> 0\.0\)"):
+        train(tiny({"cost_limit": 5.0, "lr_lambda": 0.0}), tmp_path / "out", resume=ckpt)
+    assert not (tmp_path / "out").exists()
 
 
 def test_resume_needs_the_multiplier(run_dir, tmp_path):
@@ -274,8 +290,10 @@ def test_resume_needs_the_multiplier(run_dir, tmp_path):
     other = tmp_path / "plain" / ckpt.name
     other.parent.mkdir()
     other.write_bytes(ckpt.read_bytes())
+    for name in ("config.yaml", "lagrangian.yaml"):  # the run's config, without the multiplier files
+        shutil.copy(run_dir / name, other.parent / name)
     with pytest.raises(FileNotFoundError, match="rl_model_lagrangian_.*_steps.json: missing"):
-        train(tiny(eval={"freq": 0}), tmp_path / "out", resume=other)
+        train(tiny(), tmp_path / "out", resume=other)
     assert not (tmp_path / "out").exists()  # nothing written
 
 

@@ -132,7 +132,11 @@ def test_a_best_model_saved_after_the_checkpoint_is_rewound_to_the_checkpoints(r
     for name in ("model.zip", "train_info.json"):
         (d / name).unlink()
     copy = d / "checkpoints" / "rl_model_128_steps.best"
-    assert json.loads((copy / "best.json").read_text())["timesteps"] <= 128
+    # the copy is the best of every evaluation up to the checkpoint, the one at 128 included (the
+    # evaluator runs before the checkpoint at a step where both fall)
+    upto = {int(r[0]): float(r[1]) for r in eval_rows(d) if int(r[0]) <= 128}
+    kept = json.loads((copy / "best.json").read_text())
+    assert kept["timesteps"] <= 128 and kept["return"] == max(upto.values())
     future = json.loads((d / "best" / "best.json").read_text())
     (d / "best" / "best.json").write_text(json.dumps({**future, "timesteps": 192, "return": 1e6}))
     T.train(cfg_of(total_timesteps=256), d, resume=d / "checkpoints" / "rl_model_128_steps.zip")
@@ -225,8 +229,8 @@ def test_a_finished_run_is_not_overwritten_without_force(run, tmp_path):
 
     T.train(cfg_of(seed=5, total_timesteps=128), d, force=True)
     assert timesteps(d) == [0, 64, 128]  # the old run's rows and checkpoints are gone
-    assert sorted(p.name for p in (d / "checkpoints").iterdir()) == ["rl_model_128_steps.zip",
-                                                                    "rl_model_vecnormalize_128_steps.npz"]
+    assert sorted(p.name for p in (d / "checkpoints").iterdir()) == [
+        "rl_model_128_steps.best", "rl_model_128_steps.zip", "rl_model_vecnormalize_128_steps.npz"]
     assert json.loads((d / "train_info.json").read_text())["timesteps"] == 128
 
 

@@ -88,7 +88,7 @@ def test_reload_gives_same_actions_and_results(run_dir):
 
 def test_resume_continues_from_a_checkpoint(run_dir, tmp_path):
     ckpt = sorted((run_dir / "checkpoints").glob("rl_model_*_steps.zip"))[0]
-    out = train(tiny(total_timesteps=384, eval={"freq": 0}), tmp_path / "resumed", resume=ckpt)
+    out = train(tiny(total_timesteps=384), tmp_path / "resumed", resume=ckpt)  # its own config, longer
     _, model, _ = load_model(out)
     assert model.num_timesteps >= 384
     assert (out / "logs").exists()

@@ -146,6 +146,9 @@ def side_file_of(model_path: str | Path, kind: str, run_file: str) -> Path:
 # the output directory
 # ---------------------------------------------------------------------------
 
+# flock is POSIX: on Windows RunLock does nothing (runs there are not guarded against each other)
+fcntl = importlib.import_module("fcntl") if os.name == "posix" else None
+
 LOCK_FILE = ".run.lock"
 """The lock file of a run directory (:class:`RunLock`); it stays after the run, unlocked."""
 
@@ -166,9 +169,7 @@ class RunLock:
         self._fd: int | None = None
 
     def __enter__(self) -> RunLock:
-        try:
-            import fcntl
-        except ImportError:  # no flock (Windows): runs there are not guarded against each other
+        if fcntl is None:  # no flock (Windows): runs there are not guarded against each other
             return self
         self.out.mkdir(parents=True, exist_ok=True)
         fd = os.open(self.out / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)

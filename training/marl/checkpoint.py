@@ -81,4 +81,5 @@ def load_agent(path: str | Path) -> tuple[MARLConfig, MARLAgent, dict[str, Any]]
 def check_compatible(cfg: MARLConfig, saved: Mapping[str, Any], path: Path) -> None:
     """Refuse to resume the checkpoint at ``path`` (config ``saved``) with a config that differs in
     more than :data:`training.config.RESUMABLE_KEYS` (:func:`training.config.check_resume_config`)."""
-    check_resume_config(to_dict(cfg), dict(saved), str(path))
+    # through the dataclass, so a checkpoint saved before a field was added reads as its default
+    check_resume_config(to_dict(cfg), to_dict(from_dict(MARLConfig, dict(saved))), str(path))

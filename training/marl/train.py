@@ -208,19 +208,28 @@ def train(cfg: MARLConfig, out: str | Path, resume: str | Path | None = None, fo
     elif not force and any((out / f).exists() for f in (MODEL_FILE, INFO_FILE)):
         raise FileExistsError(f"{out} holds a finished run ({MODEL_FILE} or {INFO_FILE}); pass --force to "
                               f"replace it or --resume {out / MODEL_FILE} to continue it")
-    with RunLock(out):  # until the run ends: a second run into out fails at once
-        if resume is None and not force and any((out / f).exists() for f in (MODEL_FILE, INFO_FILE)):
-            raise FileExistsError(f"{out} holds a run that finished meanwhile; pass --force to replace it")
-        return _train_locked(cfg, out, ckpt)
-
-
-def _train_locked(cfg: MARLConfig, out: Path, ckpt: Mapping[str, Any] | None) -> dict:
-    """:func:`train` once ``out`` is checked and locked."""
     torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
     frames = int(ckpt["frames"]) if ckpt else 0
+    run = learner(cfg, ckpt, frames)  # builds the envs: their checks run before anything is written
+    started = False
+    try:
+        with RunLock(out):  # the first file written, held until the run ends: a second run fails at once
+            if resume is None and not force and any((out / f).exists() for f in (MODEL_FILE, INFO_FILE)):
+                raise FileExistsError(f"{out} holds a run that finished meanwhile; pass --force to replace it")
+            started = True
+            return _train_locked(cfg, out, ckpt, run)  # shuts the collectors down itself
+    except BaseException:
+        if not started:
+            for c in run.collectors:
+                c.shutdown()
+        raise
+
+
+def _train_locked(cfg: MARLConfig, out: Path, ckpt: Mapping[str, Any] | None, run: Learner) -> dict:
+    """:func:`train` once everything is checked and ``out`` is locked."""
+    frames = int(ckpt["frames"]) if ckpt else 0
     iteration = int(ckpt["iteration"]) if ckpt else 0
-    run = learner(cfg, ckpt, frames)
 
     out.mkdir(parents=True, exist_ok=True)
     (out / CHECKPOINTS_DIR).mkdir(exist_ok=True)

@@ -503,9 +503,12 @@ def _drawn(plot: Callable[..., Path | None], path: Path, *args: Any) -> Path | N
     try:
         return plot(path, *args)
     except Exception as e:  # noqa: BLE001 - any failure of matplotlib or the file system
-        import matplotlib.pyplot as plt  # matplotlib: drawn only with figures (--no-plots skips them)
+        try:
+            import matplotlib.pyplot as plt  # matplotlib: drawn only with figures (--no-plots skips them)
 
-        plt.close("all")
+            plt.close("all")
+        except ImportError:  # matplotlib itself is what failed: nothing to close
+            pass
         warnings.warn(f"figure {path} not written: {type(e).__name__}: {e}", RuntimeWarning, stacklevel=2)
         return None
 

@@ -64,8 +64,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-from ..config import ConfigError, TrainConfig, check, from_dict, read_yaml_mapping, to_dict
-from ..runs import CsvLog, side_file_of, write_atomic, write_json
+from ..config import ConfigError, TrainConfig, check, check_resume_config, from_dict, read_yaml_mapping, to_dict
+from ..runs import CsvLog, run_dir_of, side_file_of, write_atomic, write_json
 from .run import Hooks
 from .run import train as train_run
 
@@ -375,6 +375,13 @@ class LagrangianHooks(Hooks):
         return f" (PPO-Lagrangian, cost_limit {self.cfg.lagrangian.cost_limit:g}, lambda {lam:g})"
 
     def check_resume(self, resume: Path) -> None:
+        saved = run_dir_of(resume) / CONFIG_FILE
+        if not saved.is_file():
+            raise ConfigError(f"--resume {resume}: no {CONFIG_FILE} in its run directory {saved.parent}, so the "
+                              "Lagrangian settings it was trained with cannot be checked")
+        # the same allowed list as the run's own config (training.config.RESUMABLE_KEYS)
+        check_resume_config(to_dict(self.cfg.lagrangian), to_dict(load_lagrangian_config(saved).lagrangian),
+                            str(saved))
         self.resumed = read_dual_of(resume)
 
     def start(self, out: Path) -> None:

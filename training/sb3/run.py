@@ -111,9 +111,22 @@ def train(cfg: TrainConfig, out: str | Path, resume: str | Path | None = None, f
         raise FileNotFoundError(f"--resume {resume}: the checkpoint does not exist")
     if resume is not None:
         _check_same_run(cfg, resume, out)
-    with RunLock(out):
-        check_out(out, resume, force, hooks.own_files)  # again under the lock: a run that finished meanwhile
-        return _train(cfg, out, resume, force, hooks)
+    torch.set_num_threads(cfg.torch_threads)
+    base = make_vec_env(cfg)  # builds every env copy, so the env's own checks run now
+    stats = None
+    try:
+        if resume is not None:
+            hooks.check_resume(resume)
+            stats = resume_stats(cfg, resume)
+            load_ppo(resume, cfg, base.observation_space, base.action_space)  # fails here, not half-way
+        # the lock is the first thing written; under it out is checked again (a run that finished
+        # meanwhile), and it is held until the run has written its last file
+        with RunLock(out):
+            check_out(out, resume, force, hooks.own_files)
+            return _train(cfg, out, resume, force, hooks, base, stats)  # closes the envs when done
+    except BaseException:
+        base.close()
+        raise
 
 
 def _check_same_run(cfg: TrainConfig, resume: Path, out: Path) -> None:
@@ -129,20 +142,9 @@ def _check_same_run(cfg: TrainConfig, resume: Path, out: Path) -> None:
         check_resume_config(to_dict(cfg), to_dict(load_config(path)), str(path.parent))
 
 
-def _train(cfg: TrainConfig, out: Path, resume: Path | None, force: bool, hooks: Hooks) -> Path:
-    """:func:`train` once ``out`` is checked and locked."""
-    torch.set_num_threads(cfg.torch_threads)
-    base = make_vec_env(cfg)  # builds every env copy, so the env's own checks run now
-    stats = None
-    try:
-        if resume is not None:
-            hooks.check_resume(resume)
-            stats = resume_stats(cfg, resume)
-            load_ppo(resume, cfg, base.observation_space, base.action_space)  # fails here, not half-way
-    except BaseException:
-        base.close()
-        raise
-
+def _train(cfg: TrainConfig, out: Path, resume: Path | None, force: bool, hooks: Hooks, base: VecEnv,
+           stats: Any) -> Path:
+    """:func:`train` once everything is checked and ``out`` is locked."""
     if force and resume is None:
         clear_run(out, hooks.own_files)
     out.mkdir(parents=True, exist_ok=True)
@@ -153,14 +155,16 @@ def _train(cfg: TrainConfig, out: Path, resume: Path | None, force: bool, hooks:
     model.set_logger(configure(str(out / LOGS_DIR / f"segment_{start}"), ["csv", "tensorboard"]))
 
     callbacks: list[BaseCallback] = [*hooks.callbacks(out, model), EpisodeMetricsCallback()]
-    if cfg.checkpoint_freq:
-        callbacks.append(RunCheckpointCallback(cfg.checkpoint_freq, out / CHECKPOINTS_DIR, hooks.checkpoint_files,
-                                               best_dir=out / BEST_DIR))
     evaluator = None
     if cfg.eval.freq:
         evaluator = FixedSeedEvalCallback(cfg, out, resume=resume, extra_metrics=hooks.best_metrics,
                                           admissible=hooks.best_admissible)
         callbacks.append(evaluator)
+    if cfg.checkpoint_freq:
+        # after the evaluator: at a step where both fall, the checkpoint's copy of best/ already
+        # holds that step's evaluation, which the resumed evaluations.csv keeps
+        callbacks.append(RunCheckpointCallback(cfg.checkpoint_freq, out / CHECKPOINTS_DIR, hooks.checkpoint_files,
+                                               best_dir=out / BEST_DIR))
     remaining = max(cfg.total_timesteps - start, 0)
     print(f"training {cfg.name}{hooks.label}: {remaining} agent steps, {cfg.n_envs} env copies x "
           f"{base.n_agents} followers = {venv.num_envs} slots, expert={cfg.env.get('base_controller', 'paper')!r}"
