@@ -330,11 +330,14 @@ def _closest_pair(points: np.ndarray) -> tuple[float, int, int]:
     return gap, i, j
 
 
-def draw_formation(config: ProceduralWorldConfig, rng: np.random.Generator) -> dict[str, list[float]]:
+def draw_formation(config: ProceduralWorldConfig, rng: np.random.Generator,
+                   contact: float = 0.0) -> dict[str, list[float]]:
     """Per follower ``d_col``, ``d_con``, ``phi_con``, ``d_des``, ``phi_des`` (``ScenarioConfig``
     fields) with ``kb_d >= min_kb_d``, ``kb_phi >= min_kb_phi`` and desired positions
-    ``min_separation`` apart."""
+    ``max(min_separation, contact)`` apart (``contact``: two body radii, which the scenario
+    requires)."""
     n = config.n_followers
+    separation = max(config.min_separation, contact)
     for _ in range(MAX_DRAWS):
         d_col = rng.uniform(*config.d_col, n)
         d_con = rng.uniform(*config.d_con, n)
@@ -343,23 +346,25 @@ def draw_formation(config: ProceduralWorldConfig, rng: np.random.Generator) -> d
         phi_des = rng.uniform(*config.bearing, n)
         geo = {"d_col": d_col, "d_con": d_con, "phi_con": phi_con, "d_des": d_des, "phi_des": phi_des}
         spec = FormationSpec(n, config.parents, d_des, phi_des, d_col, d_con, phi_con)
-        if n == 1 or _closest_pair(spec.desired_positions())[0] >= config.min_separation:
+        if n == 1 or _closest_pair(spec.desired_positions())[0] >= separation:
             return {k: [float(x) for x in v] for k, v in geo.items()}
-    raise ValueError(f"ProceduralWorldConfig: no formation with desired positions min_separation="
-                     f"{config.min_separation} m apart in {MAX_DRAWS} draws (d_col={list(config.d_col)}, "
-                     f"d_con={list(config.d_con)}, bearing={list(config.bearing)}); lower min_separation")
+    raise ValueError(f"ProceduralWorldConfig: no formation with desired positions {separation} m apart "
+                     f"(min_separation={config.min_separation}, two body radii {contact}) in {MAX_DRAWS} draws "
+                     f"(d_col={list(config.d_col)}, d_con={list(config.d_con)}, bearing={list(config.bearing)}); "
+                     "lower min_separation")
 
 
 def draw_initial_poses(config: ProceduralWorldConfig, spec: FormationSpec, heading: float,
-                       rng: np.random.Generator) -> list[list[float]]:
+                       rng: np.random.Generator, contact: float = 0.0) -> list[list[float]]:
     """``(n + 1, 3)`` poses ``(x, y, psi)``, the leader's first (at the origin with ``heading``).
 
     Follower ``i`` takes a heading near its parent's, then the distance ``d_des + e_d`` and the
     bearing ``phi_des + e_phi`` the config allows, and sits where its parent has them: at
     ``p_j - d (cos(psi_i + phi), sin(psi_i + phi))``. Redrawn until every two robots are
-    ``min_separation`` apart."""
+    ``max(min_separation, contact)`` apart."""
     n = spec.n_followers
     rows = spec.rows
+    separation = max(config.min_separation, contact)
     for _ in range(MAX_DRAWS):
         poses = np.zeros((n + 1, 3))
         poses[0, 2] = heading
@@ -370,9 +375,9 @@ def draw_initial_poses(config: ProceduralWorldConfig, spec: FormationSpec, headi
             psi = poses[j, 2] + rng.uniform(-1.0, 1.0) * config.initial_heading_offset
             s, c = sincos(psi + phi)
             poses[i] = (poses[j, 0] - d * c, poses[j, 1] - d * s, psi)
-        if n == 1 or _closest_pair(poses[:, :2])[0] >= config.min_separation:
+        if n == 1 or _closest_pair(poses[:, :2])[0] >= separation:
             return [[float(x) for x in row] for row in poses]
-    raise ValueError(f"ProceduralWorldConfig: no initial poses {config.min_separation} m apart in {MAX_DRAWS} "
+    raise ValueError(f"ProceduralWorldConfig: no initial poses {separation} m apart in {MAX_DRAWS} "
                      "draws; lower min_separation or the initial errors")
 
 
@@ -380,11 +385,14 @@ def _world_seed(seed: Any) -> int:
     return integer("world seed", seed, 0, HELD_OUT_SEEDS.stop - 1)
 
 
-def sample_world_kwargs(config: ProceduralWorldConfig, seed: int, draw: int = 0) -> dict[str, Any]:
+def sample_world_kwargs(config: ProceduralWorldConfig, seed: int, draw: int = 0,
+                        contact: float = 0.0) -> dict[str, Any]:
     """Draw ``draw`` of world ``seed`` of ``config`` as ``ScenarioConfig`` keyword arguments
     (:data:`WORLD_KEYS`): JSON-able numbers, lists and mappings, not yet checked by
     ``ScenarioConfig`` (:func:`sample_world` and :func:`world_kwargs` check them and draw again).
-    A pure function: the same arguments give the same world to the bit.
+    A pure function: the same arguments give the same world to the bit. Desired and initial
+    positions are ``max(min_separation, contact)`` apart (``contact``: the scenario's two body
+    radii, which :func:`sample_world` passes).
 
     Each part draws from its own child stream of the seed, so a change to how one part is drawn
     (more harmonics, say) leaves the others of every seed as they were; draw ``k > 0`` has streams
@@ -395,7 +403,7 @@ def sample_world_kwargs(config: ProceduralWorldConfig, seed: int, draw: int = 0)
     leader_rng, formation_rng, plant_rng, dist_rng, pose_rng = (
         np.random.default_rng(s) for s in np.random.SeedSequence(entropy).spawn(5))
     leader = draw_leader(config, leader_rng)
-    geo = draw_formation(config, formation_rng)
+    geo = draw_formation(config, formation_rng, contact)
     spec = FormationSpec(config.n_followers, config.parents, geo["d_des"], geo["phi_des"], geo["d_col"],
                          geo["d_con"], geo["phi_con"])
     return {
@@ -404,7 +412,7 @@ def sample_world_kwargs(config: ProceduralWorldConfig, seed: int, draw: int = 0)
         **geo,
         "leader": "harmonic",
         "leader_kwargs": leader,
-        "initial_poses": draw_initial_poses(config, spec, leader["heading"], pose_rng),
+        "initial_poses": draw_initial_poses(config, spec, leader["heading"], pose_rng, contact),
         "plants": draw_plants(config, plant_rng),
         **draw_disturbance(config, dist_rng),
         "episode_seconds": config.episode_seconds,
@@ -421,17 +429,31 @@ def _drawn(config: ProceduralWorldConfig, seed: int, overrides: Mapping[str, Any
     if clash:
         raise ValueError(f"{clash} are set by the procedural world; override only other ScenarioConfig fields")
     config = make_world_config(config)
+    contact = _contact(overrides)
     first = None
     for draw in range(MAX_WORLD_DRAWS):
-        kwargs = sample_world_kwargs(config, seed, draw)
-        fields_ = {**kwargs, "parents": None if kwargs["parents"] is None else tuple(kwargs["parents"])}
-        try:
+        try:  # a stream on which no formation or start keeps its distances is refused like a scenario
+            kwargs = sample_world_kwargs(config, seed, draw, contact)
+            fields_ = {**kwargs, "parents": None if kwargs["parents"] is None else tuple(kwargs["parents"])}
             return ScenarioConfig(**fields_, **overrides), kwargs, draw, first
         except ValueError as e:
             reason = e
             first = first or str(e)
     raise ValueError(f"world seed {seed}: none of {MAX_WORLD_DRAWS} draws is a valid scenario (the last: {reason}); "
                      "the world's ranges (or min_separation) cannot make one here")
+
+
+def _contact(overrides: Mapping[str, Any]) -> float:
+    """Two body radii of the scenario ``overrides`` make (``ScenarioConfig.radius``: ``robot_radius``,
+    else the nominal plant's half track), the least distance the draws keep robots apart."""
+    radius = overrides.get("robot_radius")
+    if radius is None:
+        plant = overrides.get("plant")
+        radius = (plant if isinstance(plant, RobotParams) else RobotParams()).b
+    try:
+        return 2.0 * float(radius)
+    except (TypeError, ValueError):
+        return 0.0  # not a number: ScenarioConfig names the field at the first draw
 
 
 def sample_world(config: ProceduralWorldConfig, seed: int, **overrides: Any) -> ScenarioConfig:

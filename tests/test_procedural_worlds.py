@@ -332,30 +332,61 @@ def test_statistics_script_runs(capsys):
     assert len(rows) == 2 and "completed without a stop" in capsys.readouterr().out
 
 
-def test_a_world_the_scenario_refuses_is_drawn_again_reproducibly():
+def test_worlds_keep_two_body_radii_apart_whatever_min_separation_says():
     """Issue 21: with a star and min_separation 1.4 (below two body radii, 1.5 m), 188 of 300
-    worlds were refused by ScenarioConfig and training stopped at the autoreset that met one. A
-    refused draw is drawn again from the seed's next stream, the same every time."""
+    worlds were refused by ScenarioConfig and training stopped at the autoreset that met one. The
+    draws keep robots max(min_separation, two body radii) apart, and a stream that finds no such
+    formation is drawn again: every world is valid."""
     from nmr_env.worlds import acceptance, sample_world_kwargs, world_kwargs
 
     star = ProceduralWorldConfig(parents=(0, 0, 0, 0), min_separation=1.4)
-    rate = acceptance(star, range(300))
-    assert rate["infeasible"] == 0 and rate["redrawn"] > 100 and rate["first_draw"] + rate["redrawn"] == 300
-    assert "closer than two body radii" in rate["reason"]
-    for seed in range(20):
-        sample_world(star, seed)  # every seed gives a valid scenario
-        assert world_kwargs(star, seed) == world_kwargs(star, seed)
+    rate = acceptance(star, range(100))
+    # four followers 1.5 m apart within +-0.5 rad of bearing are rare draws: some streams find none
+    # in their 1000 formation draws and the world is drawn again from the next stream
+    assert rate["infeasible"] == 0 and rate["first_draw"] + rate["redrawn"] == 100 and rate["first_draw"] > 70
+    assert rate["reason"] is None or "desired positions 1.5 m apart" in rate["reason"]
+    for seed in range(10):
+        scenario = sample_world(star, seed)
+        assert scenario.spec.n_followers == 4  # and valid: ScenarioConfig accepted it
+    # wider robots (1.8 m): the same star is often impossible, which is measured, and refused before
+    # training starts
+    wide = acceptance(star, range(3), robot_radius=0.9)
+    assert wide["infeasible"] == 1 and "desired positions 1.8 m apart" in wide["reason"]
     default = ProceduralWorldConfig()
-    assert acceptance(default, range(50))["rate"] == 1.0
-    assert world_kwargs(default, 7) == sample_world_kwargs(default, 7)  # draw 0: the worlds as before
+    assert world_kwargs(default, 7) == sample_world_kwargs(default, 7)  # the worlds as before (min_separation 2)
 
 
-def test_training_refuses_worlds_no_draw_makes_valid_before_it_starts():
-    from training.worlds import CHECKED_WORLDS, check_world_env
+def test_a_draw_the_scenario_refuses_is_drawn_again_from_the_seeds_next_stream(monkeypatch):
+    from nmr_env import worlds
 
-    with pytest.raises(ValueError, match=rf"world: {CHECKED_WORLDS} of {CHECKED_WORLDS} sampled training worlds "
-                                         r"are infeasible and only 0 valid at their first draw \(.*world seed 0: "
-                                         r"none of 16 draws is a valid scenario"):
+    real = worlds.ScenarioConfig
+    refused = {tuple(map(tuple, worlds.sample_world_kwargs(CONFIG, 5, 0, 1.5)["initial_poses"]))}
+
+    def flaky(**kwargs):
+        if tuple(map(tuple, kwargs.get("initial_poses") or ())) in refused:
+            raise ValueError("refused: draw 0 of world 5")
+        return real(**kwargs)
+
+    monkeypatch.setattr(worlds, "ScenarioConfig", flaky)
+    assert worlds.world_kwargs(CONFIG, 5) == worlds.sample_world_kwargs(CONFIG, 5, 1, 1.5)
+    assert worlds.world_kwargs(CONFIG, 5) == worlds.world_kwargs(CONFIG, 5)  # reproducible
+    rate = worlds.acceptance(CONFIG, [4, 5, 6])
+    assert (rate["first_draw"], rate["redrawn"], rate["infeasible"], rate["max_draws"]) == (2, 1, 0, 2)
+    assert rate["reason"] == "refused: draw 0 of world 5"
+    refused |= {tuple(map(tuple, worlds.sample_world_kwargs(CONFIG, 5, k, 1.5)["initial_poses"]))
+                for k in range(worlds.MAX_WORLD_DRAWS)}
+    with pytest.raises(ValueError, match=r"world seed 5: none of 16 draws is a valid scenario \(the last: refused"):
+        worlds.sample_world(CONFIG, 5)
+    assert worlds.acceptance(CONFIG, [4, 5])["infeasible"] == 1
+
+
+def test_training_refuses_worlds_it_cannot_draw_before_it_starts():
+    from training.worlds import check_world_env
+
+    with pytest.raises(ValueError, match=r"world: training world 0 \(sample 1 of 64\) is infeasible: .*no formation "
+                                         r"with desired positions 10\.0 m apart"):
         check_world_env({"kind": "procedural"}, {"robot_radius": 5.0, "base_controller": "computed_torque"})
+    with pytest.raises(ValueError, match=r"robot_radius"):  # a bad override: its own error, at once
+        check_world_env({"kind": "procedural"}, {"robot_radius": -1.0, "base_controller": "computed_torque"})
     check_world_env({"kind": "procedural", "parents": [0, 0, 0, 0], "min_separation": 1.4},
                     {"base_controller": "computed_torque"})

@@ -47,6 +47,7 @@ from nmr_env.worlds import (
     draw_training_seed,
     make_world_config,
     sample_world,
+    world_kwargs,
 )
 
 __all__ = ["CHECKED_WORLDS", "ProceduralFormationEnv", "check_world_env", "procedural_env", "world_acceptance"]
@@ -77,11 +78,15 @@ def check_world_env(world: Mapping[str, Any] | ProceduralWorldConfig, kwargs: Ma
     arguments ``kwargs`` cannot make a training env: a bad world field, a field both set, or a
     sample of :data:`CHECKED_WORLDS` training worlds of which one is infeasible (none of its
     :data:`~nmr_env.worlds.MAX_WORLD_DRAWS` draws a valid scenario), which would otherwise stop
-    training at the autoreset that meets it. The message gives the sample's acceptance rate."""
-    rate = world_acceptance(make_world_config(world), kwargs, CHECKED_WORLDS)
-    if rate["infeasible"]:
-        raise ValueError(f"world: {rate['infeasible']} of {rate['seeds']} sampled training worlds are infeasible and "
-                         f"only {rate['first_draw']} valid at their first draw ({rate['reason']})")
+    training at the autoreset that meets it (:func:`world_acceptance` measures the whole sample)."""
+    config = make_world_config(world)
+    scen_kw, _ = _split(kwargs)
+    for k, seed in enumerate(_sample_seeds(CHECKED_WORLDS)):
+        try:
+            world_kwargs(config, seed, **scen_kw)
+        except ValueError as e:  # the first one stops the check: a config like this is refused whole
+            raise ValueError(f"world: training world {seed} (sample {k + 1} of {CHECKED_WORLDS}) is infeasible: "
+                             f"{e}") from None
 
 
 def world_acceptance(world: Mapping[str, Any] | ProceduralWorldConfig, kwargs: Mapping[str, Any],
@@ -89,9 +94,13 @@ def world_acceptance(world: Mapping[str, Any] | ProceduralWorldConfig, kwargs: M
     """:func:`nmr_env.worlds.acceptance` of ``n`` training worlds of ``world`` with the env keyword
     arguments ``kwargs`` (world 0, then seeds from a fixed stream: the same sample every time)."""
     scen_kw, _ = _split(kwargs)
+    return acceptance(make_world_config(world), _sample_seeds(n), **scen_kw)
+
+
+def _sample_seeds(n: int) -> list[int]:
+    """World 0, then ``n - 1`` training seeds from a fixed stream: the same sample every time."""
     rng = np.random.default_rng(_CHECK_STREAM)
-    seeds = [_FIRST_WORLD, *(draw_training_seed(rng) for _ in range(n - 1))]
-    return acceptance(make_world_config(world), seeds, **scen_kw)
+    return [_FIRST_WORLD, *(draw_training_seed(rng) for _ in range(n - 1))]
 
 
 class ProceduralFormationEnv(ParallelEnv):
@@ -118,6 +127,7 @@ class ProceduralFormationEnv(ParallelEnv):
         self.render_mode = self.config.render_mode
         self._rng = np.random.default_rng()
         self.world_seed = _FIRST_WORLD
+        self._max_cycles: int | None = None
         self._env = self._build(self.world_seed)
         self.possible_agents = list(self._env.possible_agents)
         first = self.possible_agents[0]
@@ -129,7 +139,10 @@ class ProceduralFormationEnv(ParallelEnv):
 
     def _build(self, world_seed: int) -> FormationEnv:
         scenario = sample_world(self.world_config, world_seed, **self._scenario_kwargs)
-        return FormationEnv(scenario=scenario, config=self.config)
+        env = FormationEnv(scenario=scenario, config=self.config)
+        if getattr(self, "_max_cycles", None) is not None:
+            env.max_cycles = self._max_cycles
+        return env
 
     @property
     def agents(self) -> list[str]:
@@ -154,8 +167,14 @@ class ProceduralFormationEnv(ParallelEnv):
 
     @property
     def max_cycles(self) -> int:
-        """Agent steps of the current world's episode (the world draws its length; read only)."""
+        """Agent steps of an episode: the current world's (the world sets its length), or what was
+        set, which every later world keeps (PettingZoo's ``parallel_api_test`` sets it)."""
         return self._env.max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, cycles: int) -> None:
+        self._env.max_cycles = cycles  # its checks; refused in the middle of an episode
+        self._max_cycles = self._env.max_cycles
 
     def observation_space(self, agent: str) -> spaces.Box:
         self._env.observation_space(agent)  # the unknown-agent error of the env
