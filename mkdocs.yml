@@ -89,6 +89,7 @@ nav:
       - Ablation report: results/ablation/report.md
       - MARL (TorchRL): results/marl/README.md
       - MARL table: results/marl/table.md
+      - Procedural worlds of the shipped configs: world_acceptance.md
   - Benchmarks:
       - benchmarks/README.md
       - Scale: benchmarks/scale.md
@@ -98,6 +99,10 @@ nav:
       - Channel and sensing: benchmarks/channel.md
       - Ideal channel vs 5800e7f: benchmarks/channel_ideal_vs_5800e7f.md
       - Ideal channel vs 5800e7f (as first merged): benchmarks/channel_ideal_vs_5800e7f_at_cdea908.md
+      - Accuracy of nmr_env.detmath: benchmarks/ulp.md
+      - Deterministic math vs fc2c7df: benchmarks/detmath_vs_fc2c7df.md
+      - Cold start at fc2c7df: benchmarks/cold_start_fc2c7df.md
+      - Cold start with the deterministic math: benchmarks/cold_start_detmath.md
   - Robustness of the expert: robustness/README.md
   - API reference:
       - nmr_env: api/nmr_env.md

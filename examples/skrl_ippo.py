@@ -11,6 +11,7 @@ torque on the paper's expert (zero = the expert); the policy's mean starts at ze
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 import torch
 from skrl.envs.wrappers.torch import wrap_env
@@ -68,6 +69,11 @@ def main(steps: int = 512, mappo: bool = False, episode_seconds: float = 1.0):
                 for uid in env.possible_agents}
     algo, cfg_class = (MAPPO, MAPPO_CFG) if mappo else (IPPO, IPPO_CFG)
     cfg = cfg_class(rollouts=rollouts, learning_epochs=2, mini_batches=2)
+    # skrl 2.1 expands per-agent settings and refuses an empty mapping (its own default for the
+    # *_kwargs fields) as "keys that do not match the agents": give those one empty mapping each
+    for f in dataclasses.fields(cfg):
+        if getattr(cfg, f.name) == {}:
+            setattr(cfg, f.name, {uid: {} for uid in env.possible_agents})
     cfg.experiment.write_interval = 0
     cfg.experiment.checkpoint_interval = 0
     agent = algo(possible_agents=env.possible_agents, models=models, memories=memories,

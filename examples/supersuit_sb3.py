@@ -16,6 +16,7 @@ import argparse
 import numpy as np
 import supersuit as ss
 from stable_baselines3 import PPO
+from stable_baselines3.common.utils import set_random_seed
 
 from nmr_env.formation_v0 import parallel_env
 
@@ -27,8 +28,9 @@ def make(copies: int = 2, episode_seconds: float = 2.0):
 
 
 def main(steps: int = 2048, seed: int = 0) -> PPO:
+    set_random_seed(seed)  # not PPO(seed=...): that seeds the env too, which SuperSuit's vec env cannot
     venv = make()
-    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=128, n_epochs=2, seed=seed, verbose=0)
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=128, n_epochs=2, verbose=0)
     model.learn(total_timesteps=steps)
     obs = venv.reset()
     actions, _ = model.predict(obs, deterministic=True)

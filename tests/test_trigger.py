@@ -206,7 +206,8 @@ def test_dynamic_rule_in_the_paper_scenario_fires_no_more_than_the_static_one_an
 
 @pytest.mark.parametrize(("trigger", "match"), [
     ({"mode": "relative", "command": "x"}, r"trigger\.mode = 'relative' with \{'command': 'x'\}: .*command"),
-    ({"mode": "dynamic", "beta": -1.0}, r"trigger\.mode = 'dynamic' with \{'beta': -1\.0\}: beta must be > 0"),
+    ({"mode": "dynamic", "beta": -1.0},
+     r"trigger\.mode = 'dynamic' with \{'beta': -1\.0\}: trigger beta must be > 0, got -1\.0"),
 ])
 def test_a_bad_parameter_of_a_named_rule_names_the_field(trigger, match):
     from nmr_env.formation_v0 import parallel_env

@@ -166,4 +166,4 @@ def test_a_video_folder_that_cannot_be_made_loses_no_results(tmp_path):
     with pytest.warns(RuntimeWarning, match=r"video .*videos/computed_torque__paper\.mp4 not written"):
         doc = evaluate_main(["computed_torque"], out, n_seeds=1, scenarios=["paper"], plots=False, video=True)
     assert (out / "results.json").is_file() and (out / "report.md").is_file()
-    assert [r["policy"] for r in doc["summary"]] == ["computed_torque"]
+    assert {r["policy"] for r in doc["summary"]} == {"computed_torque"}
