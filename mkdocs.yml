@@ -103,6 +103,7 @@ nav:
       - Deterministic math vs fc2c7df: benchmarks/detmath_vs_fc2c7df.md
       - Cold start at fc2c7df: benchmarks/cold_start_fc2c7df.md
       - Cold start with the deterministic math: benchmarks/cold_start_detmath.md
+      - Row functions vs libmvec: benchmarks/row_speed.md
   - Robustness of the expert: robustness/README.md
   - API reference:
       - nmr_env: api/nmr_env.md
