@@ -172,3 +172,25 @@ def test_without_a_config_or_a_model_the_reward_is_the_shipped_configs():
     assert reference_config(None, [make_policy("expert")]) == load_config(DEFAULT_CONFIG)
     shipped = Path(__file__).resolve().parents[1] / "configs" / "ppo_residual.yaml"
     assert reference_config(None, []) == load_config(shipped)
+
+
+def test_an_evaluation_stopped_half_way_writes_what_it_ran(tmp_path, monkeypatch):
+    """Issue 21: a partial evaluation writes what it has. A policy whose actions fail stops the
+    evaluation; the episodes run before it are in results.json, whose meta says why, and the
+    error still reaches the caller."""
+    import training.evaluation.suite as suite
+    from training.evaluation.policies import Policy
+
+    def broken(obs):
+        raise RuntimeError("the policy broke")
+
+    real = suite.make_policy
+    monkeypatch.setattr(suite, "make_policy", lambda spec, model=None: (
+        Policy("broken", {"base_controller": "paper"}, broken) if spec == "broken" else real(spec, model)))
+    with pytest.raises(RuntimeError, match="the policy broke"):
+        evaluate_main(["computed_torque", "broken"], tmp_path, n_seeds=1, scenarios=["paper"], plots=False,
+                      workers=1)
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert doc["meta"]["partial"] == "RuntimeError: the policy broke"
+    assert {e["policy"] for e in doc["episodes"]} == {"computed_torque"}
+    assert not (tmp_path / "report.md").exists()

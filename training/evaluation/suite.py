@@ -89,17 +89,20 @@ def evaluate_suite(
     progress: bool = True,
     video_dir: Path | None = None,
     recordings: dict[tuple[str, str], EpisodeRecording] | None = None,
+    into: list[EpisodeResult] | None = None,
 ) -> list[EpisodeResult]:
     """Every policy on every scenario with the same seeds; the first seed's episode is traced
     and, with ``recordings``, recorded there under ``(policy, scenario)`` (:func:`write_videos`
     writes them), or with ``video_dir`` written at once to ``video_dir/<policy>__<scenario>.mp4``
     (:func:`video_name`; a video that cannot be written is a warning naming it).
 
-    A scenario is ``ScenarioConfig`` overrides, or a :class:`HeldOutWorlds` set (one world per seed)."""
+    A scenario is ``ScenarioConfig`` overrides, or a :class:`HeldOutWorlds` set (one world per seed).
+    With ``into``, each pair's episodes are appended to that list as soon as they are run (what a
+    caller keeps of an evaluation that stops half-way), and it is the list returned."""
     reward_keys = {k: v for k, v in reference_env.items()
                    if k in EnvConfig.__dataclass_fields__ and k not in AGENT_INTERFACE_KEYS}
     worlds = {name: scen.worlds(len(seeds)) for name, scen in scenarios.items() if isinstance(scen, HeldOutWorlds)}
-    results = []
+    results = [] if into is None else into
     for policy in policies:
         for sname, scen in scenarios.items():
             t0 = time.perf_counter()
@@ -206,24 +209,33 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
         s: HeldOutWorlds() if s == HELD_OUT else SCENARIOS[s] for s in names}
     scoring = scoring_env(ref)
     recordings: dict[tuple[str, str], EpisodeRecording] | None = {} if video else None
-    if workers == 1:
-        results = evaluate_suite(pols, scens, seeds, scoring, recordings=recordings)
-        t_sweep = time.perf_counter()
-        results += evaluate_suite(swept, scens, seeds[:sweep_seeds], scoring)
-    else:
-        jobs = [_Job(partial(make_policy, spec, model), seeds, video) for spec in policies]
-        jobs += [_Job(partial(lambda_point, lam), seeds[:sweep_seeds]) for lam in lambda_sweep_values]
-        jobs += [_Job(partial(fixed_point, spec, model, float(s)), seeds[:sweep_seeds])
-                 for spec, p in zip(policies, pols, strict=True) if p.name in fixed for s in trigger_sweep_values]
-        results = _run_jobs(jobs, scens, scoring, workers, recordings)
-        t_sweep = None
     meta = {"policies": [p.name for p in pols + swept],
             "scenarios": {s: v for s, v in scens.items() if not isinstance(v, HeldOutWorlds)},
             "held_out": {s: v.describe(n_seeds) for s, v in scens.items() if isinstance(v, HeldOutWorlds)},
             "seeds": seeds, "reward": reward_weights(scoring),
             "models": {p.name: str(p.model_dir) for p in pols if p.model_dir is not None},
-            "cost_limits": {p.name: p.cost_limit for p in pols if p.cost_limit is not None},
-            "wall_s": time.perf_counter() - t0}
+            "cost_limits": {p.name: p.cost_limit for p in pols if p.cost_limit is not None}}
+    results: list[EpisodeResult] = []
+    t_sweep = None
+    try:
+        if workers == 1:
+            evaluate_suite(pols, scens, seeds, scoring, recordings=recordings, into=results)
+            t_sweep = time.perf_counter()
+            evaluate_suite(swept, scens, seeds[:sweep_seeds], scoring, into=results)
+        else:
+            jobs = [_Job(partial(make_policy, spec, model), seeds, video) for spec in policies]
+            jobs += [_Job(partial(lambda_point, lam), seeds[:sweep_seeds]) for lam in lambda_sweep_values]
+            jobs += [_Job(partial(fixed_point, spec, model, float(s)), seeds[:sweep_seeds])
+                     for spec, p in zip(policies, pols, strict=True) if p.name in fixed for s in trigger_sweep_values]
+            _run_jobs(jobs, scens, scoring, workers, recordings, into=results)
+    except BaseException as e:  # stopped half-way (an error, Ctrl-C): what ran is written, then it goes on up
+        if results:
+            partial_meta = {**meta, "wall_s": time.perf_counter() - t0, "partial": f"{type(e).__name__}: {e}"}
+            write_results(results, out, partial_meta)
+            print(f"evaluation stopped ({type(e).__name__}); the {len(results)} episodes it ran are in "
+                  f"{out}/results.json (meta.partial says why)", flush=True)
+        raise
+    meta["wall_s"] = time.perf_counter() - t0
     sweeps = _sweeps_meta(sweep, fixed, trigger_sweep_values, seeds[:sweep_seeds], "expert" in meta["policies"])
     if sweeps:
         if t_sweep is not None:  # with workers the sweeps run beside the policies: no time of their own
@@ -295,8 +307,8 @@ def _run_job(job: _Job, scenarios: Mapping[str, Any], scoring: Mapping[str, Any]
 
 
 def _run_jobs(jobs: Sequence[_Job], scenarios: Mapping[str, Any], scoring: Mapping[str, Any],
-              workers: int, recordings: dict[tuple[str, str], EpisodeRecording] | None = None
-              ) -> list[EpisodeResult]:
+              workers: int, recordings: dict[tuple[str, str], EpisodeRecording] | None = None,
+              into: list[EpisodeResult] | None = None) -> list[EpisodeResult]:
     """The jobs' episodes in job order, ``workers`` processes at a time.
 
     Each worker rebuilds its policy from the job and runs it as :func:`evaluate_suite` would; an
@@ -305,12 +317,20 @@ def _run_jobs(jobs: Sequence[_Job], scenarios: Mapping[str, Any], scoring: Mappi
     Processes are spawned, not forked: a fork of a process whose torch or numba thread pools have
     started can hang.
     """
+    results = [] if into is None else into
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        done = list(pool.map(_run_job, jobs, [scenarios] * len(jobs), [scoring] * len(jobs)))
-    if recordings is not None:
-        for _, recorded in done:
-            recordings.update(recorded)
-    return [r for chunk, _ in done for r in chunk]
+        futures = [pool.submit(_run_job, job, scenarios, scoring) for job in jobs]
+        try:
+            for future in futures:  # in job order; a failed job stops here with the earlier ones kept
+                chunk, recorded = future.result()
+                results.extend(chunk)
+                if recordings is not None:
+                    recordings.update(recorded)
+        except BaseException:
+            for future in futures:
+                future.cancel()
+            raise
+    return results
 
 
 def default_workers() -> int:
