@@ -128,8 +128,9 @@ def _libmvec_loops():
         @njit(error_model="numpy")
         def loop(a, o, reps):
             for _ in range(reps):
+                o[:a.size] = a  # the same copy as the detmath loops (which work in place)
                 for i in range(0, a.size, 4):
-                    r = fn((a[i], a[i + 1], a[i + 2], a[i + 3]))
+                    r = fn((o[i], o[i + 1], o[i + 2], o[i + 3]))
                     o[i], o[i + 1], o[i + 2], o[i + 3] = r
         return loop
 
@@ -138,19 +139,24 @@ def _libmvec_loops():
     @njit(error_model="numpy")
     def sincos(a, o, reps):
         for _ in range(reps):
+            o[:a.size] = a
             for i in range(0, a.size, 4):
-                t = (a[i], a[i + 1], a[i + 2], a[i + 3])
+                t = (o[i], o[i + 1], o[i + 2], o[i + 3])
                 s, c = sn(t), cs(t)
                 o[i], o[i + 1], o[i + 2], o[i + 3] = s
                 o[a.size + i], o[a.size + i + 1], o[a.size + i + 2], o[a.size + i + 3] = c
 
     @njit(error_model="numpy")
     def atan2(a, o, reps):
+        n = a.size
         for _ in range(reps):
-            for i in range(0, a.size, 4):
-                y = (a[i], a[i + 1], a[i + 2], a[i + 3])
-                x = (1.0 + abs(a[i]), 1.0 + abs(a[i + 1]), 1.0 + abs(a[i + 2]), 1.0 + abs(a[i + 3]))
-                o[i], o[i + 1], o[i + 2], o[i + 3] = at(y, x)
+            for k in range(n):  # the same fill as the detmath loop
+                o[k] = a[k]
+                o[n + k] = 1.0 + abs(a[k])
+            for i in range(0, n, 4):
+                y = (o[i], o[i + 1], o[i + 2], o[i + 3])
+                x = (o[n + i], o[n + i + 1], o[n + i + 2], o[n + i + 3])
+                o[2 * n + i], o[2 * n + i + 1], o[2 * n + i + 2], o[2 * n + i + 3] = at(y, x)
 
     return {"exp": unary(ex), "tanh": unary(th), "log": unary(ln), "sin": unary(sn), "sincos": sincos,
             "atan2": atan2}

@@ -176,8 +176,8 @@ def test_without_a_config_or_a_model_the_reward_is_the_shipped_configs():
 
 def test_an_evaluation_stopped_half_way_writes_what_it_ran(tmp_path, monkeypatch):
     """Issue 21: a partial evaluation writes what it has. A policy whose actions fail stops the
-    evaluation; the episodes run before it are in results.json, whose meta says why, and the
-    error still reaches the caller."""
+    evaluation; the episodes run before it are in out/partial/results.json, whose meta says why
+    (beside, never over, an earlier complete evaluation), and the error still reaches the caller."""
     import training.evaluation.suite as suite
     from training.evaluation.policies import Policy
 
@@ -190,7 +190,15 @@ def test_an_evaluation_stopped_half_way_writes_what_it_ran(tmp_path, monkeypatch
     with pytest.raises(RuntimeError, match="the policy broke"):
         evaluate_main(["computed_torque", "broken"], tmp_path, n_seeds=1, scenarios=["paper"], plots=False,
                       workers=1)
-    doc = json.loads((tmp_path / "results.json").read_text())
+    doc = json.loads((tmp_path / "partial" / "results.json").read_text())
     assert doc["meta"]["partial"] == "RuntimeError: the policy broke"
     assert {e["policy"] for e in doc["episodes"]} == {"computed_torque"}
-    assert not (tmp_path / "report.md").exists()
+    assert not (tmp_path / "report.md").exists() and not (tmp_path / "results.json").exists()
+    # a complete evaluation there before is not overwritten by a failed one
+    evaluate_main(["computed_torque"], tmp_path / "done", n_seeds=1, scenarios=["paper"], plots=False, workers=1)
+    before = (tmp_path / "done" / "results.json").read_bytes()
+    with pytest.raises(RuntimeError, match="the policy broke"):
+        evaluate_main(["expert", "broken"], tmp_path / "done", n_seeds=1, scenarios=["paper"], plots=False,
+                      workers=1)
+    assert (tmp_path / "done" / "results.json").read_bytes() == before
+    assert (tmp_path / "done" / "partial" / "results.json").is_file()

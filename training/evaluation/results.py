@@ -15,6 +15,7 @@ import numpy as np
 
 from nmr_env.env import EnvConfig
 
+from ..runs import write_atomic
 from .stats import mean_ci95
 
 __all__ = ["REPORT_METRICS", "EpisodeResult", "reward_weights", "summarize", "write_results"]
@@ -82,7 +83,7 @@ def write_results(results: Sequence[EpisodeResult], out: Path, meta: Mapping[str
         "episodes": [{"policy": r.policy, "scenario": r.scenario, "seed": r.seed, "team": _jsonable(r.team)}
                      for r in results],
     }
-    (out / "results.json").write_text(json.dumps(doc, separators=(",", ":"), allow_nan=True))
+    write_atomic(out / "results.json", json.dumps(doc, separators=(",", ":"), allow_nan=True).encode())
     keys = sorted({k for r in results for p in r.followers for k in p})
     text = io.StringIO()
     w = csv.writer(text)

@@ -205,6 +205,8 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
           + (f" ({sweep_seeds} for the sweeps)" if swept else ""), flush=True)
     t0 = time.perf_counter()
     out = Path(out)
+    if out.exists() and not out.is_dir():  # before the evaluation, not after it
+        raise NotADirectoryError(f"out = {out} is a file, not a directory")
     scens: dict[str, Mapping[str, Any] | HeldOutWorlds] = {
         s: HeldOutWorlds() if s == HELD_OUT else SCENARIOS[s] for s in names}
     scoring = scoring_env(ref)
@@ -228,12 +230,17 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
             jobs += [_Job(partial(fixed_point, spec, model, float(s)), seeds[:sweep_seeds])
                      for spec, p in zip(policies, pols, strict=True) if p.name in fixed for s in trigger_sweep_values]
             _run_jobs(jobs, scens, scoring, workers, recordings, into=results)
-    except BaseException as e:  # stopped half-way (an error, Ctrl-C): what ran is written, then it goes on up
+    except BaseException as e:  # stopped half-way (an error, Ctrl-C): what ran is kept, then it goes on up
         if results:
+            # beside, not over, the results of an earlier complete evaluation into the same out
             partial_meta = {**meta, "wall_s": time.perf_counter() - t0, "partial": f"{type(e).__name__}: {e}"}
-            write_results(results, out, partial_meta)
-            print(f"evaluation stopped ({type(e).__name__}); the {len(results)} episodes it ran are in "
-                  f"{out}/results.json (meta.partial says why)", flush=True)
+            try:
+                write_results(results, out / "partial", partial_meta)
+                print(f"evaluation stopped ({type(e).__name__}); the {len(results)} episodes it ran are in "
+                      f"{out / 'partial'}/results.json (meta.partial says why)", flush=True)
+            except OSError as w:  # never hide the error that stopped the evaluation
+                warnings.warn(f"the partial results could not be written to {out / 'partial'}: {w}", RuntimeWarning,
+                              stacklevel=2)
         raise
     meta["wall_s"] = time.perf_counter() - t0
     sweeps = _sweeps_meta(sweep, fixed, trigger_sweep_values, seeds[:sweep_seeds], "expert" in meta["policies"])
@@ -327,8 +334,8 @@ def _run_jobs(jobs: Sequence[_Job], scenarios: Mapping[str, Any], scoring: Mappi
                 if recordings is not None:
                     recordings.update(recorded)
         except BaseException:
-            for future in futures:
-                future.cancel()
+            # the jobs not started are dropped; the running ones finish in their processes, unawaited
+            pool.shutdown(wait=False, cancel_futures=True)
             raise
     return results
 

@@ -212,18 +212,14 @@ def train(cfg: MARLConfig, out: str | Path, resume: str | Path | None = None, fo
     torch.manual_seed(cfg.seed)
     frames = int(ckpt["frames"]) if ckpt else 0
     run = learner(cfg, ckpt, frames)  # builds the envs: their checks run before anything is written
-    started = False
     try:
         with RunLock(out):  # the first file written, held until the run ends: a second run fails at once
             if resume is None and not force and any((out / f).exists() for f in (MODEL_FILE, INFO_FILE)):
                 raise FileExistsError(f"{out} holds a run that finished meanwhile; pass --force to replace it")
-            started = True
-            return _train_locked(cfg, out, ckpt, run)  # shuts the collectors down itself
-    except BaseException:
-        if not started:
-            for c in run.collectors:
-                c.shutdown()
-        raise
+            return _train_locked(cfg, out, ckpt, run)
+    finally:  # once, however the run ends
+        for c in run.collectors:
+            c.shutdown()
 
 
 def _train_locked(cfg: MARLConfig, out: Path, ckpt: Mapping[str, Any] | None, run: Learner) -> dict:
@@ -263,8 +259,6 @@ def _train_locked(cfg: MARLConfig, out: Path, ckpt: Mapping[str, Any] | None, ru
     finally:
         bar.close()
         writer.close()
-        for c in run.collectors:
-            c.shutdown()
     wall = time.perf_counter() - t0
     save_checkpoint(out / MODEL_FILE, cfg, run.agent, run.optim, run.scaler, frames, iteration, wall)
     this_run = wall - (float(ckpt.get("wall_s", 0.0)) if ckpt else 0.0)
