@@ -78,29 +78,13 @@ def _vector(name: str, nargs: int):
 
 
 def _detmath_loops():
-    @njit(error_model="numpy")
-    def exp(a, o, reps):
-        for _ in range(reps):
-            o[:a.size] = a
-            vecmath.map_exp(o, 0, 0, a.size)
-
-    @njit(error_model="numpy")
-    def tanh(a, o, reps):
-        for _ in range(reps):
-            o[:a.size] = a
-            vecmath.map_tanh(o, 0, 0, a.size)
-
-    @njit(error_model="numpy")
-    def log(a, o, reps):
-        for _ in range(reps):
-            o[:a.size] = a
-            vecmath.map_log(o, 0, 0, a.size)
-
-    @njit(error_model="numpy")
-    def sin(a, o, reps):
-        for _ in range(reps):
-            o[:a.size] = a
-            vecmath.map_sin(o, 0, 0, a.size)
+    def unary(row):  # the engine's row function, in place over a copy of the row
+        @njit(error_model="numpy")
+        def loop(a, o, reps):
+            for _ in range(reps):
+                o[:a.size] = a
+                row(o, 0, 0, a.size)
+        return loop
 
     @njit(error_model="numpy")
     def sincos(a, o, reps):
@@ -117,7 +101,8 @@ def _detmath_loops():
                 o[n + k] = 1.0 + abs(a[k])
             vecmath.map_atan2(o, 0, n, 2 * n, n)
 
-    return {"exp": exp, "tanh": tanh, "log": log, "sin": sin, "sincos": sincos, "atan2": atan2}
+    return {"exp": unary(vecmath.map_exp), "tanh": unary(vecmath.map_tanh), "log": unary(vecmath.map_log),
+            "sin": unary(vecmath.map_sin), "sincos": sincos, "atan2": atan2}
 
 
 def _libmvec_loops():

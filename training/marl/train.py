@@ -216,15 +216,14 @@ def train(cfg: MARLConfig, out: str | Path, resume: str | Path | None = None, fo
         with RunLock(out):  # the first file written, held until the run ends: a second run fails at once
             if resume is None and not force and any((out / f).exists() for f in (MODEL_FILE, INFO_FILE)):
                 raise FileExistsError(f"{out} holds a run that finished meanwhile; pass --force to replace it")
-            return _train_locked(cfg, out, ckpt, run)
+            return _train_locked(cfg, out, ckpt, run, frames)
     finally:  # once, however the run ends
         for c in run.collectors:
             c.shutdown()
 
 
-def _train_locked(cfg: MARLConfig, out: Path, ckpt: Mapping[str, Any] | None, run: Learner) -> dict:
+def _train_locked(cfg: MARLConfig, out: Path, ckpt: Mapping[str, Any] | None, run: Learner, frames: int) -> dict:
     """:func:`train` once everything is checked and ``out`` is locked."""
-    frames = int(ckpt["frames"]) if ckpt else 0
     iteration = int(ckpt["iteration"]) if ckpt else 0
 
     out.mkdir(parents=True, exist_ok=True)
