@@ -10,16 +10,23 @@ RAY_VENV := .venv-ray
 RAY_BIN := $(RAY_VENV)/bin
 RAY_STAMP := $(RAY_VENV)/.installed
 DOCS_STAMP := $(VENV)/.installed-docs
+# the kernels compiled for shipping (nmr_env.prebuilt): made again whenever a source they come from changes
+PREBUILT := nmr_env/prebuilt.zip
+KERNEL_SOURCES := $(shell find nmr_env baselines -name '*.py' -not -path '*/__pycache__/*')
 
-.PHONY: setup report test lint bench sweep docs clean
+.PHONY: setup report test lint bench sweep docs wheel clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --upgrade pip
 	$(BIN)/pip install torch==2.13.0
 	$(BIN)/pip install -e ".[train,dev,torchrl,examples]"
-	$(BIN)/python -m nmr_env warmup
 	touch $(STAMP)
+
+# compiled once, for x86-64-v3; the warm-up then loads them into this user's cache (about a second)
+$(PREBUILT): $(STAMP) $(KERNEL_SOURCES)
+	$(BIN)/python -m nmr_env prebuild
+	$(BIN)/python -m nmr_env warmup
 
 $(RAY_STAMP): pyproject.toml
 	$(PY) -m venv $(RAY_VENV)
@@ -32,13 +39,16 @@ $(DOCS_STAMP): $(STAMP)
 	$(BIN)/pip install -e ".[docs]"
 	touch $(DOCS_STAMP)
 
-setup: $(STAMP)
+setup: $(STAMP) $(PREBUILT)
 
-report: $(STAMP)
+report: $(STAMP) $(PREBUILT)
 	$(BIN)/python -m training.main --out runs/report
 
-test: $(STAMP) $(RAY_STAMP) $(DOCS_STAMP)
-	$(BIN)/python -m pytest -q
+# three phases, each timed by pytest's last line: the fast tests, the slow (training, packaging) ones,
+# the Ray/RLlib ones in their own venv
+test: $(STAMP) $(RAY_STAMP) $(DOCS_STAMP) $(PREBUILT)
+	$(BIN)/python -m pytest -q -m "not slow" --durations=10
+	$(BIN)/python -m pytest -q -m slow --durations=10
 	$(RAY_BIN)/python -m pytest -q tests/test_ray.py tests/test_env_api.py
 
 sweep: $(RAY_STAMP)
@@ -56,5 +66,9 @@ bench: $(STAMP)
 docs: $(DOCS_STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
+# the wheel, with the prebuilt kernels in it
+wheel: $(STAMP) $(PREBUILT)
+	$(BIN)/pip wheel --no-deps --no-build-isolation -w dist .
+
 clean:
-	rm -rf $(VENV) $(RAY_VENV) runs site
+	rm -rf $(VENV) $(RAY_VENV) runs site dist $(PREBUILT)

@@ -93,7 +93,7 @@ nav:
   - Benchmarks:
       - benchmarks/README.md
       - Scale: benchmarks/scale.md
-      - Cold start: benchmarks/cold_start.md
+      - Cold start (empty cache, prebuilt, warm): benchmarks/cold_start.md
       - Redesign vs 5826a79: benchmarks/redesign_vs_5826a79.md
       - Redesign vs 5826a79 (padded): benchmarks/redesign_vs_5826a79_padded.md
       - Channel and sensing: benchmarks/channel.md
@@ -104,6 +104,7 @@ nav:
       - Cold start at fc2c7df: benchmarks/cold_start_fc2c7df.md
       - Cold start with the deterministic math: benchmarks/cold_start_detmath.md
       - Row functions vs libmvec: benchmarks/row_speed.md
+      - Prebuilt kernels vs host-compiled: benchmarks/target_speed.md
   - Robustness of the expert: robustness/README.md
   - API reference:
       - nmr_env: api/nmr_env.md

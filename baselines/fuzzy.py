@@ -30,7 +30,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from nmr_env import detmath
 from nmr_env.jit import CACHED, HOT, HOT_INLINE
 from nmr_env.vecmath import exp4
 
@@ -62,8 +61,10 @@ SIGMA_PAPER_PRINTED = 1.0
 # |kappa| <= FACTORED_MAX so that none overflows (exp(2.5 * 280) ~ 1e304). Beyond the clip every
 # grade but the saturated one is below 1e-300, as the definitions give.
 FACTORED_MAX = 280.0
-_E2 = detmath.exp(-2.0)
-_E75 = detmath.exp(7.5)
+# detmath.exp(-2.0) and detmath.exp(7.5), written out so that importing compiles nothing (before the
+# prebuilt kernels of nmr_env.prebuilt are in the cache); tests/test_baselines_parts.py checks the bits
+_E2 = float.fromhex("0x1.152aaa3bf81ccp-3")
+_E75 = float.fromhex("0x1.c402b6eb1f6adp+10")
 
 
 @njit(**HOT_INLINE)

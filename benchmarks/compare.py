@@ -86,8 +86,8 @@ MEASUREMENTS = {
 }
 
 
-def _run(tree: Path, what: str) -> float:
-    env = {**os.environ, "PYTHONPATH": str(tree)}
+def _run(tree: Path, what: str, extra_env: dict | None = None) -> float:
+    env = {**os.environ, "PYTHONPATH": str(tree), **(extra_env or {})}
     cmd = [sys.executable, "-c", _SNIPPET, what]
     pin = MEASUREMENTS[what]["pin"]
     if pin is not None and shutil.which("taskset"):

@@ -4,6 +4,7 @@
     python -m nmr_env observation        the observation table of the env's docstring
     python -m nmr_env warmup             compile (or load) the kernels a first user touches
     python -m nmr_env selftest           this machine's trajectories against the committed hashes
+    python -m nmr_env prebuild [FILE]    the kernels compiled for shipping (nmr_env.prebuilt)
 """
 
 from __future__ import annotations
@@ -15,12 +16,16 @@ from .observation import observation_table
 
 
 def main(argv: list[str]) -> None:
-    if not argv or argv[0] not in ("layout", "observation", "warmup", "selftest"):
+    if not argv or argv[0] not in ("layout", "observation", "warmup", "selftest", "prebuild"):
         raise SystemExit(__doc__)
     if argv[0] == "selftest":
         from .selftest import main as selftest
 
         raise SystemExit(selftest(argv[1:]))
+    if argv[0] == "prebuild":
+        from .prebuilt import main as prebuild
+
+        raise SystemExit(prebuild(argv[1:]))
     if argv[0] == "warmup":
         from .warmup import warm_up
 

@@ -39,6 +39,11 @@ someone else may have put it there first, which in a shared ``/tmp`` anyone can.
 writable, kernels are also compiled in every process (one warning says so). A default directory
 of the user's that others may read (made by an earlier version) is made ``0700``. Fingerprint
 directories unused for :data:`STALE_DAYS` days are removed.
+
+Once the directory is chosen (and checked), :func:`nmr_env.prebuilt.install` fills it from the
+package's prebuilt kernels when this install's folders hold no cache there yet and the archive fits
+this process; otherwise the first kernel numba compiles prints one line saying that the engine
+compiles once now, and why the prebuilt kernels do not serve.
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ import hashlib
 import os
 import shutil
 import stat
+import sys
 import tempfile
 import time
 import warnings
@@ -55,8 +61,11 @@ from pathlib import Path
 
 import numba
 from numba import config
+from numba.core import event
 
-__all__ = ["CACHE", "CACHED", "CACHE_DIR", "HOT", "HOT_INLINE", "STALE_DAYS", "UnsafeCacheError"]
+from . import prebuilt
+
+__all__ = ["CACHE", "CACHED", "CACHE_DIR", "FINGERPRINT", "HOT", "HOT_INLINE", "STALE_DAYS", "UnsafeCacheError"]
 
 STALE_DAYS = 14
 
@@ -138,8 +147,26 @@ def _private_dir(path: Path) -> bool:
     return True
 
 
-def _choose_cache_dir() -> Path | None:
-    name = f"nmr_env-{_fingerprint()}"
+class _FirstCompile(event.Listener):
+    """Says once, when numba first compiles a kernel of this package, that the kernels compile now
+    (once) and why the prebuilt ones do not serve (a process that compiles nothing says nothing)."""
+
+    said = False
+
+    def on_start(self, ev) -> None:
+        module = getattr(ev.data["dispatcher"].py_func, "__module__", None) or ""
+        if not self.said and module.split(".")[0] in ("nmr_env", "baselines"):
+            self.said = True
+            print(f"nmr_env: compiling the engine once for this machine, about a minute before the first step "
+                  f"(prebuilt kernels {prebuilt.status()}); later processes load it from {CACHE_DIR}",
+                  file=sys.stderr)
+
+    def on_end(self, ev) -> None:
+        pass
+
+
+def _choose_cache_dir(fingerprint: str) -> Path | None:
+    name = f"nmr_env-{fingerprint}"
     user = os.environ.get("NUMBA_CACHE_DIR")
     if user and _writable(Path(user) / name):
         return _use(Path(user), name)
@@ -158,12 +185,14 @@ def _use(root: Path, name: str) -> Path:
     return root / name
 
 
+FINGERPRINT = _fingerprint()
+"""What the cache directory is named by (``nmr_env-<FINGERPRINT>``)."""
 if config.DISABLE_JIT:
     CACHE_DIR = None
     CACHE = False
 else:
     try:
-        CACHE_DIR = _choose_cache_dir()
+        CACHE_DIR = _choose_cache_dir(FINGERPRINT)
         _refused = None
     except UnsafeCacheError as e:
         CACHE_DIR, _refused = None, e
@@ -171,6 +200,8 @@ else:
     if CACHE:
         # read by every cache=True decorator from here on (nmr_env's, baselines', a user's)
         config.CACHE_DIR = str(CACHE_DIR)
+        if prebuilt.install(CACHE_DIR, FINGERPRINT).startswith("not installed"):
+            event.register("numba:compile", _FirstCompile())
     elif _refused is not None:
         warnings.warn(f"nmr_env: not caching compiled code: {_refused}, so someone else could put code there that "
                       "this process would run; kernels are compiled in every process. Remove that directory (it "

@@ -2,11 +2,13 @@
 
     python -m nmr_env warmup
 
-``make setup`` (and so ``make report`` and ``make test``) runs it after installing. It builds and
-steps the single env with each shipped expert and without one, the vector env on one and on
-several threads, a logged :func:`nmr_env.simulate` episode and the offline trigger rules; numba
-writes what it compiles to the cache directory of :mod:`nmr_env.jit`, so afterwards the first step
-of a new process takes well under a second (``docs/benchmarks/cold_start.md``).
+``make setup`` (and so ``make report`` and ``make test``) runs it after installing, and
+``python -m nmr_env prebuild`` runs it to make the prebuilt kernels (:mod:`nmr_env.prebuilt`). It
+builds and steps the single env with every controller of this distribution (``nmr_env``'s and
+``baselines``', not a third party's: their code is not the package's to ship) and without one,
+the vector env on one and on several threads, a logged :func:`nmr_env.simulate` episode and the
+offline trigger rules; numba writes what it compiles to the cache directory of :mod:`nmr_env.jit`,
+so afterwards the first step of a new process takes about a second (``docs/benchmarks/cold_start.md``).
 """
 
 from __future__ import annotations
@@ -23,11 +25,14 @@ def warm_up(verbose: bool = True) -> float:
     from . import ScenarioConfig, TriggerConfig, simulate
     from .env import resolve_controller
     from .formation_v0 import parallel_env
+    from .registry import CONTROLLERS
     from .trigger import apply_trigger
     from .vector_env import FormationVectorEnv
 
     t0 = time.perf_counter()
-    for expert in ("paper", "computed_torque", None):
+    ours = [name for name in CONTROLLERS.names()
+            if CONTROLLERS.factory(name).__module__.split(".")[0] in ("nmr_env", "baselines")]
+    for expert in (*ours, None):
         env = parallel_env(base_controller=expert, episode_seconds=0.2)
         env.reset(seed=0)
         while env.agents:
@@ -39,7 +44,7 @@ def warm_up(verbose: bool = True) -> float:
             vec.step(np.zeros((teams, 4, 2), np.float32))
     controller, trigger = resolve_controller("paper")
     simulate(ScenarioConfig(episode_seconds=0.1), controller, trigger)
-    for mode in ("relative", "dynamic"):
+    for mode in ("relative", "dynamic", "absolute", "every_sample"):
         apply_trigger(np.zeros(3), TriggerConfig(mode))
     seconds = time.perf_counter() - t0
     if verbose:

@@ -484,3 +484,10 @@ def test_evaluate_runs_more_rows_than_a_block_holds():
         alone = np.zeros((1, STATE_SIZE))
         np.testing.assert_array_equal(evaluate(PaperController(), rows[k:k + 1], alone)[0], w[k])
         np.testing.assert_array_equal(alone[0], together[k])
+
+
+def test_the_written_out_exponentials_are_detmaths():
+    from baselines import fuzzy
+    from nmr_env import detmath
+
+    assert (detmath.exp(-2.0), detmath.exp(7.5)) == (fuzzy._E2, fuzzy._E75)  # equal floats: the same bits

@@ -20,17 +20,16 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 OTHER_UID = 65534
 
-# nmr_env/jit.py alone (it imports numba and the standard library only): choosing the directory
-# is all it does at import, and no kernel needs compiling for it
-_PROBE = f"""
-import importlib.util, json, warnings
-spec = importlib.util.spec_from_file_location("jit_probe", {str(ROOT / "nmr_env" / "jit.py")!r})
-jit = importlib.util.module_from_spec(spec)
+# choosing the directory is all nmr_env.jit does at import, and nothing compiles at import; the
+# prebuilt kernels are off (NMR_ENV_PREBUILT=0 below: their copy into a fresh directory is
+# tests/test_prebuilt.py's), and only nmr_env's own warnings count
+_PROBE = """
+import json, warnings
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
-    spec.loader.exec_module(jit)
-print(json.dumps({{"dir": None if jit.CACHE_DIR is None else str(jit.CACHE_DIR),
-                  "warnings": [str(w.message) for w in caught]}}))
+    from nmr_env import jit
+print(json.dumps({"dir": None if jit.CACHE_DIR is None else str(jit.CACHE_DIR),
+                  "warnings": [str(w.message) for w in caught if str(w.message).startswith("nmr_env:")]}))
 """
 
 
@@ -39,7 +38,8 @@ def _cache_dir(tmp_path: Path, **env: str) -> tuple[Path | None, list[str]]:
     NUMBA_CACHE_DIR or XDG_CACHE_HOME unless given)."""
     base = {k: v for k, v in os.environ.items()
             if k not in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME", "NUMBA_DISABLE_JIT")}
-    base.update({"HOME": str(tmp_path / "home"), "TMPDIR": str(tmp_path / "tmp"), **env})
+    base.update({"HOME": str(tmp_path / "home"), "TMPDIR": str(tmp_path / "tmp"), "NMR_ENV_PREBUILT": "0",
+                 "PYTHONPATH": str(ROOT), **env})
     (tmp_path / "tmp").mkdir(exist_ok=True)
     out = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, check=True, env=base,
                          cwd=tmp_path)

@@ -4,6 +4,7 @@ shipped configs and models, and the main job runs from it, outside the source tr
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -69,23 +70,114 @@ runpy.run_module("training.main", run_name="__main__", alter_sys=True)
 """
 
 
+_PIP = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory) -> Path:
+    """The wheel, built from a copy of the tree (setuptools reuses a tree's build/ and would ship a
+    module removed since) with the prebuilt kernels of these sources in it (made when the tree's
+    are missing or stale, as ``make`` would)."""
+    from nmr_env import prebuilt
+    from nmr_env.jit import FINGERPRINT
+
+    tmp = tmp_path_factory.mktemp("wheel")
+    source, wheels = tmp / "source", tmp / "wheels"
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(".git", ".venv*", "build", "dist", "runs", "site",
+                                                                 "*.egg-info", "__pycache__", "docs"))
+    archive = source / "nmr_env" / prebuilt.ARCHIVE.name
+    if _archive_fingerprint(archive) != FINGERPRINT:
+        prebuilt.build(archive, verbose=False)
+    subprocess.run([*_PIP, "wheel", "--no-deps", "--no-build-isolation", "-w", str(wheels), str(source)], check=True,
+                   capture_output=True, timeout=600)
+    (built,) = wheels.glob("nmr_formation-*.whl")
+    return built
+
+
+def _archive_fingerprint(archive: Path) -> str | None:
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(archive) as z:
+            return json.loads(z.read("manifest.json"))["fingerprint"]
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        return None
+
+
+def _install(wheel: Path, site: Path) -> None:
+    subprocess.run([*_PIP, "install", "--no-deps", "--target", str(site), str(wheel)], check=True,
+                   capture_output=True, timeout=600)
+
+
+_FIRST_STEP = """
+import json, sys
+sys.path.insert(0, sys.argv[1])
+from numba.core import event
+compiles = []
+class Count(event.Listener):
+    def on_start(self, ev):
+        compiles.append(ev.data["dispatcher"].py_func.__qualname__)
+    def on_end(self, ev):
+        pass
+event.register("numba:compile", Count())
+import numpy as np
+import nmr_env
+from nmr_env import prebuilt
+from nmr_env.formation_v0 import parallel_env
+from nmr_env.vector_env import FormationVectorEnv
+env = parallel_env(base_controller="paper")
+env.reset(seed=0)
+env.step({a: np.zeros(2, np.float32) for a in env.agents})
+vec = FormationVectorEnv(8, base_controller="computed_torque_ff", parallel=True)
+vec.reset(seed=0)
+vec.step(np.zeros((8, 4, 2), np.float32))
+print(json.dumps({"nmr_env": nmr_env.__file__, "status": prebuilt.status(), "compiles": compiles}))
+"""
+
+
+def _host_fits() -> bool:
+    from llvmlite import binding as ll
+
+    from nmr_env.prebuilt import REQUIRED_FEATURES
+
+    host = ll.get_host_cpu_features()
+    return all(host.get(f, False) for f in REQUIRED_FEATURES)
+
+
 @pytest.mark.slow
-def test_the_wheel_runs_the_main_job_from_any_folder(tmp_path):
+@pytest.mark.skipif(not _host_fits(), reason="this CPU lacks a feature of x86-64-v3: the prebuilt kernels cannot run")
+def test_two_installs_take_their_first_step_without_compiling(wheel, tmp_path):
+    """Issue 18 item 2: the wheel's prebuilt kernels serve any install prefix. Two prefixes share one
+    fresh cache directory (numba files each install's kernels under other folder names there): each
+    install's first process fills its part from the archive, and neither it nor a later process
+    compiles a kernel on the way to the first step of the single and the vector env."""
+    cache, elsewhere = tmp_path / "cache", tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "NMR_ENV_"))}
+    env["NUMBA_CACHE_DIR"] = str(cache)
+    seen = []
+    for site in (tmp_path / "prefix-a", tmp_path / "prefix-b", tmp_path / "prefix-a"):
+        if not site.exists():
+            _install(wheel, site)
+        run = subprocess.run([sys.executable, "-I", "-c", _FIRST_STEP, str(site)], cwd=elsewhere, env=env,
+                             capture_output=True, text=True, timeout=600)
+        assert run.returncode == 0, run.stderr[-3000:]
+        out = json.loads(run.stdout.splitlines()[-1])
+        assert Path(out["nmr_env"]).resolve().is_relative_to(site.resolve())
+        assert out["compiles"] == [], f"{site.name} compiled {out['compiles']} ({out['status']})"
+        seen.append(out["status"])
+    assert seen[0].startswith("installed ") and seen[1].startswith("installed ") and seen[2] == "installed earlier"
+    assert "nmr_env: compiling" not in run.stderr
+
+
+@pytest.mark.slow
+def test_the_wheel_runs_the_main_job_from_any_folder(wheel, tmp_path):
     """Built, installed apart from the source tree (its dependencies come from this environment),
     and run with ``python -I`` from a folder outside it: the packages and the shipped configs and
     models come from the install, and the main job's smallest configuration writes its report."""
-    wheels, site, elsewhere = tmp_path / "wheels", tmp_path / "site", tmp_path / "elsewhere"
+    site, elsewhere = tmp_path / "site", tmp_path / "elsewhere"
     elsewhere.mkdir()
-    # built from a copy: setuptools reuses a tree's build/ and would ship a module removed since
-    source = tmp_path / "source"
-    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(".git", ".venv*", "build", "runs", "site", "*.egg-info",
-                                                                 "__pycache__", "docs"))
-    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
-    subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", str(wheels), str(source)], check=True,
-                   capture_output=True, timeout=600)
-    (wheel,) = wheels.glob("nmr_formation-*.whl")
-    subprocess.run([*pip, "install", "--no-deps", "--target", str(site), str(wheel)], check=True,
-                   capture_output=True, timeout=600)
+    _install(wheel, site)
     probe = subprocess.run([sys.executable, "-I", "-c", _PROBE, str(site)], cwd=elsewhere, capture_output=True,
                            text=True, check=True)
     where = json.loads(probe.stdout)

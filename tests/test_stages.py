@@ -10,10 +10,17 @@ import pytest
 from nmr_env.channel import ChannelConfig  # noqa: E402
 from nmr_env.controller import MEAS, compile_kernel, kernel_handle
 from nmr_env.dynamics import RobotParams, plant_constants, step, wheel_to_body
-from nmr_env.formation import FormationSpec, blf_capped_sum, constraint_violated, relative_geometry, wrap_angle
+from nmr_env.formation import (
+    FormationSpec,
+    blf_capped_sum,
+    blf_limit,
+    constraint_violated,
+    relative_geometry,
+    wrap_angle,
+)
 from nmr_env.layout import N_ROWS, L, R, group_fields
 from nmr_env.sensing import SensingConfig  # noqa: E402
-from nmr_env.stages.account import BLF_CAP, account
+from nmr_env.stages.account import BLF_CAP, BLF_LIMIT, account
 from nmr_env.stages.actuate import actuate
 from nmr_env.stages.communicate import IDEAL, communicate
 from nmr_env.stages.control import control, measurement
@@ -282,3 +289,7 @@ def test_the_dynamic_rule_with_scaled_thresholds_keeps_the_margin_of_the_command
         np.testing.assert_array_equal(_get(sc, f"u_{row}"), cmd)
         np.testing.assert_allclose(_get(sc, eta), decay * rule.eta0 + gain * (rule.lam * np.abs(cmd) + rule.lam2),
                                    rtol=1e-12)
+
+
+def test_the_written_out_blf_limit_is_the_functions_value():
+    assert blf_limit(BLF_CAP) == BLF_LIMIT  # equal floats, not zeros or NaNs: the same bits

@@ -12,7 +12,7 @@ import math
 
 from numba import njit
 
-from ..formation import blf_capped_sum, blf_limit, blf_ratio
+from ..formation import blf_capped_sum, blf_ratio
 from ..jit import HOT, HOT_INLINE
 from ..layout import L, R
 from ..vecmath import map_log
@@ -20,7 +20,10 @@ from ..vecmath import map_log
 __all__ = ["BLF_CAP", "account"]
 
 BLF_CAP = 10.0
-BLF_LIMIT = blf_limit(BLF_CAP)
+BLF_LIMIT = float.fromhex("0x1.ceb088b68e804p+28")
+"""``blf_limit(BLF_CAP)``, written out: computing it here would compile a kernel at import, before
+the cache holds the prebuilt kernels (:mod:`nmr_env.prebuilt`); ``tests/test_stages.py`` checks
+that it is that value, bit for bit."""
 
 
 @njit(**HOT_INLINE)
