@@ -607,9 +607,11 @@ class Engine:
         self.step_count[b] = 0
         self.status[b] = RUNNING
 
-    def measure(self, track, active=None):
-        """Fill the measurement rows and observations from the current states (no time passes)."""
-        self.advance(track, 0, active=active)
+    def measure(self, track, active=None, parallel=False):
+        """Fill the measurement rows and observations from the current states (no time passes);
+        ``parallel`` as in :meth:`advance` (a caller that steps on the threads measures there too,
+        so only one driver is compiled)."""
+        self.advance(track, 0, active=active, parallel=parallel)
 
     def advance(self, track, n_steps, log=None, active=None, parallel=False):
         """Run ``n_steps`` physics steps against the leader ``track`` ``(T, 6)``.

@@ -68,7 +68,7 @@ class _TerminalStateVectorEnv(FormationVectorEnv):
         """Reset the teams where ``mask`` is true; returns the observations of all teams."""
         for b in np.flatnonzero(mask):
             self._reset_team(int(b))
-        self.engine.measure(self._track, active=mask)
+        self.engine.measure(self._track, active=mask, parallel=self.parallel)
         return self.engine.obs.copy()
 
 

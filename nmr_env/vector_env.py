@@ -105,7 +105,7 @@ class FormationVectorEnv(VectorEnv):
             self._rngs = [np.random.default_rng(s) for s in seeds]
         for b in range(self.num_envs):
             self._reset_team(b)
-        self.engine.measure(self._track)
+        self.engine.measure(self._track, parallel=self.parallel)
         self._started = True
         return self.engine.obs.copy(), {}
 
@@ -155,7 +155,7 @@ class FormationVectorEnv(VectorEnv):
             infos["_final_obs"] = ended
             infos["final_info"] = final_info
             infos["_final_info"] = ended
-            eng.measure(self._track, active=ended)
+            eng.measure(self._track, active=ended, parallel=self.parallel)
             obs = eng.obs.copy()
         return obs, agent_rewards.sum(axis=1), terminated, truncated, infos
 

@@ -1,7 +1,7 @@
 """The same trajectories on every machine: the reference episodes of ``python -m nmr_env selftest``
-hash to the committed values natively, under numba's portable target, with numpy's SIMD dispatch
-disabled and with the JIT off; the compiled loops really are vectorised natively and really are
-not under the portable target."""
+hash to the committed values natively (the prebuilt kernels and kernels compiled for this host),
+under numba's portable target, with numpy's SIMD dispatch disabled and with the JIT off; the
+compiled loops really are vectorised natively and really are not under the portable target."""
 
 from __future__ import annotations
 
@@ -41,8 +41,18 @@ def _run(env_extra: dict[str, str], *args: str) -> subprocess.CompletedProcess:
 
 
 def test_native_episodes_hash_to_the_committed_values():
+    # this process's kernels: the prebuilt ones (x86-64-v3) when they fit this machine, else the host's
     assert selftest.run_cases(short=False) == COMMITTED["full"]
     assert selftest.run_cases(short=True) == COMMITTED["short"]
+
+
+@pytest.mark.slow
+def test_kernels_compiled_for_this_host_give_the_same_episodes(tmp_path):
+    """The other native code: compiled here for this CPU, as on a machine the prebuilt kernels do not
+    fit (nmr_env.prebuilt); a fresh cache, so nothing of the prebuilt archive is loaded."""
+    run = _run({"NMR_ENV_PREBUILT": "0", "NUMBA_CACHE_DIR": str(tmp_path)}, "-m", "nmr_env", "selftest")
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "prebuilt kernels not installed: NMR_ENV_PREBUILT=0" in run.stderr  # it did compile
 
 
 def _host_has_avx2() -> bool:
