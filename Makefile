@@ -45,10 +45,11 @@ report: $(STAMP) $(PREBUILT)
 	$(BIN)/python -m training.main --out runs/report
 
 # three phases, each timed by pytest's last line: the fast tests, the slow (training, packaging) ones,
-# the Ray/RLlib ones in their own venv
+# both on TEST_WORKERS processes (pytest-xdist), then the Ray/RLlib ones in their own venv
+TEST_WORKERS ?= 2
 test: $(STAMP) $(RAY_STAMP) $(DOCS_STAMP) $(PREBUILT)
-	$(BIN)/python -m pytest -q -m "not slow" --durations=10
-	$(BIN)/python -m pytest -q -m slow --durations=10
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) -m "not slow" --durations=10
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) -m slow --durations=10
 	$(RAY_BIN)/python -m pytest -q tests/test_ray.py tests/test_env_api.py
 
 sweep: $(RAY_STAMP)
