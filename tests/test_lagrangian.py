@@ -21,13 +21,17 @@ from training.evaluate import load_model, make_policy, run_episodes  # noqa: E40
 from training.lagrangian import (  # noqa: E402
     CSV_FIELDS,
     CSV_FILE,
+    DUAL_UPDATES,
     CostPenaltyVecEnv,
+    Dual,
     DualState,
     LagrangianConfig,
     LagrangianRunConfig,
     dual_ascent,
     load_lagrangian_config,
     multiplier_path_of,
+    normalised_error,
+    pid_update,
     read_history,
     save_lagrangian_config,
     train,
@@ -94,6 +98,55 @@ def test_lr_zero_keeps_the_multiplier():
     assert dual_ascent(0.3, [100.0], cfg) == 0.3
 
 
+def _lambdas(update: str, costs: list[float], cfg: LagrangianConfig) -> list[float]:
+    dual, out = Dual(cfg.lambda_init), []
+    for c in costs:
+        dual = DUAL_UPDATES[update](dual, [c], cfg)
+        out.append(dual.lam)
+    return out
+
+
+def test_the_pid_multiplier_rises_falls_and_leaves_its_cap_within_20_updates():
+    """Issue 19 item 4, on a synthetic cost sequence: 30 rollouts of episodes 100 times over the
+    limit (a from-scratch agent's start), then 40 at half the limit. The PID multiplier rises while
+    the cost is over the limit, reaches its cap, falls at once when the cost drops under it and is
+    below half the cap within 20 updates, and at 0 when the integral has run out; dual ascent with the
+    shipped lr_lambda (0.01) on the same sequence reaches its cap in 21 updates and is still at 99
+    40 updates later (it falls by lr_lambda (cost_limit - cost) = 0.025 per update)."""
+    limit, over, under = 5.0, [500.0] * 30, [2.5] * 40
+    pid = LagrangianConfig(cost_limit=limit, update="pid", kp=5.0, ki=10.0, kd=5.0, lambda_max=100.0)
+    lams = _lambdas("pid", over + under, pid)
+    rising, falling = lams[:30], lams[30:]
+    assert all(b >= a for a, b in zip(rising, rising[1:], strict=False)) and rising[0] > 0
+    assert rising[-1] == 100.0  # capped
+    assert all(b <= a for a, b in zip(lams[29:], lams[30:], strict=False)) and falling[0] < 100.0
+    assert falling[19] <= 50.0 and falling[-1] == 0.0
+    ascent = LagrangianConfig(cost_limit=limit, lr_lambda=0.01, lambda_max=100.0)
+    old = _lambdas("ascent", over + under, ascent)
+    assert old[20] == 100.0 and old[19] < 100.0 and old[-1] == pytest.approx(99.0)
+
+
+def test_the_pid_multiplier_holds_at_the_limit_and_without_episodes():
+    cfg = LagrangianConfig(cost_limit=5.0, update="pid", kp=2.0, ki=1.0, kd=0.0, lambda_max=10.0)
+    dual = pid_update(pid_update(Dual(0.0), [10.0], cfg), [10.0], cfg)  # e = 0.5 twice: I = 1
+    assert dual == Dual(pytest.approx(2.0 * 0.5 + 1.0), 1.0, 0.5)
+    at_limit = pid_update(dual, [5.0], cfg)
+    assert at_limit == Dual(1.0, 1.0, 0.0)  # e = 0: the integral's lambda, and it stays there
+    assert pid_update(at_limit, [5.0, 5.0], cfg) == at_limit
+    assert pid_update(at_limit, [], cfg) is at_limit  # no episode ended: no measurement
+    # the integral is clipped at lambda_max / ki: no excess is remembered beyond the cap
+    far = Dual(0.0)
+    for _ in range(50):
+        far = pid_update(far, [1e6], cfg)
+    assert far.integral == 10.0 and far.lam == 10.0
+
+
+def test_the_normalised_error_is_bounded():
+    assert normalised_error(10.0, 5.0) == 0.5 and normalised_error(0.0, 5.0) == -1.0
+    assert normalised_error(5.0, 5.0) == 0.0 and normalised_error(0.0, 0.0) == 0.0
+    assert normalised_error(1e9, 5.0) < 1.0 and normalised_error(3.0, 0.0) == 1.0
+
+
 # ---------------------------------------------------------------------------
 # config errors name the field and the value
 # ---------------------------------------------------------------------------
@@ -108,6 +161,11 @@ def test_lr_zero_keeps_the_multiplier():
     ({"lambda_max": 0.0}, "lagrangian.lambda_max", "0.0"),
     ({"lambda_init": 2.0, "lambda_max": 1.0}, "lagrangian.lambda_init", "2.0"),
     ({"lambda_init": -0.5}, "lagrangian.lambda_init", "-0.5"),
+    ({"update": "pi"}, "lagrangian.update", "'pi'"),
+    ({"update": "pid"}, "lagrangian.ki", "0.0"),
+    ({"update": "pid", "ki": 1.0, "lambda_max": math.inf}, "lagrangian.lambda_max", "inf"),
+    ({"kp": -1.0}, "lagrangian.kp", "-1.0"),
+    ({"kd": math.nan}, "lagrangian.kd", "nan"),
 ])
 def test_config_errors_name_the_field(over, field, value):
     with pytest.raises(C.ConfigError, match=rf"{field} = {value} is invalid"):
@@ -149,9 +207,15 @@ def test_config_round_trips_and_the_shipped_one_loads(tmp_path):
 
 
 def test_dual_state_files_are_checked(tmp_path):
-    state = DualState(0.25, (1.0, 2.5), 640)
+    state = DualState(0.25, (1.0, 2.5), 640, integral=3.5, error=-0.25)
     state.save(tmp_path / "s.json")
     assert DualState.load(tmp_path / "s.json") == state
+    # a multiplier file of format 1 (before the pid update) reads with an empty pid memory
+    (tmp_path / "v1.json").write_text(json.dumps({"format": "nmr_formation.lagrangian/1", "lambda": 0.5,
+                                                  "pending": [], "timesteps": 64}))
+    assert DualState.load(tmp_path / "v1.json") == DualState(0.5, (), 64)
+    with pytest.raises(ValueError, match="error = 2.0 is invalid"):
+        DualState(0.0, error=2.0)
     with pytest.raises(ValueError, match="lam = -1.0 is invalid"):
         DualState(-1.0)
     (tmp_path / "bad.json").write_text('{"format": "other", "lambda": 1.0}')
@@ -273,6 +337,31 @@ def test_resume_restores_lambda(run_dir, tmp_path):
     assert before and after and all(r["timesteps"] != 99999 for r in history)
     assert all(r["lambda"] >= 42.0 for r in after)
     assert DualState.load(run / "lagrangian.json").lam >= 42.0
+
+
+def test_a_pid_run_keeps_its_integral_across_a_resume(tmp_path):
+    """The pid update in a real run: its memory (integral, last error) is in every multiplier file,
+    and a resumed run goes on from the checkpoint's, not from zero."""
+    cfg = tiny({"update": "pid", "kp": 0.5, "ki": 0.2, "kd": 0.0, "lambda_max": 10.0})
+    run = train(cfg, tmp_path / "pid")
+    final = DualState.load(run / "lagrangian.json")
+    assert final.integral > 0 and final.error == 1.0  # limit 0, every episode costs: e = 1
+    assert final.lam == pytest.approx(min(0.5 + 0.2 * final.integral, 10.0))
+    ckpt = sorted((run / "checkpoints").glob("rl_model_*_steps.zip"))[0]
+    saved = DualState.load(multiplier_path_of(ckpt))
+    assert 0 < saved.integral <= final.integral
+    for name in ("model.zip", "train_info.json"):  # as if killed after its first checkpoint
+        (run / name).unlink()
+    train(replace_total(cfg, 768), run, resume=ckpt)
+    resumed = DualState.load(run / "lagrangian.json")
+    updates = sum(1 for r in read_history(run / CSV_FILE) if r["timesteps"] > saved.timesteps and r["episodes"])
+    assert resumed.integral == pytest.approx(saved.integral + updates)
+
+
+def replace_total(cfg: LagrangianRunConfig, total: int) -> LagrangianRunConfig:
+    from dataclasses import replace
+
+    return replace(cfg, train=replace(cfg.train, total_timesteps=total))
 
 
 def test_resume_with_other_lagrangian_settings_is_refused(run_dir, tmp_path):

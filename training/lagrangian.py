@@ -19,8 +19,10 @@ from .sb3.lagrangian import (
     CONFIG_FILE,
     CSV_FIELDS,
     CSV_FILE,
+    DUAL_UPDATES,
     STATE_FILE,
     CostPenaltyVecEnv,
+    Dual,
     DualAscentCallback,
     DualState,
     LagrangianConfig,
@@ -30,16 +32,18 @@ from .sb3.lagrangian import (
     keep_history,
     load_lagrangian_config,
     multiplier_path_of,
+    normalised_error,
+    pid_update,
     read_dual_of,
     read_history,
     save_lagrangian_config,
     train,
 )
 
-__all__ = ["CONFIG_FILE", "CSV_FIELDS", "CSV_FILE", "STATE_FILE", "CostPenaltyVecEnv", "DualAscentCallback",
-           "DualState", "LagrangianConfig", "LagrangianHooks", "LagrangianRunConfig", "dual_ascent", "keep_history",
-           "load_lagrangian_config", "main", "multiplier_path_of", "read_dual_of", "read_history",
-           "save_lagrangian_config", "train"]
+__all__ = ["CONFIG_FILE", "CSV_FIELDS", "CSV_FILE", "DUAL_UPDATES", "STATE_FILE", "CostPenaltyVecEnv", "Dual",
+           "DualAscentCallback", "DualState", "LagrangianConfig", "LagrangianHooks", "LagrangianRunConfig",
+           "dual_ascent", "keep_history", "load_lagrangian_config", "main", "multiplier_path_of", "normalised_error",
+           "pid_update", "read_dual_of", "read_history", "save_lagrangian_config", "train"]
 
 
 def main(argv: Sequence[str] | None = None) -> Path:

@@ -15,9 +15,24 @@ is solved by alternating two steps:
 
 - **primal**: PPO maximises the return of ``r_t - lambda c_t`` (:class:`CostPenaltyVecEnv`, below
   ``VecMonitor`` and ``VecNormalize``, so the penalty is normalised with the rest of the reward);
-- **dual**: after each rollout, ``lambda <- clip(lambda + lr_lambda (C - cost_limit), 0,
-  lambda_max)`` (:func:`dual_ascent`), ``C`` the mean cost of the follower episodes that ended
-  during the rollout (:class:`DualAscentCallback`).
+- **dual**: after each rollout in which follower episodes ended, a rule of :data:`DUAL_UPDATES`
+  (``lagrangian.update``) moves ``lambda`` from ``C``, the mean cost of those episodes
+  (:class:`DualAscentCallback`):
+
+  - ``ascent`` (the default): projected dual ascent, ``lambda <- clip(lambda + lr_lambda (C -
+    cost_limit), 0, lambda_max)`` (:func:`dual_ascent`);
+  - ``pid``: the PID-controlled multiplier of Stooke, Achiam & Abbeel (2020, *Responsive Safety in
+    Reinforcement Learning by PID Lagrangian Methods*, Algorithm 2) on the cost-normalised error
+    ``e = (C - cost_limit) / max(C, cost_limit)`` (:func:`pid_update`).
+
+**Why a second rule.** Dual ascent's step is the excess in cost-steps, which is unbounded above and
+at most ``cost_limit`` below: a from-scratch agent whose first episodes cost hundreds of cost-steps
+drives ``lambda`` to ``lambda_max`` in a few updates, and once the cost is under the limit it falls
+by at most ``lr_lambda * cost_limit`` per update (0.05 with the shipped config, 2,000 updates from
+the cap). The normalised error lies in ``[-1, 1]``, so rising and falling are equally fast; the
+integral is clipped where it alone gives ``lambda_max`` (anti-windup), so no excess is remembered
+beyond the cap; the proportional term lowers ``lambda`` at once when the cost falls under the limit,
+and the derivative term (on rises only, as in the paper) damps the overshoot.
 
 **Per-episode normalisation.** ``C - cost_limit`` is the dual gradient in the limit's own unit,
 cost-steps per follower episode, so ``lr_lambda`` reads as "multiplier per cost-step of excess".
@@ -55,6 +70,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -74,6 +90,8 @@ __all__ = [
     "CSV_FIELDS",
     "CSV_FILE",
     "CostPenaltyVecEnv",
+    "DUAL_UPDATES",
+    "Dual",
     "DualAscentCallback",
     "DualState",
     "LagrangianConfig",
@@ -84,6 +102,8 @@ __all__ = [
     "keep_history",
     "load_lagrangian_config",
     "multiplier_path_of",
+    "normalised_error",
+    "pid_update",
     "read_dual_of",
     "read_history",
     "save_lagrangian_config",
@@ -103,7 +123,8 @@ CSV_FIELDS = ("timesteps", "episodes", "episode_cost", "task_return", "lambda")
 
 
 # Written into every multiplier file, so a future layout change is detected rather than misread.
-STATE_FORMAT = "nmr_formation.lagrangian/1"
+STATE_FORMAT = "nmr_formation.lagrangian/2"
+_STATE_FORMAT_1 = "nmr_formation.lagrangian/1"  # without the pid update's memory; still read
 
 
 # ---------------------------------------------------------------------------
@@ -134,6 +155,16 @@ class LagrangianConfig:
     lambda_max: float = 100.0
     """Upper clip of lambda, so an infeasible early stretch cannot bury the task reward for good
     (the rule lowers lambda by at most lr_lambda * cost_limit per update)."""
+    update: str = "ascent"
+    """The dual update, a name of :data:`DUAL_UPDATES`: ``ascent`` (uses ``lr_lambda``) or ``pid``
+    (uses ``kp``, ``ki``, ``kd``)."""
+    kp: float = 0.0
+    """``pid``: lambda per unit of normalised error (the error is in ``[-1, 1]``)."""
+    ki: float = 0.0
+    """``pid``: lambda per unit of summed normalised error (> 0: ``lambda_max / ki`` updates of full
+    excess reach the cap, as many of zero cost leave it)."""
+    kd: float = 0.0
+    """``pid``: lambda per unit of rise of the normalised error since the last update."""
 
     def __post_init__(self):
         _require(_number(self.cost_limit) and math.isfinite(self.cost_limit) and self.cost_limit >= 0,
@@ -144,6 +175,16 @@ class LagrangianConfig:
                  "a number > 0 (.inf: no clip)")
         _require(_number(self.lambda_init) and 0 <= self.lambda_init <= self.lambda_max, "lambda_init",
                  self.lambda_init, f"a number in [0, lambda_max = {self.lambda_max}]")
+        _require(isinstance(self.update, str) and self.update in DUAL_UPDATES, "update", self.update,
+                 f"one of {sorted(DUAL_UPDATES)}")
+        for name in ("kp", "ki", "kd"):
+            value = getattr(self, name)
+            _require(_number(value) and math.isfinite(value) and value >= 0, name, value, "a finite number >= 0")
+        if self.update == "pid":
+            _require(self.ki > 0, "ki", self.ki, "a number > 0 with update: pid (the integral holds lambda "
+                     "where the cost meets the limit)")
+            _require(math.isfinite(self.lambda_max), "lambda_max", self.lambda_max,
+                     "finite with update: pid (the integral's clip is lambda_max / ki)")
 
 
 @dataclass(frozen=True)
@@ -190,6 +231,18 @@ def cost_limit_of(run_dir: Path) -> float | None:
 # ---------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class Dual:
+    """The multiplier and what a dual update remembers between updates."""
+
+    lam: float
+    """The multiplier in use."""
+    integral: float = 0.0
+    """``pid``: the clipped sum of normalised errors (:func:`pid_update`)."""
+    error: float = 0.0
+    """``pid``: the normalised error of the last update."""
+
+
 def dual_ascent(lam: float, episode_costs: Sequence[float], cfg: LagrangianConfig) -> float:
     """One projected dual step: ``clip(lam + lr_lambda (mean(episode_costs) - cost_limit), 0,
     lambda_max)``; ``lam`` unchanged when no episode ended."""
@@ -197,6 +250,38 @@ def dual_ascent(lam: float, episode_costs: Sequence[float], cfg: LagrangianConfi
         return lam
     step = cfg.lr_lambda * (float(np.mean(episode_costs)) - cfg.cost_limit)
     return float(min(max(lam + step, 0.0), cfg.lambda_max))
+
+
+def _ascent(dual: Dual, episode_costs: Sequence[float], cfg: LagrangianConfig) -> Dual:
+    return Dual(dual_ascent(dual.lam, episode_costs, cfg), dual.integral, dual.error)
+
+
+def normalised_error(cost: float, limit: float) -> float:
+    """``(cost - limit) / max(cost, limit)``, in ``[-1, 1]``: 1 far above the limit, -1 at zero cost
+    under a positive limit, 0 at the limit (and when both are 0)."""
+    scale = max(cost, limit)
+    return (cost - limit) / scale if scale > 0 else 0.0
+
+
+def pid_update(dual: Dual, episode_costs: Sequence[float], cfg: LagrangianConfig) -> Dual:
+    """The PID-controlled multiplier (Stooke et al. 2020, Algorithm 2) on the normalised error
+    ``e`` of the mean episode cost (:func:`normalised_error`)::
+
+        I      <- clip(I + e, 0, lambda_max / ki)      (anti-windup: I alone never exceeds the cap)
+        lambda <- clip(kp e + ki I + kd max(e - e_prev, 0), 0, lambda_max)
+
+    ``dual`` unchanged when no episode ended. With ``kp = kd = 0`` it is dual ascent on the
+    normalised error, clipped."""
+    if len(episode_costs) == 0:
+        return dual
+    e = normalised_error(float(np.mean(episode_costs)), cfg.cost_limit)
+    integral = min(max(dual.integral + e, 0.0), cfg.lambda_max / cfg.ki)
+    lam = cfg.kp * e + cfg.ki * integral + cfg.kd * max(e - dual.error, 0.0)
+    return Dual(float(min(max(lam, 0.0), cfg.lambda_max)), float(integral), float(e))
+
+
+DUAL_UPDATES = MappingProxyType({"ascent": _ascent, "pid": pid_update})
+"""The dual updates by name (``lagrangian.update``): ``(Dual, episode costs, config) -> Dual``."""
 
 
 @dataclass(frozen=True)
@@ -209,18 +294,30 @@ class DualState:
     """Costs of the episodes that ended since the last update (used by the next one)."""
     timesteps: int = 0
     """Agent steps of the model at which the state was taken."""
+    integral: float = 0.0
+    """The ``pid`` update's integral (:class:`Dual`; 0 for ``ascent``)."""
+    error: float = 0.0
+    """The ``pid`` update's last normalised error."""
 
     def __post_init__(self):
         if not (_number(self.lam) and math.isfinite(self.lam) and self.lam >= 0):
             raise ValueError(f"lam = {self.lam!r} is invalid; allowed: a finite number >= 0")
+        if not (_number(self.integral) and math.isfinite(self.integral) and self.integral >= 0):
+            raise ValueError(f"integral = {self.integral!r} is invalid; allowed: a finite number >= 0")
+        if not (_number(self.error) and -1.0 <= self.error <= 1.0):
+            raise ValueError(f"error = {self.error!r} is invalid; allowed: a number in [-1, 1]")
         if not all(_number(c) and math.isfinite(c) and c >= 0 for c in self.pending):
             raise ValueError(f"pending = {self.pending!r} is invalid; allowed: finite episode costs >= 0")
         if isinstance(self.timesteps, bool) or not isinstance(self.timesteps, int) or self.timesteps < 0:
             raise ValueError(f"timesteps = {self.timesteps!r} is invalid; allowed: an integer >= 0")
 
+    @property
+    def dual(self) -> Dual:
+        return Dual(self.lam, self.integral, self.error)
+
     def save(self, path: str | Path) -> None:
         write_json(Path(path), {"format": STATE_FORMAT, "lambda": self.lam, "pending": list(self.pending),
-                                "timesteps": self.timesteps})
+                                "timesteps": self.timesteps, "integral": self.integral, "error": self.error})
 
     @classmethod
     def load(cls, path: str | Path) -> DualState:
@@ -229,11 +326,13 @@ class DualState:
             doc = json.loads(path.read_text())
         except (OSError, ValueError) as e:
             raise ValueError(f"{path}: not a readable multiplier file ({type(e).__name__}: {e})") from None
-        if not isinstance(doc, dict) or doc.get("format") != STATE_FORMAT:
+        if not isinstance(doc, dict) or doc.get("format") not in (STATE_FORMAT, _STATE_FORMAT_1):
             found = doc.get("format") if isinstance(doc, dict) else None
             raise ValueError(f"{path}: format = {found!r}; expected {STATE_FORMAT!r}")
         try:
-            return cls(doc["lambda"], tuple(doc["pending"]), doc["timesteps"])
+            # format 1 (before the pid update) has no integral and error: dual ascent needs neither
+            return cls(doc["lambda"], tuple(doc["pending"]), doc["timesteps"], doc.get("integral", 0.0),
+                       doc.get("error", 0.0))
         except (KeyError, TypeError, ValueError) as e:
             raise ValueError(f"{path}: {type(e).__name__}: {e}") from None
 
@@ -292,23 +391,26 @@ class CostPenaltyVecEnv(VecEnvWrapper):
 
 class DualAscentCallback(BaseCallback):
     """Collect the finished episodes' costs at each step; at the end of each rollout update the
-    multiplier (:func:`dual_ascent`), hand it to ``penalty``, log ``lagrangian/*`` and append a row to
-    ``csv_path``."""
+    multiplier (the config's rule of :data:`DUAL_UPDATES`), hand it to ``penalty``, log
+    ``lagrangian/*`` and append a row to ``csv_path``."""
 
     def __init__(self, cfg: LagrangianConfig, penalty: CostPenaltyVecEnv, csv_path: Path):
         super().__init__()
         self.cfg = cfg
         self.penalty = penalty
+        self.dual = Dual(penalty.lam)
         self.log = CsvLog(csv_path, CSV_FIELDS)
         self.pending: list[float] = []
         self.returns: list[float] = []
 
     def restore(self, state: DualState) -> None:
+        self.dual = state.dual
         self.penalty.lam = state.lam
         self.pending = list(state.pending)
 
     def state(self) -> DualState:
-        return DualState(self.penalty.lam, tuple(self.pending), int(self.model.num_timesteps))
+        return DualState(self.dual.lam, tuple(self.pending), int(self.model.num_timesteps), self.dual.integral,
+                         self.dual.error)
 
     def _on_step(self) -> bool:
         for info in self.locals["infos"]:
@@ -318,7 +420,8 @@ class DualAscentCallback(BaseCallback):
         return True
 
     def _on_rollout_end(self) -> None:
-        lam = dual_ascent(self.penalty.lam, self.pending, self.cfg)
+        self.dual = DUAL_UPDATES[self.cfg.update](self.dual, self.pending, self.cfg)
+        lam = self.dual.lam
         n = len(self.pending)
         cost = float(np.mean(self.pending)) if n else math.nan
         task = float(np.mean(self.returns)) if self.returns else math.nan
