@@ -49,7 +49,7 @@ report: $(STAMP) $(PREBUILT)
 TEST_WORKERS ?= 2
 test: $(STAMP) $(RAY_STAMP) $(DOCS_STAMP) $(PREBUILT)
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) -m "not slow" --durations=10
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) -m slow --durations=10
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup -m slow --durations=10
 	$(RAY_BIN)/python -m pytest -q tests/test_ray.py tests/test_env_api.py
 
 sweep: $(RAY_STAMP)
@@ -67,9 +67,11 @@ bench: $(STAMP)
 docs: $(DOCS_STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
-# the wheel, with the prebuilt kernels in it
+# the wheel, with the prebuilt kernels in it (build/ first removed: setuptools would ship a module
+# deleted since from it, and the wheel's sources would no longer be the archive's)
 wheel: $(STAMP) $(PREBUILT)
+	rm -rf build
 	$(BIN)/pip wheel --no-deps --no-build-isolation -w dist .
 
 clean:
-	rm -rf $(VENV) $(RAY_VENV) runs site dist $(PREBUILT)
+	rm -rf $(VENV) $(RAY_VENV) runs site dist build $(PREBUILT)

@@ -42,8 +42,8 @@ directories unused for :data:`STALE_DAYS` days are removed.
 
 Once the directory is chosen (and checked), :func:`nmr_env.prebuilt.install` fills it from the
 package's prebuilt kernels when this install's folders hold no cache there yet and the archive fits
-this process; otherwise the first kernel numba compiles prints one line saying that the engine
-compiles once now, and why the prebuilt kernels do not serve.
+this process; the first kernel of this package that numba compiles all the same prints one line
+saying so, with what became of the prebuilt kernels.
 """
 
 from __future__ import annotations
@@ -73,8 +73,8 @@ STALE_DAYS = 14
 def _fingerprint() -> str:
     """Hash of the sources that compiled code depends on (this package and ``baselines``)."""
     h = hashlib.sha256(numba.__version__.encode())
-    here = Path(__file__).resolve().parent
-    for package in (here, here.parent / "baselines"):
+    root = Path(__file__).resolve().parent.parent
+    for package in (root / name for name in prebuilt.PACKAGES):
         for path in sorted(package.rglob("*.py")):
             h.update(path.relative_to(package.parent).as_posix().encode())
             h.update(path.read_bytes())
@@ -148,17 +148,17 @@ def _private_dir(path: Path) -> bool:
 
 
 class _FirstCompile(event.Listener):
-    """Says once, when numba first compiles a kernel of this package, that the kernels compile now
-    (once) and why the prebuilt ones do not serve (a process that compiles nothing says nothing)."""
+    """Says once, when numba first compiles a kernel of this package, that kernels compile now (once)
+    and what became of the prebuilt ones (a process that compiles nothing says nothing)."""
 
     said = False
 
     def on_start(self, ev) -> None:
         module = getattr(ev.data["dispatcher"].py_func, "__module__", None) or ""
-        if not self.said and module.split(".")[0] in ("nmr_env", "baselines"):
+        if not self.said and module.split(".")[0] in prebuilt.PACKAGES:
             self.said = True
-            print(f"nmr_env: compiling the engine once for this machine, about a minute before the first step "
-                  f"(prebuilt kernels {prebuilt.status()}); later processes load it from {CACHE_DIR}",
+            print(f"nmr_env: compiling kernels for this machine, once (about a minute for the whole engine; "
+                  f"prebuilt kernels: {prebuilt.status()}); later processes load them from {CACHE_DIR}",
                   file=sys.stderr)
 
     def on_end(self, ev) -> None:
@@ -200,8 +200,8 @@ else:
     if CACHE:
         # read by every cache=True decorator from here on (nmr_env's, baselines', a user's)
         config.CACHE_DIR = str(CACHE_DIR)
-        if prebuilt.install(CACHE_DIR, FINGERPRINT).startswith("not installed"):
-            event.register("numba:compile", _FirstCompile())
+        prebuilt.install(CACHE_DIR, FINGERPRINT)
+        event.register("numba:compile", _FirstCompile())
     elif _refused is not None:
         warnings.warn(f"nmr_env: not caching compiled code: {_refused}, so someone else could put code there that "
                       "this process would run; kernels are compiled in every process. Remove that directory (it "

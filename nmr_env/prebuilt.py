@@ -12,17 +12,22 @@ its private cache directory: when that directory holds no cache yet and the arch
 process, its files are written there, and numba loads them as its own cache from then on.
 
 What "fits" means, each checked against the archive's manifest (a mismatch leaves the directory
-alone: numba compiles as it would without the archive, and :mod:`nmr_env.jit` prints one line
-saying so and why):
+alone: numba compiles as it would without the archive, and the first kernel it compiles prints one
+line saying so and why, :mod:`nmr_env.jit`):
 
 - the sources: the fingerprint of :mod:`nmr_env.jit` (the package's and ``baselines``' sources
   and the numba version), so an edited checkout never loads stale code;
-- exact numba and llvmlite versions, the Python version and ABI flags (cache file names and the
-  pickled index depend on them), and the target triple (``x86_64-unknown-linux-gnu``);
+- exact numba and llvmlite versions, numpy's minor version (numba types numpy calls by it), the
+  Python version and ABI flags (cache file names and the pickled index depend on them), and the
+  target triple (``x86_64-unknown-linux-gnu``);
 - the CPU: numba's target must be the host's (neither ``NUMBA_CPU_NAME`` nor
   ``NUMBA_CPU_FEATURES`` set; a pinned target gets exactly that target's code, compiled) and the
   host must have every feature of :data:`REQUIRED_FEATURES`. Or numba is pinned to the archive's
-  own target.
+  own target, both variables.
+
+One process installs at a time (a lock file beside the marker); the marker is written last and a
+failed install removes what it wrote, so a half-filled cache never passes for a complete one. The
+archive is built with every other ``NUMBA_`` setting of the builder's environment removed.
 
 How it does not change the user's code: numba keys each cached function by its signature and a
 "magic tuple" (triple, CPU name, CPU features) of the codegen that compiled it. The archive's
@@ -37,12 +42,14 @@ show in a result.
 
 numba files a module's cache under a name derived from the module's absolute directory; the
 archive stores files by the package-relative directory and :func:`install` names them for where
-the package is now, so one archive serves every install prefix. ``NMR_ENV_PREBUILT=0`` turns the
-archive off (to measure a compile from scratch: ``benchmarks.cold_start``).
+the package is now, so one archive serves every install prefix. ``NMR_ENV_PREBUILT=0`` keeps the
+archive out of a fresh cache (to measure a compile from scratch: ``benchmarks.cold_start``); a
+cache it was installed into earlier keeps what it holds.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import pickle
@@ -52,7 +59,22 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-__all__ = ["ARCHIVE", "MANIFEST", "REQUIRED_FEATURES", "TARGET_CPU", "build", "install", "pack", "status"]
+import llvmlite
+import numba
+import numpy as np
+from llvmlite import binding as ll
+from numba import config
+from numba.core.caching import UserProvidedCacheLocator
+from numba.core.registry import cpu_target
+from numba.core.serialize import dumps
+
+try:
+    import fcntl
+except ImportError:  # Windows: no flock; concurrent first processes there may install twice (the same files)
+    fcntl = None
+
+__all__ = ["ARCHIVE", "MANIFEST", "PACKAGES", "REQUIRED_FEATURES", "TARGET_CPU", "build", "host_fits", "host_magic",
+           "install", "pack", "status"]
 
 ARCHIVE = Path(__file__).with_name("prebuilt.zip")
 """The package's archive (absent in a checkout until ``python -m nmr_env prebuild`` made it)."""
@@ -65,7 +87,9 @@ REQUIRED_FEATURES = ("cmov", "cx8", "fxsr", "mmx", "sse", "sse2", "cx16", "sahf"
                      "sse4.2", "ssse3", "avx", "avx2", "bmi", "bmi2", "f16c", "fma", "lzcnt", "movbe", "xsave")
 """The features of :data:`TARGET_CPU` (the psABI's levels v1-v3, in LLVM's names): a host must have
 them all to run the archive's code."""
-_PACKAGES = ("nmr_env", "baselines")  # whose compiled functions the archive holds (jit's fingerprint)
+PACKAGES = ("nmr_env", "baselines")
+"""The packages whose compiled functions the archive holds (and whose sources :mod:`nmr_env.jit`
+fingerprints)."""
 _OFF = "NMR_ENV_PREBUILT"
 _INDEX = ".nbi.json"  # an index in the archive: JSON data (_index_template), made a numba index by install
 
@@ -77,11 +101,16 @@ def status() -> str:
     return _status
 
 
+def _root() -> Path:
+    # numba names a module's cache folder after os.path.abspath of its file, symbolic links kept:
+    # resolving them here would fill folders numba never reads
+    return Path(os.path.abspath(__file__)).parent.parent
+
+
 def _package_dirs() -> dict[str, Path]:
     """Package-relative name (``nmr_env/stages``) -> absolute directory, for every source folder."""
-    root = Path(__file__).resolve().parent.parent
-    dirs = {}
-    for package in _PACKAGES:
+    root, dirs = _root(), {}
+    for package in PACKAGES:
         for path in sorted((root / package).rglob("*.py")):
             dirs.setdefault(path.parent.relative_to(root).as_posix(), path.parent)
     return dirs
@@ -89,30 +118,43 @@ def _package_dirs() -> dict[str, Path]:
 
 def _subpath(directory: Path) -> str:
     """The name numba gives the cache folder of a module in ``directory`` (its locator's rule)."""
-    from numba.core.caching import _CacheLocator
-
-    return _CacheLocator.get_suitable_cache_subpath(str(directory / "module.py"))
+    return UserProvidedCacheLocator.get_suitable_cache_subpath(str(directory / "module.py"))
 
 
-def _host_magic():
-    from numba.core.registry import cpu_target
+def host_magic() -> tuple[str, str, str]:
+    """numba's key of this process's code generator: ``(triple, CPU name, CPU features)``."""
+    return tuple(cpu_target.target_context.codegen().magic_tuple())
 
-    return cpu_target.target_context.codegen().magic_tuple()
+
+def host_fits() -> bool:
+    """Whether this CPU has every feature of :data:`TARGET_CPU` (so the archive's code runs here)."""
+    host = ll.get_host_cpu_features()
+    return all(host.get(f, False) for f in REQUIRED_FEATURES)
 
 
 def _versions() -> dict:
-    import llvmlite
-    import numba
-
-    return {"numba": numba.__version__, "llvmlite": llvmlite.__version__,
+    numpy = ".".join(np.__version__.split(".")[:2])  # numba's typing of numpy differs across minors
+    return {"numba": numba.__version__, "llvmlite": llvmlite.__version__, "numpy": numpy,
             "python": f"{sys.version_info[0]}.{sys.version_info[1]}{getattr(sys, 'abiflags', '')}"}
+
+
+def _target_unfit(manifest: dict) -> str | None:
+    """Why numba's target in this process is not one the archive's code is for (``None``: it is)."""
+    if config.CPU_NAME is None and config.CPU_FEATURES is None:
+        missing = [f for f in REQUIRED_FEATURES if not ll.get_host_cpu_features().get(f, False)]
+        return f"this CPU lacks {', '.join(missing)} of {TARGET_CPU}" if missing else None
+    # a pinned target gets exactly that target's code: the archive's only if both match
+    # (NUMBA_CPU_NAME alone keeps the host's features)
+    for var, have, want in (("NUMBA_CPU_NAME", config.CPU_NAME, manifest.get("cpu")),
+                            ("NUMBA_CPU_FEATURES", config.CPU_FEATURES, manifest.get("features"))):
+        if have != want:
+            shown = "unset" if have is None else repr(have)
+            return f"numba's target is pinned ({var} {shown}; the archive is for {var} {want!r})"
+    return None
 
 
 def _unfit(manifest: dict, fingerprint: str) -> str | None:
     """Why the archive cannot serve this process (``None``: it can)."""
-    from llvmlite import binding as ll
-    from numba import config
-
     if manifest.get("format") != FORMAT:
         return f"archive format {manifest.get('format')!r}, this version reads {FORMAT}"
     if manifest.get("fingerprint") != fingerprint:
@@ -120,24 +162,24 @@ def _unfit(manifest: dict, fingerprint: str) -> str | None:
     for key, have in _versions().items():
         if manifest.get(key) != have:
             return f"it was built with {key} {manifest.get(key)}, this is {key} {have}"
-    magic = _host_magic()
-    if manifest.get("triple") != magic[0]:
-        return f"it was built for {manifest.get('triple')}, this is {magic[0]}"
-    if config.CPU_NAME is None and config.CPU_FEATURES is None:
-        host = ll.get_host_cpu_features()
-        missing = [f for f in REQUIRED_FEATURES if not host.get(f, False)]
-        if missing:
-            return f"this CPU lacks {', '.join(missing)} of {TARGET_CPU}"
-        return None
-    if (config.CPU_NAME, config.CPU_FEATURES or "") != (manifest.get("cpu"), manifest.get("features")):
-        return f"numba is pinned to the target {config.CPU_NAME!r} (NUMBA_CPU_NAME), the archive's is {TARGET_CPU}"
-    return None
+    triple = host_magic()[0]
+    if manifest.get("triple") != triple:
+        return f"it was built for {manifest.get('triple')}, this is {triple}"
+    return _target_unfit(manifest)
 
 
 def _write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f"{path.name}.tmp.{os.getpid()}")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    """``data`` into ``path`` through a temporary file of a unique name (two processes, or two
+    containers with the same pid, never share one), removed on failure."""
+    fd, tmp = tempfile.mkstemp(prefix=f"{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
 class _Pickled:
@@ -156,7 +198,6 @@ class _Pickled:
 def _index_template(index: Path, magic) -> dict:
     """A numba index file (a pickled version string, then ``(source stamp, {(signature, magic tuple,
     hashes): data file})`` as one more pickle) as JSON data, each signature as its pickle."""
-    from numba.core.serialize import dumps
 
     with open(index, "rb") as f:
         version = pickle.load(f)
@@ -181,51 +222,80 @@ def install(cache_dir: Path, fingerprint: str) -> str:
     """Write the archive's cache files into ``cache_dir`` for this install's folders when none of
     them holds a cache yet and the archive fits this process (module docstring). Returns (and keeps,
     for :func:`status`) what it did: ``installed ...``, ``installed earlier``, ``compiled here
-    earlier`` (this install's folders already hold numba's own cache) or ``not installed: <why>``;
-    only the last means that the kernels compile now."""
+    earlier`` (this install's folders already hold numba's own cache) or ``not installed: <why>``.
+
+    One process at a time installs (a lock file in ``cache_dir``); the marker file that says it is
+    done is written last, and a failed install removes what it wrote, so a later process tries again."""
     global _status
     _status = _install(Path(cache_dir), fingerprint)
     return _status
 
 
+@contextlib.contextmanager
+def _locked(cache_dir: Path):
+    if fcntl is None:
+        yield
+        return
+    with open(cache_dir / "prebuilt.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        yield
+
+
 def _install(cache_dir: Path, fingerprint: str) -> str:
-    dirs = _package_dirs()
-    root = Path(__file__).resolve().parent.parent
     # one marker per install location: the same sources installed elsewhere share the fingerprint
     # directory, but numba files their cache under other folder names
-    marker = cache_dir / f"prebuilt-{_subpath(root).rsplit('_', 1)[-1][:16]}.json"
-    if marker.exists():
-        return "installed earlier"
-    targets = {folder: cache_dir / _subpath(path) for folder, path in dirs.items()}
+    marker = cache_dir / f"prebuilt-{_subpath(_root()).rsplit('_', 1)[-1][:16]}.json"
+    if not marker.exists():
+        if os.environ.get(_OFF, "1") == "0":
+            return f"not installed: {_OFF}=0"
+        with _locked(cache_dir):
+            if not marker.exists():
+                return _install_locked(cache_dir, fingerprint, marker)
+    try:
+        why = _target_unfit(json.loads(marker.read_text()))
+    except (OSError, ValueError) as e:
+        return f"installed earlier, but its marker {marker} cannot be read ({type(e).__name__}: {e})"
+    # installed for the host's own target: a process pinned to another compiles its own code
+    return "installed earlier" if why is None else f"not installed: {why}"
+
+
+def _install_locked(cache_dir: Path, fingerprint: str, marker: Path) -> str:
+    targets = {folder: cache_dir / _subpath(path) for folder, path in _package_dirs().items()}
     if any(any(t.glob("*.nbi")) for t in targets.values() if t.is_dir()):
         return "compiled here earlier"
-    if os.environ.get(_OFF, "1") == "0":
-        return f"not installed: {_OFF}=0"
     if not ARCHIVE.is_file():
-        return "not installed: this install has no prebuilt kernels (python -m nmr_env prebuild makes them)"
+        return "not installed: this install has no prebuilt kernels"
     try:
         with zipfile.ZipFile(ARCHIVE) as archive:
             manifest = json.loads(archive.read(MANIFEST))
             why = _unfit(manifest, fingerprint)
-            if why is not None:
-                return f"not installed: {why}"
-            magic = _host_magic()
-            members = [m for m in archive.namelist() if m != MANIFEST]
-            unknown = sorted({m.rsplit("/", 1)[0] for m in members} - set(targets))
-            if unknown:
-                return f"not installed: the archive has folders this install lacks: {unknown}"
-            # data files before indexes: an index never names a file that is not there yet
-            for member in sorted(members, key=lambda m: m.endswith(_INDEX)):
-                folder, name = member.rsplit("/", 1)
-                targets[folder].mkdir(mode=0o700, exist_ok=True)
-                if name.endswith(_INDEX):
-                    index = _index_file(json.loads(archive.read(member)), magic)
-                    _write(targets[folder] / name.removesuffix(".json"), index)
-                else:
-                    _write(targets[folder] / name, archive.read(member))
+            members = {m: archive.read(m) for m in archive.namelist() if m != MANIFEST} if why is None else {}
     except (OSError, zipfile.BadZipFile, KeyError, ValueError) as e:
         return f"not installed: the archive {ARCHIVE} cannot be read ({type(e).__name__}: {e})"
-    _write(marker, json.dumps({"archive": str(ARCHIVE), **manifest}, indent=1).encode())
+    if why is not None:
+        return f"not installed: {why}"
+    unknown = sorted({m.rsplit("/", 1)[0] for m in members} - set(targets))
+    if unknown:
+        return f"not installed: the archive has folders this install lacks: {unknown}"
+    magic, written = host_magic(), []
+    try:
+        # data files before indexes: an index never names a file that is not there yet
+        for member in sorted(members, key=lambda m: m.endswith(_INDEX)):
+            folder, name = member.rsplit("/", 1)
+            targets[folder].mkdir(mode=0o700, exist_ok=True)
+            if name.endswith(_INDEX):
+                path, data = targets[folder] / name.removesuffix(".json"), _index_file(json.loads(members[member]),
+                                                                                     magic)
+            else:
+                path, data = targets[folder] / name, members[member]
+            _write(path, data)
+            written.append(path)
+        _write(marker, json.dumps({"archive": str(ARCHIVE), **manifest}, indent=1).encode())
+    except (OSError, ValueError, KeyError) as e:
+        for path in written:  # a half-filled cache would read as "compiled here earlier" for good
+            with contextlib.suppress(OSError):
+                path.unlink()
+        return f"not installed: writing into {cache_dir} failed ({type(e).__name__}: {e})"
     return f"installed {len(members)} files for {TARGET_CPU}"
 
 
@@ -234,12 +304,12 @@ def build(out: Path = ARCHIVE, verbose: bool = True) -> dict:
     a fresh cache and :func:`pack` them into ``out``. Returns the manifest."""
     out = Path(out).resolve()
     with tempfile.TemporaryDirectory(prefix="nmr_env-prebuild-") as tmp:
-        env = {**os.environ, "NUMBA_CPU_NAME": TARGET_CPU, "NUMBA_CPU_FEATURES": "", "NUMBA_CACHE_DIR": tmp,
-               _OFF: "0"}
-        env.pop("NUMBA_DISABLE_JIT", None)
+        # every other NUMBA_ setting (NUMBA_OPT, NUMBA_BOUNDSCHECK, ...) would change the shipped code
+        env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+        env.update(NUMBA_CPU_NAME=TARGET_CPU, NUMBA_CPU_FEATURES="", NUMBA_CACHE_DIR=tmp, **{_OFF: "0"})
         script = ("import sys; from pathlib import Path; from nmr_env import jit, prebuilt, warmup; "
                   "seconds = warmup.warm_up(verbose=False); "
-                  "prebuilt.pack(jit.CACHE_DIR, Path(sys.argv[1]), prebuilt._host_magic(), seconds)")
+                  "prebuilt.pack(jit.CACHE_DIR, Path(sys.argv[1]), prebuilt.host_magic(), seconds, jit.FINGERPRINT)")
         subprocess.run([sys.executable, "-c", script, str(out)], env=env, check=True,
                        cwd=Path(__file__).resolve().parent.parent)
     with zipfile.ZipFile(out) as archive:
@@ -251,13 +321,12 @@ def build(out: Path = ARCHIVE, verbose: bool = True) -> dict:
     return manifest
 
 
-def pack(cache: Path, out: Path, magic, compile_seconds: float) -> dict:
+def pack(cache: Path, out: Path, magic, compile_seconds: float, fingerprint: str) -> dict:
     """Write the cache directory ``cache`` (numba's files of this package's kernels, compiled for the
-    target of ``magic``) with its manifest to the archive ``out`` (atomically); returns the manifest."""
-    from .jit import FINGERPRINT
-
+    target of ``magic`` from the sources of ``fingerprint``, :data:`nmr_env.jit.FINGERPRINT`) with its
+    manifest to the archive ``out`` (atomically); returns the manifest."""
     triple, cpu, features = magic
-    manifest = {"format": FORMAT, "fingerprint": FINGERPRINT, **_versions(), "triple": triple, "cpu": cpu,
+    manifest = {"format": FORMAT, "fingerprint": fingerprint, **_versions(), "triple": triple, "cpu": cpu,
                 "features": features, "required_features": list(REQUIRED_FEATURES),
                 "compile_seconds": round(compile_seconds, 1)}
     folders = {_subpath(path): name for name, path in _package_dirs().items()}
@@ -266,7 +335,7 @@ def pack(cache: Path, out: Path, magic, compile_seconds: float) -> dict:
         if not sub.is_dir():
             continue
         if sub.name not in folders:
-            raise RuntimeError(f"numba cached into {sub}, which is no source folder of {_PACKAGES}")
+            raise RuntimeError(f"numba cached into {sub}, which is no source folder of {PACKAGES}")
         for f in sorted(sub.iterdir()):
             if f.suffix == ".nbi":
                 template = json.dumps(_index_template(f, magic), indent=1).encode()

@@ -25,13 +25,13 @@ def warm_up(verbose: bool = True) -> float:
     from . import ScenarioConfig, TriggerConfig, simulate
     from .env import resolve_controller
     from .formation_v0 import parallel_env
+    from .prebuilt import PACKAGES
     from .registry import CONTROLLERS
     from .trigger import apply_trigger
     from .vector_env import FormationVectorEnv
 
     t0 = time.perf_counter()
-    ours = [name for name in CONTROLLERS.names()
-            if CONTROLLERS.factory(name).__module__.split(".")[0] in ("nmr_env", "baselines")]
+    ours = [name for name in CONTROLLERS.names() if CONTROLLERS.factory(name).__module__.split(".")[0] in PACKAGES]
     for expert in (*ours, None):
         env = parallel_env(base_controller=expert, episode_seconds=0.2)
         env.reset(seed=0)

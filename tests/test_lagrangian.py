@@ -166,6 +166,8 @@ def test_the_normalised_error_is_bounded():
     ({"update": "pid", "ki": 1.0, "lambda_max": math.inf}, "lagrangian.lambda_max", "inf"),
     ({"kp": -1.0}, "lagrangian.kp", "-1.0"),
     ({"kd": math.nan}, "lagrangian.kd", "nan"),
+    ({"kp": 1.0}, "lagrangian.kp", "1.0"),  # a gain of pid's with update: ascent
+    ({"update": "pid", "ki": 1.0, "cost_limit": 0.0}, "lagrangian.cost_limit", "0.0"),
 ])
 def test_config_errors_name_the_field(over, field, value):
     with pytest.raises(C.ConfigError, match=rf"{field} = {value} is invalid"):
@@ -216,6 +218,10 @@ def test_dual_state_files_are_checked(tmp_path):
     assert DualState.load(tmp_path / "v1.json") == DualState(0.5, (), 64)
     with pytest.raises(ValueError, match="error = 2.0 is invalid"):
         DualState(0.0, error=2.0)
+    (tmp_path / "v2.json").write_text(json.dumps({"format": "nmr_formation.lagrangian/2", "lambda": 0.5,
+                                                  "pending": [], "timesteps": 64}))  # its pid memory missing
+    with pytest.raises(ValueError, match="KeyError: 'integral'"):
+        DualState.load(tmp_path / "v2.json")
     with pytest.raises(ValueError, match="lam = -1.0 is invalid"):
         DualState(-1.0)
     (tmp_path / "bad.json").write_text('{"format": "other", "lambda": 1.0}')
@@ -342,11 +348,15 @@ def test_resume_restores_lambda(run_dir, tmp_path):
 def test_a_pid_run_keeps_its_integral_across_a_resume(tmp_path):
     """The pid update in a real run: its memory (integral, last error) is in every multiplier file,
     and a resumed run goes on from the checkpoint's, not from zero."""
-    cfg = tiny({"update": "pid", "kp": 0.5, "ki": 0.2, "kd": 0.0, "lambda_max": 10.0})
+    cfg = tiny({"update": "pid", "kp": 0.5, "ki": 0.2, "kd": 0.0, "lambda_max": 10.0, "cost_limit": 1e-3,
+                "lambda_init": 0.4})
     run = train(cfg, tmp_path / "pid")
     final = DualState.load(run / "lagrangian.json")
-    assert final.integral > 0 and final.error == 1.0  # limit 0, every episode costs: e = 1
-    assert final.lam == pytest.approx(min(0.5 + 0.2 * final.integral, 10.0))
+    e = final.error
+    assert final.integral > 2.0 and e > 0.99  # every episode costs far more than the limit
+    assert final.lam == pytest.approx(min(0.5 * e + 0.2 * final.integral, 10.0))
+    first = next(r for r in read_history(run / CSV_FILE) if r["episodes"])
+    assert first["lambda"] > 0.4 + 0.2 * 0.99  # it went on from lambda_init: integral 0.4 / 0.2 = 2 at the start
     ckpt = sorted((run / "checkpoints").glob("rl_model_*_steps.zip"))[0]
     saved = DualState.load(multiplier_path_of(ckpt))
     assert 0 < saved.integral <= final.integral
@@ -355,7 +365,7 @@ def test_a_pid_run_keeps_its_integral_across_a_resume(tmp_path):
     train(replace_total(cfg, 768), run, resume=ckpt)
     resumed = DualState.load(run / "lagrangian.json")
     updates = sum(1 for r in read_history(run / CSV_FILE) if r["timesteps"] > saved.timesteps and r["episodes"])
-    assert resumed.integral == pytest.approx(saved.integral + updates)
+    assert resumed.integral == pytest.approx(saved.integral + updates * e, rel=0.01)
 
 
 def replace_total(cfg: LagrangianRunConfig, total: int) -> LagrangianRunConfig:

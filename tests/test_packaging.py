@@ -14,6 +14,8 @@ import pytest
 import tomllib
 from setuptools import find_packages
 
+from nmr_env import prebuilt
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -78,7 +80,6 @@ def wheel(tmp_path_factory) -> Path:
     """The wheel, built from a copy of the tree (setuptools reuses a tree's build/ and would ship a
     module removed since) with the prebuilt kernels of these sources in it (made when the tree's
     are missing or stale, as ``make`` would)."""
-    from nmr_env import prebuilt
     from nmr_env.jit import FINGERPRINT
 
     tmp = tmp_path_factory.mktemp("wheel")
@@ -135,17 +136,27 @@ print(json.dumps({"nmr_env": nmr_env.__file__, "status": prebuilt.status(), "com
 """
 
 
-def _host_fits() -> bool:
-    from llvmlite import binding as ll
-
-    from nmr_env.prebuilt import REQUIRED_FEATURES
-
-    host = ll.get_host_cpu_features()
-    return all(host.get(f, False) for f in REQUIRED_FEATURES)
+_SELFTEST = """
+import sys
+sys.path.insert(0, sys.argv.pop(1))
+from numba.core import event
+compiles = []
+class Count(event.Listener):
+    def on_start(self, ev):
+        compiles.append(ev.data["dispatcher"].py_func.__qualname__)
+    def on_end(self, ev):
+        pass
+event.register("numba:compile", Count())
+from nmr_env import selftest
+code = selftest.main([])
+print("compiles", len(compiles))
+sys.exit(code)
+"""
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not _host_fits(), reason="this CPU lacks a feature of x86-64-v3: the prebuilt kernels cannot run")
+@pytest.mark.xdist_group("wheel")  # make test's --dist loadgroup: one worker builds the wheel for both
+@pytest.mark.skipif(not prebuilt.host_fits(), reason="this CPU lacks a feature of x86-64-v3")
 def test_two_installs_take_their_first_step_without_compiling(wheel, tmp_path):
     """Issue 18 item 2: the wheel's prebuilt kernels serve any install prefix. Two prefixes share one
     fresh cache directory (numba files each install's kernels under other folder names there): each
@@ -168,9 +179,15 @@ def test_two_installs_take_their_first_step_without_compiling(wheel, tmp_path):
         seen.append(out["status"])
     assert seen[0].startswith("installed ") and seen[1].startswith("installed ") and seen[2] == "installed earlier"
     assert "nmr_env: compiling" not in run.stderr
+    # the archive's code itself: the reference trajectories hash to the committed values, compiling nothing
+    check = subprocess.run([sys.executable, "-I", "-c", _SELFTEST, str(site)], cwd=elsewhere, env=env,
+                           capture_output=True, text=True, timeout=600)
+    assert check.returncode == 0, check.stdout + check.stderr[-3000:]
+    assert check.stdout.splitlines()[-1] == "compiles 0", check.stdout
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("wheel")
 def test_the_wheel_runs_the_main_job_from_any_folder(wheel, tmp_path):
     """Built, installed apart from the source tree (its dependencies come from this environment),
     and run with ``python -I`` from a folder outside it: the packages and the shipped configs and

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -38,7 +39,7 @@ import sys
 from pathlib import Path
 from nmr_env import detmath, jit, prebuilt
 value = detmath.exp(0.3)
-prebuilt.pack(jit.CACHE_DIR, Path(sys.argv[1]), prebuilt._host_magic(), 0.0)
+prebuilt.pack(jit.CACHE_DIR, Path(sys.argv[1]), prebuilt.host_magic(), 0.0, jit.FINGERPRINT)
 print(value.hex())
 """
 
@@ -75,14 +76,7 @@ def small_archive(tmp_path_factory) -> tuple[Path, str]:
     return archive, run.stdout.split()[-1]
 
 
-def _host_fits() -> bool:
-    from llvmlite import binding as ll
-
-    host = ll.get_host_cpu_features()
-    return all(host.get(f, False) for f in prebuilt.REQUIRED_FEATURES)
-
-
-@pytest.mark.skipif(not _host_fits(), reason="this CPU lacks a feature of x86-64-v3: the archive cannot run here")
+@pytest.mark.skipif(not prebuilt.host_fits(), reason="this CPU lacks a feature of x86-64-v3")
 def test_an_archive_is_installed_into_a_fresh_cache_and_loaded_instead_of_compiled(small_archive, tmp_path):
     archive, built_value = small_archive
     with zipfile.ZipFile(archive) as z:
@@ -122,12 +116,85 @@ def test_a_pinned_target_gets_its_own_code_and_the_first_compile_says_why(small_
     archive, _ = small_archive
     run = _python(_USE, str(archive), cache=tmp_path / "generic", NUMBA_CPU_NAME="generic")
     out = json.loads(run.stdout.splitlines()[-1])
-    assert out["first"] == ("not installed: numba is pinned to the target 'generic' (NUMBA_CPU_NAME), the "
-                            "archive's is x86-64-v3")
+    assert out["first"] == ("not installed: numba's target is pinned (NUMBA_CPU_NAME 'generic'; the archive is "
+                            "for NUMBA_CPU_NAME 'x86-64-v3')")
     assert out["compiles"] == ["exp"]
     # the line of a process whose kernels compile: once, at the first compile, with why
     lines = [line for line in run.stderr.splitlines() if line.startswith("nmr_env: compiling")]
-    assert len(lines) == 1 and "(prebuilt kernels not installed: numba is pinned to the target 'generic'" in lines[0]
+    assert len(lines) == 1 and "prebuilt kernels: not installed: numba's target is pinned" in lines[0]
+    # the name alone keeps the host's features: not the archive's target either
+    named = _python(_USE, str(archive), cache=tmp_path / "named", NUMBA_CPU_NAME="x86-64-v3")
+    assert json.loads(named.stdout.splitlines()[-1])["first"] == (
+        "not installed: numba's target is pinned (NUMBA_CPU_FEATURES unset; the archive is for NUMBA_CPU_FEATURES '')")
+    # the archive's own target, both variables: its code serves
+    own = _python(_USE, str(archive), cache=tmp_path / "own", NUMBA_CPU_NAME="x86-64-v3", NUMBA_CPU_FEATURES="")
+    assert json.loads(own.stdout.splitlines()[-1])["compiles"] == []
+
+
+def test_a_process_pinned_to_another_target_after_the_install_compiles_and_says_so(small_archive, tmp_path):
+    archive, _ = small_archive
+    first = json.loads(_python(_USE, str(archive), cache=tmp_path / "c").stdout.splitlines()[-1])
+    assert first["first"].startswith("installed ")
+    run = _python(_USE, str(archive), cache=tmp_path / "c", NUMBA_CPU_NAME="generic")
+    out = json.loads(run.stdout.splitlines()[-1])
+    assert out["first"].startswith("not installed: numba's target is pinned") and out["compiles"] == ["exp"]
+    assert "nmr_env: compiling kernels" in run.stderr
+
+
+_SYMLINKED = _COUNT + """
+from pathlib import Path
+from nmr_env import detmath, prebuilt
+value = detmath.exp(0.3)
+print(json.dumps({"status": prebuilt.status(), "compiles": compiles, "file": detmath.__file__}))
+"""
+
+
+@pytest.mark.skipif(not prebuilt.host_fits(), reason="this CPU lacks a feature of x86-64-v3")
+def test_an_install_reached_through_a_symbolic_link_is_filled_where_numba_looks(small_archive, tmp_path):
+    """numba names a module's cache folder after its path as imported, links kept: the archive goes
+    there, not to the folders of the link's target."""
+    archive, _ = small_archive
+    tree = tmp_path / "tree"
+    for package in prebuilt.PACKAGES:
+        shutil.copytree(ROOT / package, tree / package, ignore=shutil.ignore_patterns("__pycache__", "*.zip"))
+    shutil.copy(archive, tree / "nmr_env" / prebuilt.ARCHIVE.name)
+    (tmp_path / "link").symlink_to(tree, target_is_directory=True)
+    environ = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "NMR_ENV_"))}
+    environ.update(NUMBA_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(tmp_path / "link"))
+    run = subprocess.run([sys.executable, "-c", _SYMLINKED], cwd=tmp_path, env=environ, capture_output=True,
+                         text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+    out = json.loads(run.stdout.splitlines()[-1])
+    assert out["file"].startswith(str(tmp_path / "link")) and out["status"].startswith("installed ")
+    assert out["compiles"] == []
+
+
+_FAILING = _COUNT + """
+from pathlib import Path
+from nmr_env import detmath, jit, prebuilt
+prebuilt.ARCHIVE = Path(sys.argv[1])
+os.environ["NMR_ENV_PREBUILT"] = "1"
+real = prebuilt._write
+def failing(path, data):
+    if path.name.endswith(".nbi"):
+        raise OSError(28, "No space left on device")
+    real(path, data)
+prebuilt._write = failing
+failed = prebuilt.install(jit.CACHE_DIR, jit.FINGERPRINT)
+left = sorted(p.name for p in Path(jit.CACHE_DIR).rglob("*") if p.is_file() and p.suffix in (".nbc", ".nbi"))
+prebuilt._write = real
+again = prebuilt.install(jit.CACHE_DIR, jit.FINGERPRINT)
+detmath.exp(0.3)
+print(json.dumps({"failed": failed, "left": left, "again": again, "compiles": compiles}))
+"""
+
+
+def test_a_failed_install_removes_what_it_wrote_and_the_next_one_succeeds(small_archive, tmp_path):
+    archive, _ = small_archive
+    out = json.loads(_python(_FAILING, str(archive), cache=tmp_path / "c").stdout.splitlines()[-1])
+    assert out["failed"].startswith("not installed: writing into ") and "No space left on device" in out["failed"]
+    assert out["left"] == []  # nothing half-written stays behind
+    assert out["again"].startswith("installed ") and out["compiles"] == []
 
 
 def test_a_missing_feature_is_named(monkeypatch, small_archive):

@@ -29,6 +29,7 @@ from .sb3.lagrangian import (
     LagrangianHooks,
     LagrangianRunConfig,
     dual_ascent,
+    initial_dual,
     keep_history,
     load_lagrangian_config,
     multiplier_path_of,
@@ -42,8 +43,8 @@ from .sb3.lagrangian import (
 
 __all__ = ["CONFIG_FILE", "CSV_FIELDS", "CSV_FILE", "DUAL_UPDATES", "STATE_FILE", "CostPenaltyVecEnv", "Dual",
            "DualAscentCallback", "DualState", "LagrangianConfig", "LagrangianHooks", "LagrangianRunConfig",
-           "dual_ascent", "keep_history", "load_lagrangian_config", "main", "multiplier_path_of", "normalised_error",
-           "pid_update", "read_dual_of", "read_history", "save_lagrangian_config", "train"]
+           "dual_ascent", "initial_dual", "keep_history", "load_lagrangian_config", "main", "multiplier_path_of",
+           "normalised_error", "pid_update", "read_dual_of", "read_history", "save_lagrangian_config", "train"]
 
 
 def main(argv: Sequence[str] | None = None) -> Path:

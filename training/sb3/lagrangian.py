@@ -102,6 +102,7 @@ __all__ = [
     "keep_history",
     "load_lagrangian_config",
     "multiplier_path_of",
+    "initial_dual",
     "normalised_error",
     "pid_update",
     "read_dual_of",
@@ -154,7 +155,8 @@ class LagrangianConfig:
     """The multiplier at the start of a fresh run (0 with lr_lambda 0 is plain PPO, cost logged)."""
     lambda_max: float = 100.0
     """Upper clip of lambda, so an infeasible early stretch cannot bury the task reward for good
-    (the rule lowers lambda by at most lr_lambda * cost_limit per update)."""
+    (``ascent`` lowers lambda by at most lr_lambda * cost_limit per update, ``pid`` by up to
+    ``kp + ki``)."""
     update: str = "ascent"
     """The dual update, a name of :data:`DUAL_UPDATES`: ``ascent`` (uses ``lr_lambda``) or ``pid``
     (uses ``kp``, ``ki``, ``kd``)."""
@@ -185,6 +187,12 @@ class LagrangianConfig:
                      "where the cost meets the limit)")
             _require(math.isfinite(self.lambda_max), "lambda_max", self.lambda_max,
                      "finite with update: pid (the integral's clip is lambda_max / ki)")
+            _require(self.cost_limit > 0, "cost_limit", self.cost_limit, "a number > 0 with update: pid (with "
+                     "limit 0 its normalised error is never negative: lambda could never fall)")
+        else:
+            for name in ("kp", "ki", "kd"):  # a gain the rule never reads is a mistake, not a setting
+                _require(getattr(self, name) == 0, name, getattr(self, name), "0 with update: ascent (the gains "
+                         "are update: pid's)")
 
 
 @dataclass(frozen=True)
@@ -250,6 +258,12 @@ def dual_ascent(lam: float, episode_costs: Sequence[float], cfg: LagrangianConfi
         return lam
     step = cfg.lr_lambda * (float(np.mean(episode_costs)) - cfg.cost_limit)
     return float(min(max(lam + step, 0.0), cfg.lambda_max))
+
+
+def initial_dual(cfg: LagrangianConfig) -> Dual:
+    """A fresh run's :class:`Dual`: ``lambda_init``, and for ``pid`` the integral that alone gives it
+    (``lambda_init / ki``), so the first update goes on from ``lambda_init`` instead of from 0."""
+    return Dual(cfg.lambda_init, cfg.lambda_init / cfg.ki if cfg.ki > 0 else 0.0)
 
 
 def _ascent(dual: Dual, episode_costs: Sequence[float], cfg: LagrangianConfig) -> Dual:
@@ -328,11 +342,11 @@ class DualState:
             raise ValueError(f"{path}: not a readable multiplier file ({type(e).__name__}: {e})") from None
         if not isinstance(doc, dict) or doc.get("format") not in (STATE_FORMAT, _STATE_FORMAT_1):
             found = doc.get("format") if isinstance(doc, dict) else None
-            raise ValueError(f"{path}: format = {found!r}; expected {STATE_FORMAT!r}")
+            raise ValueError(f"{path}: format = {found!r}; expected {STATE_FORMAT!r} (or {_STATE_FORMAT_1!r})")
         try:
             # format 1 (before the pid update) has no integral and error: dual ascent needs neither
-            return cls(doc["lambda"], tuple(doc["pending"]), doc["timesteps"], doc.get("integral", 0.0),
-                       doc.get("error", 0.0))
+            memory = (doc["integral"], doc["error"]) if doc["format"] == STATE_FORMAT else (0.0, 0.0)
+            return cls(doc["lambda"], tuple(doc["pending"]), doc["timesteps"], *memory)
         except (KeyError, TypeError, ValueError) as e:
             raise ValueError(f"{path}: {type(e).__name__}: {e}") from None
 
@@ -398,7 +412,7 @@ class DualAscentCallback(BaseCallback):
         super().__init__()
         self.cfg = cfg
         self.penalty = penalty
-        self.dual = Dual(penalty.lam)
+        self.dual = initial_dual(cfg)
         self.log = CsvLog(csv_path, CSV_FIELDS)
         self.pending: list[float] = []
         self.returns: list[float] = []
