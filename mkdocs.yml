@@ -90,6 +90,8 @@ nav:
       - MARL (TorchRL): results/marl/README.md
       - MARL table: results/marl/table.md
       - Procedural worlds of the shipped configs: world_acceptance.md
+      - "PPO-Lagrangian: dual ascent vs PID": results/dual_update/README.md
+      - Dual update table: results/dual_update/table.md
   - Benchmarks:
       - benchmarks/README.md
       - Scale: benchmarks/scale.md

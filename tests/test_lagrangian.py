@@ -310,6 +310,21 @@ def test_best_is_the_best_return_within_the_cost_limit(tmp_path):
     assert rows[best["timesteps"]] == best["return"] == max(rows.values())
 
 
+def test_the_dual_table_reads_a_run(run_dir, tmp_path):
+    from training.reports.dual_table import dual_row, main
+
+    history = [r for r in read_history(run_dir / CSV_FILE) if r["episodes"] > 0]
+    row = dual_row(run_dir, last=2)
+    assert row[:4] == ("tiny", "ascent (lr 0.05)", "5", str(len(history)))
+    assert row[6] == f"{history[-1]['lambda']:.1f}" and row[7].endswith(" / 0")
+    mean = sum(r["episode_cost"] for r in history[-2:]) / len(history[-2:])
+    assert row[7] == f"{mean:.2f} / 0"
+    table = main([str(run_dir), "--out", str(tmp_path / "t.md")])
+    assert (tmp_path / "t.md").read_text() == table and table.count("\n") == 3
+    with pytest.raises(SystemExit, match=r"dual_table: .*No such file or directory: .*lagrangian.yaml"):
+        main([str(tmp_path)])
+
+
 def test_run_loads_in_evaluate_without_the_expert(run_dir):
     cfg, model, vecnorm = load_model(run_dir)
     policy = make_policy(f"lag={run_dir}")

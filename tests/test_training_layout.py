@@ -26,7 +26,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
      "training.sb3.lagrangian",
      "training.marl", "training.marl.config", "training.marl.agent", "training.marl.checkpoint",
      "training.marl.train", "training.marl.__main__"),
-    ("training.reports", "training.reports.report", "training.reports.readme_tables", "training.reports.marl_table"),
+    ("training.reports", "training.reports.report", "training.reports.readme_tables", "training.reports.marl_table",
+     "training.reports.dual_table"),
     ("training.evaluation", "training.evaluation.stats", "training.evaluation.results",
      "training.evaluation.policies", "training.evaluation.sweeps", "training.evaluation.suite"),
     # the commands: each imports only the layers below, never another command
