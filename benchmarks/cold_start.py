@@ -4,8 +4,9 @@
 
 Each measurement is a fresh interpreter: the import of ``nmr_env``, the construction of the env and
 its first ``reset`` + ``step``, for the single PettingZoo env with the paper expert and for the
-vector env of 64 teams on numba's threads, and the number of kernels numba compiled on the way
-(``numba:compile`` events). Three kinds of process, each ``--repeat`` times (figures: medians):
+vector env of 64 teams on numba's threads, and the number of functions numba compiled on the way
+(:func:`nmr_env.jit.compiled`; loads from the cache are not compiles). Three kinds of process,
+each ``--repeat`` times (figures: medians):
 
 - ``empty cache``: ``NUMBA_CACHE_DIR`` a new temporary directory each time and the prebuilt
   kernels off (``NMR_ENV_PREBUILT=0``): everything compiles, as on a machine the archive does not
@@ -33,16 +34,9 @@ ROOT = Path(__file__).resolve().parents[1]
 _FIRST_STEP = r'''
 import json, sys, time
 t0 = time.perf_counter()
-from numba.core import event
-compiles = []
-class Count(event.Listener):
-    def on_start(self, ev):
-        compiles.append(ev.data["dispatcher"].py_func.__qualname__)
-    def on_end(self, ev):
-        pass
-event.register("numba:compile", Count())
 import numpy as np
 import nmr_env
+from nmr_env import jit
 t1 = time.perf_counter()
 if sys.argv[1] == "single":
     from nmr_env.formation_v0 import parallel_env
@@ -58,7 +52,7 @@ else:
     env.step(np.zeros((64, 4, 2), np.float32))
 t3 = time.perf_counter()
 print(json.dumps({"import_s": t1 - t0, "construct_s": t2 - t1, "first_step_s": t3 - t2, "total_s": t3 - t0,
-                  "compiles": len(compiles)}))
+                  "compiles": len(jit.compiled())}))
 '''
 
 KINDS = ("empty cache", "prebuilt", "warm")

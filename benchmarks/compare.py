@@ -150,19 +150,25 @@ def main(argv=None) -> dict:
                        capture_output=True)
         shutil.rmtree(tmp, ignore_errors=True)
     base_name = _describe(args.base) + (f" + {Path(args.base_patch).name}" if args.base_patch else "")
-    result = {"base": base_name, "head": "working tree at " + _describe("HEAD"), "rounds": args.rounds,
+    return report(base_name, "working tree at " + _describe("HEAD"), args.rounds, values, args.out)
+
+
+def report(base: str, head: str, rounds: int, values: dict[str, dict[str, list[float]]], out: str | None) -> dict:
+    """The result document of interleaved runs ``values`` (measurement -> ``{"base": [...], "head":
+    [...]}``): medians and their ratio; printed as markdown, and written to ``out`` (JSON, with the
+    markdown beside it) when given."""
+    result = {"base": base, "head": head, "rounds": rounds,
               "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version(),
                           "processor": platform.processor() or platform.machine()},
               "measurements": {}}
-    for what in whats:
-        b, h = statistics.median(values[what]["base"]), statistics.median(values[what]["head"])
-        result["measurements"][what] = {"unit": MEASUREMENTS[what]["unit"], "base": values[what]["base"],
-                                        "head": values[what]["head"], "base_median": b, "head_median": h,
-                                        "ratio": h / b}
+    for what, runs in values.items():
+        b, h = statistics.median(runs["base"]), statistics.median(runs["head"])
+        result["measurements"][what] = {"unit": MEASUREMENTS[what]["unit"], "base": runs["base"],
+                                        "head": runs["head"], "base_median": b, "head_median": h, "ratio": h / b}
     print("\n" + markdown(result))
-    if args.out:
-        Path(args.out).write_text(json.dumps(result, indent=1))
-        Path(args.out).with_suffix(".md").write_text(markdown(result))
+    if out:
+        Path(out).write_text(json.dumps(result, indent=1))
+        Path(out).with_suffix(".md").write_text(markdown(result))
     return result
 
 

@@ -13,15 +13,10 @@ generic tuning costs or saves.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
-import statistics
 import sys
 import tempfile
-from pathlib import Path
 
-from .compare import MEASUREMENTS, ROOT, _run, markdown
+from .compare import MEASUREMENTS, ROOT, _run, report
 
 
 def main(argv=None) -> dict:
@@ -42,35 +37,23 @@ def main(argv=None) -> dict:
     if not ARCHIVE.is_file():
         ap.error(f"no prebuilt kernels at {ARCHIVE}: run python -m nmr_env prebuild first")
     with tempfile.TemporaryDirectory(prefix="nmr_target_") as tmp:
-        caches = {"host": {"NUMBA_CACHE_DIR": f"{tmp}/host", "NMR_ENV_PREBUILT": "0"},
-                  "prebuilt": {"NUMBA_CACHE_DIR": f"{tmp}/prebuilt", "NMR_ENV_PREBUILT": "1"}}
+        # base: compiled for this host; head: the prebuilt kernels
+        caches = {"base": {"NUMBA_CACHE_DIR": f"{tmp}/host", "NMR_ENV_PREBUILT": "0"},
+                  "head": {"NUMBA_CACHE_DIR": f"{tmp}/prebuilt", "NMR_ENV_PREBUILT": "1"}}
         for name, env in caches.items():
             for what in whats:
                 _run(ROOT, what, env)
             print(f"warmed up {name}", flush=True)
-        values = {w: {"host": [], "prebuilt": []} for w in whats}
+        values = {w: {"base": [], "head": []} for w in whats}
         for k in range(args.rounds):
-            order = ("host", "prebuilt") if k % 2 == 0 else ("prebuilt", "host")
+            order = ("base", "head") if k % 2 == 0 else ("head", "base")
             for what in whats:
                 for name in order:
                     values[what][name].append(_run(ROOT, what, caches[name]))
             print(f"round {k + 1}/{args.rounds}: " + ", ".join(
-                f"{w} {values[w]['host'][-1]:,.1f} -> {values[w]['prebuilt'][-1]:,.1f}" for w in whats), flush=True)
-    result = {"base": "kernels compiled for this host (NMR_ENV_PREBUILT=0)",
-              "head": f"the prebuilt kernels ({TARGET_CPU}, nmr_env/prebuilt.zip)", "rounds": args.rounds,
-              "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version(),
-                          "processor": platform.processor() or platform.machine()},
-              "measurements": {}}
-    for what in whats:
-        b, h = statistics.median(values[what]["host"]), statistics.median(values[what]["prebuilt"])
-        result["measurements"][what] = {"unit": MEASUREMENTS[what]["unit"], "base": values[what]["host"],
-                                        "head": values[what]["prebuilt"], "base_median": b, "head_median": h,
-                                        "ratio": h / b}
-    print("\n" + markdown(result))
-    if args.out:
-        Path(args.out).write_text(json.dumps(result, indent=1))
-        Path(args.out).with_suffix(".md").write_text(markdown(result))
-    return result
+                f"{w} {values[w]['base'][-1]:,.1f} -> {values[w]['head'][-1]:,.1f}" for w in whats), flush=True)
+    return report("kernels compiled for this host (NMR_ENV_PREBUILT=0)",
+                  f"the prebuilt kernels ({TARGET_CPU}, nmr_env/prebuilt.zip)", args.rounds, values, args.out)
 
 
 if __name__ == "__main__":

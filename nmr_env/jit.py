@@ -65,7 +65,8 @@ from numba.core import event
 
 from . import prebuilt
 
-__all__ = ["CACHE", "CACHED", "CACHE_DIR", "FINGERPRINT", "HOT", "HOT_INLINE", "STALE_DAYS", "UnsafeCacheError"]
+__all__ = ["CACHE", "CACHED", "CACHE_DIR", "FINGERPRINT", "HOT", "HOT_INLINE", "STALE_DAYS", "UnsafeCacheError",
+           "compiled"]
 
 STALE_DAYS = 14
 
@@ -147,22 +148,42 @@ def _private_dir(path: Path) -> bool:
     return True
 
 
-class _FirstCompile(event.Listener):
-    """Says once, when numba first compiles a kernel of this package, that kernels compile now (once)
-    and what became of the prebuilt ones (a process that compiles nothing says nothing)."""
+class _CompileLog(event.Listener):
+    """Every function numba compiles in this process from nmr_env's import on (:func:`compiled`; a
+    cache load is no compile), and once, at the first kernel of this package among them, a line
+    saying that kernels compile now (once) and what became of the prebuilt ones (a process that
+    compiles nothing says nothing)."""
 
-    said = False
+    def __init__(self):
+        self.names: list[str] = []
 
     def on_start(self, ev) -> None:
-        module = getattr(ev.data["dispatcher"].py_func, "__module__", None) or ""
-        if not self.said and module.split(".")[0] in prebuilt.PACKAGES:
-            self.said = True
-            print(f"nmr_env: compiling kernels for this machine, once (about a minute for the whole engine; "
-                  f"prebuilt kernels: {prebuilt.status()}); later processes load them from {CACHE_DIR}",
-                  file=sys.stderr)
+        fn = ev.data["dispatcher"].py_func
+        module = getattr(fn, "__module__", None) or ""
+        ours = module.split(".")[0] in prebuilt.PACKAGES
+        if ours and not any(n.split(".")[0] in prebuilt.PACKAGES for n in self.names):
+            if CACHE_DIR is None:  # the warning of the cache's choice said why
+                print("nmr_env: compiling kernels for this machine, about a minute for the whole engine, in "
+                      "every process (no cache)", file=sys.stderr)
+            else:
+                print(f"nmr_env: compiling kernels for this machine, once (about a minute for the whole engine; "
+                      f"prebuilt kernels: {prebuilt.status()}); later processes load them from {CACHE_DIR}",
+                      file=sys.stderr)
+        self.names.append(f"{module}.{fn.__qualname__}")
 
     def on_end(self, ev) -> None:
         pass
+
+
+_LOG = _CompileLog()
+event.register("numba:compile", _LOG)
+
+
+def compiled() -> tuple[str, ...]:
+    """The functions numba compiled in this process since ``nmr_env`` was imported (``module.name``,
+    in order; loads from the cache are not compiles): what the prebuilt kernels and the cache save
+    shows as an empty tuple."""
+    return tuple(_LOG.names)
 
 
 def _choose_cache_dir(fingerprint: str) -> Path | None:
@@ -201,7 +222,6 @@ else:
         # read by every cache=True decorator from here on (nmr_env's, baselines', a user's)
         config.CACHE_DIR = str(CACHE_DIR)
         prebuilt.install(CACHE_DIR, FINGERPRINT)
-        event.register("numba:compile", _FirstCompile())
     elif _refused is not None:
         warnings.warn(f"nmr_env: not caching compiled code: {_refused}, so someone else could put code there that "
                       "this process would run; kernels are compiled in every process. Remove that directory (it "

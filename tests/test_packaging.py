@@ -113,17 +113,9 @@ def _install(wheel: Path, site: Path) -> None:
 _FIRST_STEP = """
 import json, sys
 sys.path.insert(0, sys.argv[1])
-from numba.core import event
-compiles = []
-class Count(event.Listener):
-    def on_start(self, ev):
-        compiles.append(ev.data["dispatcher"].py_func.__qualname__)
-    def on_end(self, ev):
-        pass
-event.register("numba:compile", Count())
 import numpy as np
 import nmr_env
-from nmr_env import prebuilt
+from nmr_env import jit, prebuilt
 from nmr_env.formation_v0 import parallel_env
 from nmr_env.vector_env import FormationVectorEnv
 env = parallel_env(base_controller="paper")
@@ -132,24 +124,16 @@ env.step({a: np.zeros(2, np.float32) for a in env.agents})
 vec = FormationVectorEnv(8, base_controller="computed_torque_ff", parallel=True)
 vec.reset(seed=0)
 vec.step(np.zeros((8, 4, 2), np.float32))
-print(json.dumps({"nmr_env": nmr_env.__file__, "status": prebuilt.status(), "compiles": compiles}))
+print(json.dumps({"nmr_env": nmr_env.__file__, "status": prebuilt.status(), "compiles": jit.compiled()}))
 """
 
 
 _SELFTEST = """
 import sys
 sys.path.insert(0, sys.argv.pop(1))
-from numba.core import event
-compiles = []
-class Count(event.Listener):
-    def on_start(self, ev):
-        compiles.append(ev.data["dispatcher"].py_func.__qualname__)
-    def on_end(self, ev):
-        pass
-event.register("numba:compile", Count())
-from nmr_env import selftest
+from nmr_env import jit, selftest
 code = selftest.main([])
-print("compiles", len(compiles))
+print("compiles", len(jit.compiled()))
 sys.exit(code)
 """
 

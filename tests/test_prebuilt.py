@@ -21,16 +21,12 @@ from nmr_env import prebuilt
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.skipif(config.DISABLE_JIT, reason="the archive holds compiled code")
 
+# nmr_env.jit.compiled(): every compile since nmr_env's import (its first module), by name
 _COUNT = """
 import json, os, sys
-from numba.core import event
-compiles = []
-class Count(event.Listener):
-    def on_start(self, ev):
-        compiles.append(ev.data["dispatcher"].py_func.__qualname__)
-    def on_end(self, ev):
-        pass
-event.register("numba:compile", Count())
+from nmr_env import jit
+def compiles_since(k=0):
+    return [name.rsplit(".", 1)[-1] for name in jit.compiled()[k:]]
 """
 
 # compiled for the archive's target, into a fresh cache, then packed as python -m nmr_env prebuild packs
@@ -47,13 +43,13 @@ print(value.hex())
 _USE = _COUNT + """
 from pathlib import Path
 from nmr_env import detmath, jit, prebuilt
-at_import = list(compiles)
+at_import = compiles_since()
 prebuilt.ARCHIVE = Path(sys.argv[1])
 os.environ["NMR_ENV_PREBUILT"] = "1"
 first = prebuilt.install(jit.CACHE_DIR, jit.FINGERPRINT)
 value = detmath.exp(0.3)
 print(json.dumps({"first": first, "again": prebuilt.install(jit.CACHE_DIR, jit.FINGERPRINT),
-                  "at_import": at_import, "compiles": compiles[len(at_import):], "value": value.hex()}))
+                  "at_import": at_import, "compiles": compiles_since(len(at_import)), "value": value.hex()}))
 """
 
 
@@ -145,7 +141,7 @@ _SYMLINKED = _COUNT + """
 from pathlib import Path
 from nmr_env import detmath, prebuilt
 value = detmath.exp(0.3)
-print(json.dumps({"status": prebuilt.status(), "compiles": compiles, "file": detmath.__file__}))
+print(json.dumps({"status": prebuilt.status(), "compiles": compiles_since(), "file": detmath.__file__}))
 """
 
 
@@ -185,7 +181,7 @@ left = sorted(p.name for p in Path(jit.CACHE_DIR).rglob("*") if p.is_file() and 
 prebuilt._write = real
 again = prebuilt.install(jit.CACHE_DIR, jit.FINGERPRINT)
 detmath.exp(0.3)
-print(json.dumps({"failed": failed, "left": left, "again": again, "compiles": compiles}))
+print(json.dumps({"failed": failed, "left": left, "again": again, "compiles": compiles_since()}))
 """
 
 
