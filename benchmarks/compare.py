@@ -119,12 +119,7 @@ def main(argv=None) -> dict:
         return json.loads(path.read_text())
     if not args.base:
         ap.error("--base is required")
-    if args.rounds < 1:
-        ap.error(f"--rounds must be >= 1, got {args.rounds}")
-    whats = [w for w in args.only.split(",") if w]
-    unknown = [w for w in whats if w not in MEASUREMENTS]
-    if unknown:
-        ap.error(f"unknown measurement(s) {unknown}; known: {list(MEASUREMENTS)}")
+    whats = checked_measurements(ap, args)
     tmp = Path(tempfile.mkdtemp(prefix="nmr_compare_"))
     base = tmp / "base"
     subprocess.run(["git", "worktree", "add", "--detach", str(base), args.base], cwd=ROOT, check=True,
@@ -133,24 +128,42 @@ def main(argv=None) -> dict:
         if args.base_patch:
             subprocess.run(["git", "apply", str(Path(args.base_patch).resolve())], cwd=base, check=True)
         trees = {"base": base, "head": ROOT}
-        for name, tree in trees.items():  # warm-up: compile or load each tree's numba cache
-            for what in whats:
-                _run(tree, what)
-            print(f"warmed up {name}", flush=True)
-        values: dict[str, dict[str, list[float]]] = {w: {"base": [], "head": []} for w in whats}
-        for k in range(args.rounds):
-            order = ("base", "head") if k % 2 == 0 else ("head", "base")
-            for what in whats:
-                for name in order:
-                    values[what][name].append(_run(trees[name], what))
-            print(f"round {k + 1}/{args.rounds}: " + ", ".join(
-                f"{w} {values[w]['base'][-1]:,.1f} -> {values[w]['head'][-1]:,.1f}" for w in whats), flush=True)
+        values = interleaved(lambda name, what: _run(trees[name], what), whats, args.rounds)
     finally:
         subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=ROOT, check=False,
                        capture_output=True)
         shutil.rmtree(tmp, ignore_errors=True)
     base_name = _describe(args.base) + (f" + {Path(args.base_patch).name}" if args.base_patch else "")
     return report(base_name, "working tree at " + _describe("HEAD"), args.rounds, values, args.out)
+
+
+def checked_measurements(ap: argparse.ArgumentParser, args: argparse.Namespace) -> list[str]:
+    """The measurements of ``--only`` (and ``--rounds`` >= 1), or the parser's error naming the bad one."""
+    if args.rounds < 1:
+        ap.error(f"--rounds must be >= 1, got {args.rounds}")
+    whats = [w for w in args.only.split(",") if w]
+    unknown = [w for w in whats if w not in MEASUREMENTS]
+    if unknown:
+        ap.error(f"unknown measurement(s) {unknown}; known: {list(MEASUREMENTS)}")
+    return whats
+
+
+def interleaved(run, whats: list[str], rounds: int) -> dict[str, dict[str, list[float]]]:
+    """``run(name, what)`` for ``name`` in base and head: once each to warm up (compile or load each
+    side's cache), then ``rounds`` rounds, the order alternating, so both sides see the same machine."""
+    for name in ("base", "head"):
+        for what in whats:
+            run(name, what)
+        print(f"warmed up {name}", flush=True)
+    values: dict[str, dict[str, list[float]]] = {w: {"base": [], "head": []} for w in whats}
+    for k in range(rounds):
+        order = ("base", "head") if k % 2 == 0 else ("head", "base")
+        for what in whats:
+            for name in order:
+                values[what][name].append(run(name, what))
+        print(f"round {k + 1}/{rounds}: " + ", ".join(
+            f"{w} {values[w]['base'][-1]:,.1f} -> {values[w]['head'][-1]:,.1f}" for w in whats), flush=True)
+    return values
 
 
 def report(base: str, head: str, rounds: int, values: dict[str, dict[str, list[float]]], out: str | None) -> dict:

@@ -16,7 +16,7 @@ import argparse
 import sys
 import tempfile
 
-from .compare import MEASUREMENTS, ROOT, _run, report
+from .compare import MEASUREMENTS, ROOT, _run, checked_measurements, interleaved, report
 
 
 def main(argv=None) -> dict:
@@ -25,12 +25,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--only", default=",".join(MEASUREMENTS), help=f"subset of {list(MEASUREMENTS)}")
     ap.add_argument("--out", default=None, help="also write the figures to this JSON file (and its .md)")
     args = ap.parse_args(argv)
-    if args.rounds < 1:
-        ap.error(f"--rounds must be >= 1, got {args.rounds}")
-    whats = [w for w in args.only.split(",") if w]
-    unknown = [w for w in whats if w not in MEASUREMENTS]
-    if unknown:
-        ap.error(f"unknown measurement(s) {unknown}; known: {list(MEASUREMENTS)}")
+    whats = checked_measurements(ap, args)
     sys.path.insert(0, str(ROOT))
     from nmr_env.prebuilt import ARCHIVE, TARGET_CPU
 
@@ -40,18 +35,7 @@ def main(argv=None) -> dict:
         # base: compiled for this host; head: the prebuilt kernels
         caches = {"base": {"NUMBA_CACHE_DIR": f"{tmp}/host", "NMR_ENV_PREBUILT": "0"},
                   "head": {"NUMBA_CACHE_DIR": f"{tmp}/prebuilt", "NMR_ENV_PREBUILT": "1"}}
-        for name, env in caches.items():
-            for what in whats:
-                _run(ROOT, what, env)
-            print(f"warmed up {name}", flush=True)
-        values = {w: {"base": [], "head": []} for w in whats}
-        for k in range(args.rounds):
-            order = ("base", "head") if k % 2 == 0 else ("head", "base")
-            for what in whats:
-                for name in order:
-                    values[what][name].append(_run(ROOT, what, caches[name]))
-            print(f"round {k + 1}/{args.rounds}: " + ", ".join(
-                f"{w} {values[w]['base'][-1]:,.1f} -> {values[w]['head'][-1]:,.1f}" for w in whats), flush=True)
+        values = interleaved(lambda name, what: _run(ROOT, what, caches[name]), whats, args.rounds)
     return report("kernels compiled for this host (NMR_ENV_PREBUILT=0)",
                   f"the prebuilt kernels ({TARGET_CPU}, nmr_env/prebuilt.zip)", args.rounds, values, args.out)
 
