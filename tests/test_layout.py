@@ -165,15 +165,88 @@ def test_stage_code_writes_no_hand_made_offsets():
     assert not offending
 
 
+# What each worked example of docs/architecture.md claims, checked on a copy of nmr_env with the
+# patch applied, with the JIT off (so it compiles nothing): every check fails on the unpatched code.
+_WORKED_EXAMPLE_CHECKS = {
+"add_a_quantity": r'''
+import numpy as np
+from nmr_env.formation_v0 import parallel_env
+env = parallel_env(base_controller="computed_torque", episode_seconds=0.06, decimation=1)
+env.reset(seed=0)
+speeds = []
+while env.agents:
+    speeds.append(np.abs(env.engine.view("v")[0]).copy())  # |v| at the sample the step starts from
+    env.step({a: np.zeros(2, np.float32) for a in env.agents})
+got = env.engine.view("max_speed")[0]
+assert np.array_equal(got, np.max(speeds, axis=0)), (got, np.max(speeds, axis=0))
+assert (got > 0).all()
+''',
+"add_a_reward_term": r'''
+import numpy as np
+from nmr_env.formation_v0 import parallel_env
+from nmr_env.reward import REWARD_TERMS
+assert REWARD_TERMS[-1] == "heading"
+env = parallel_env(base_controller="computed_torque", episode_seconds=0.1, reward={"heading": 2.0})
+env.reset(seed=0)
+want = 0.0
+while env.agents:
+    obs, rew, term, trunc, info = env.step({a: np.zeros(2, np.float32) for a in env.agents})
+    want -= 2.0 * (1.0 - env.engine.view("cos_gamma")[0, 0])
+got = info["follower_1"]["reward_terms"]["heading"]
+assert got < 0 and abs(got - want) <= 1e-9 * abs(want), (got, want)  # summed in another order
+''',
+"add_a_stage_variant": r'''
+import numpy as np
+from nmr_env.dynamics import RobotParams
+from nmr_env.engine import Engine
+from nmr_env.formation import FormationSpec
+from nmr_env.layout import R
+from nmr_env.trigger import TriggerConfig
+spec = FormationSpec(4)
+eng = Engine(spec, None, TriggerConfig(), communicate="deaf")
+states = np.array([[-1.0 * (i + 1), 0.5 * i, 0.1 * i, 0.3, 0.05] for i in range(4)])
+eng.reset_team(0, states, np.tile(RobotParams().as_array(), (4, 1)), np.zeros((4, 7)))
+track = np.zeros((10, 6))
+track[:, 3] = 1.0  # the leader drives at 1 m/s: an ideal link would hand that over
+eng.measure(track)
+lanes = eng.lanes[0]
+assert np.all(lanes[:, R.v_j] == 0.0) and np.all(lanes[:, R.omega_j] == 0.0)
+assert np.array_equal(lanes[:, R.psi_j], states[:, 2])
+''',
+"add_a_trigger_rule": r'''
+import numpy as np
+from nmr_env.trigger import TriggerConfig, apply_trigger
+w = np.array([1.0, 1.16, 1.3, 0.9, 0.86, -0.5, -0.5, 3.0])  # 1.16: relative to u fires, to w not
+cfg = TriggerConfig("command", lam=0.1, lam2=0.05)
+held, events = apply_trigger(w, cfg)
+u, want = None, []
+for k, wk in enumerate(w):
+    fire = k == 0 or abs(wk - u) >= 0.1 * abs(wk) + 0.05
+    u = wk if fire else u
+    want.append(fire)
+assert events.tolist() == want, (events.tolist(), want)
+assert not np.array_equal(events, apply_trigger(w, TriggerConfig("relative", lam=0.1, lam2=0.05))[1])
+''',
+}
+
+
 @pytest.mark.parametrize("patch", sorted((ROOT / "docs" / "examples").glob("*.patch")), ids=lambda p: p.stem)
-def test_the_worked_examples_still_apply_and_are_the_ones_shown(patch):
+def test_the_worked_examples_apply_do_what_they_say_and_are_the_ones_shown(patch, tmp_path):
+    import os
     import shutil
     import subprocess
+    import sys
 
-    if shutil.which("git") is None or not (ROOT / ".git").exists():
-        pytest.skip("needs a git checkout")
-    subprocess.run(["git", "apply", "--check", str(patch)], cwd=ROOT, check=True, capture_output=True)
+    if shutil.which("git") is None:
+        pytest.skip("needs git (git apply)")
     assert patch.read_text() in (ROOT / "docs" / "architecture.md").read_text()
+    assert patch.stem in _WORKED_EXAMPLE_CHECKS, f"docs/examples/{patch.name} has no check of its effect here"
+    shutil.copytree(ROOT / "nmr_env", tmp_path / "nmr_env", ignore=shutil.ignore_patterns("__pycache__", "*.zip"))
+    subprocess.run(["git", "apply", str(patch)], cwd=tmp_path, check=True, capture_output=True)
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1", "PYTHONPATH": str(tmp_path)}
+    run = subprocess.run([sys.executable, "-c", _WORKED_EXAMPLE_CHECKS[patch.stem]], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
 
 
 def test_the_controller_example_runs():
