@@ -32,7 +32,11 @@ by at most ``lr_lambda * cost_limit`` per update (0.05 with the shipped config, 
 the cap). The normalised error lies in ``[-1, 1]``, so rising and falling are equally fast; the
 integral is clipped where it alone gives ``lambda_max`` (anti-windup), so no excess is remembered
 beyond the cap; the proportional term lowers ``lambda`` at once when the cost falls under the limit,
-and the derivative term (on rises only, as in the paper) damps the overshoot.
+and the derivative term (on rises only, as in the paper) damps the overshoot. Measured on the
+from-scratch config (``docs/results/dual_update/``, two seeds): the integral term alone (``kp = kd
+= 0``, ``configs/lagrangian/ppo_lagrangian_normalised.yaml``) kept the limit and let the multiplier
+fall back to 0; with ``kp = kd = 10`` the first updates' jump buried the task reward and the limit
+was not kept. ``ascent`` stays the default, since run directories written before this rule name none.
 
 **Per-episode normalisation.** ``C - cost_limit`` is the dual gradient in the limit's own unit,
 cost-steps per follower episode, so ``lr_lambda`` reads as "multiplier per cost-step of excess".
