@@ -138,9 +138,14 @@ def _versions() -> dict:
             "python": f"{sys.version_info[0]}.{sys.version_info[1]}{getattr(sys, 'abiflags', '')}"}
 
 
-def _target_unfit(manifest: dict) -> str | None:
-    """Why numba's target in this process is not one the archive's code is for (``None``: it is)."""
+def _target_unfit(manifest: dict, check_host: bool = True) -> str | None:
+    """Why numba's target in this process is not one the archive's code is for (``None``: it is).
+    ``check_host=False`` skips the CPU's features (44 ms of LLVM's host query): for a cache the
+    archive is already in, whose index keys name the installing host's CPU and features, so another
+    CPU sharing the directory never matches them and compiles its own."""
     if config.CPU_NAME is None and config.CPU_FEATURES is None:
+        if not check_host:
+            return None
         missing = [f for f in REQUIRED_FEATURES if not ll.get_host_cpu_features().get(f, False)]
         return f"this CPU lacks {', '.join(missing)} of {TARGET_CPU}" if missing else None
     # a pinned target gets exactly that target's code: the archive's only if both match
@@ -252,7 +257,7 @@ def _install(cache_dir: Path, fingerprint: str) -> str:
             if not marker.exists():
                 return _install_locked(cache_dir, fingerprint, marker)
     try:
-        why = _target_unfit(json.loads(marker.read_text()))
+        why = _target_unfit(json.loads(marker.read_text()), check_host=False)
     except (OSError, ValueError) as e:
         return f"installed earlier, but its marker {marker} cannot be read ({type(e).__name__}: {e})"
     # installed for the host's own target: a process pinned to another compiles its own code

@@ -52,7 +52,7 @@ def test_kernels_compiled_for_this_host_give_the_same_episodes(tmp_path):
     fit (nmr_env.prebuilt); a fresh cache, so nothing of the prebuilt archive is loaded."""
     run = _run({"NMR_ENV_PREBUILT": "0", "NUMBA_CACHE_DIR": str(tmp_path)}, "-m", "nmr_env", "selftest")
     assert run.returncode == 0, run.stdout + run.stderr
-    assert "prebuilt kernels not installed: NMR_ENV_PREBUILT=0" in run.stderr  # it did compile
+    assert "prebuilt kernels: not installed: NMR_ENV_PREBUILT=0" in run.stderr  # it did compile
 
 
 def _host_has_avx2() -> bool:
