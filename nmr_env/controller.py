@@ -50,7 +50,7 @@ from numba.core.dispatcher import Dispatcher
 
 from .dynamics import RobotParams, drift
 from .formation import virtual_controls
-from .jit import HOT, HOT_INLINE
+from .jit import HOT, HOT_INLINE, note_compiled
 from .layout import LANES, named_constants, quantity
 from .layout import MEASUREMENT as _MEASUREMENT
 from .registry import register_controller
@@ -159,6 +159,8 @@ class Kernel:
         if self._cfunc is None:
             # the hot loop's compiler options (nmr_env.jit)
             self._cfunc = _cached(lambda opts: cfunc(CONTROLLER_SIGNATURE, **opts)(self._block), HOT)
+            if not config.DISABLE_JIT and self._cfunc.cache_hits == 0:  # numba fires no event for a cfunc
+                note_compiled(self._block)
         return self._cfunc
 
     @property

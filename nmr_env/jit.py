@@ -66,7 +66,7 @@ from numba.core import event
 from . import prebuilt
 
 __all__ = ["CACHE", "CACHED", "CACHE_DIR", "FINGERPRINT", "HOT", "HOT_INLINE", "STALE_DAYS", "UnsafeCacheError",
-           "compiled"]
+           "compiled", "note_compiled"]
 
 STALE_DAYS = 14
 
@@ -158,8 +158,11 @@ class _CompileLog(event.Listener):
         self.names: list[str] = []
 
     def on_start(self, ev) -> None:
-        fn = ev.data["dispatcher"].py_func
-        module = getattr(fn, "__module__", None) or ""
+        # defensive: an exception in a listener would abort the compile it reports
+        fn = getattr(ev.data.get("dispatcher"), "py_func", None)
+        self.note(getattr(fn, "__module__", None) or "", getattr(fn, "__qualname__", "?"))
+
+    def note(self, module: str, qualname: str) -> None:
         ours = module.split(".")[0] in prebuilt.PACKAGES
         if ours and not any(n.split(".")[0] in prebuilt.PACKAGES for n in self.names):
             if CACHE_DIR is None:  # the warning of the cache's choice said why
@@ -169,7 +172,7 @@ class _CompileLog(event.Listener):
                 print(f"nmr_env: compiling kernels for this machine, once (about a minute for the whole engine; "
                       f"prebuilt kernels: {prebuilt.status()}); later processes load them from {CACHE_DIR}",
                       file=sys.stderr)
-        self.names.append(f"{module}.{fn.__qualname__}")
+        self.names.append(f"{module}.{qualname}")
 
     def on_end(self, ev) -> None:
         pass
@@ -177,6 +180,12 @@ class _CompileLog(event.Listener):
 
 _LOG = _CompileLog()
 event.register("numba:compile", _LOG)
+
+
+def note_compiled(fn) -> None:
+    """Log a compile numba's events do not report: a ``cfunc`` (:class:`nmr_env.controller.Kernel`)
+    compiled rather than loaded from the cache."""
+    _LOG.note(getattr(fn, "__module__", None) or "", getattr(fn, "__qualname__", "?"))
 
 
 def compiled() -> tuple[str, ...]:

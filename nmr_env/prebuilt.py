@@ -138,14 +138,9 @@ def _versions() -> dict:
             "python": f"{sys.version_info[0]}.{sys.version_info[1]}{getattr(sys, 'abiflags', '')}"}
 
 
-def _target_unfit(manifest: dict, check_host: bool = True) -> str | None:
-    """Why numba's target in this process is not one the archive's code is for (``None``: it is).
-    ``check_host=False`` skips the CPU's features (44 ms of LLVM's host query): for a cache the
-    archive is already in, whose index keys name the installing host's CPU and features, so another
-    CPU sharing the directory never matches them and compiles its own."""
+def _target_unfit(manifest: dict) -> str | None:
+    """Why numba's target in this process is not one the archive's code is for (``None``: it is)."""
     if config.CPU_NAME is None and config.CPU_FEATURES is None:
-        if not check_host:
-            return None
         missing = [f for f in REQUIRED_FEATURES if not ll.get_host_cpu_features().get(f, False)]
         return f"this CPU lacks {', '.join(missing)} of {TARGET_CPU}" if missing else None
     # a pinned target gets exactly that target's code: the archive's only if both match
@@ -227,23 +222,44 @@ def install(cache_dir: Path, fingerprint: str) -> str:
     """Write the archive's cache files into ``cache_dir`` for this install's folders when none of
     them holds a cache yet and the archive fits this process (module docstring). Returns (and keeps,
     for :func:`status`) what it did: ``installed ...``, ``installed earlier``, ``compiled here
-    earlier`` (this install's folders already hold numba's own cache) or ``not installed: <why>``.
+    earlier`` (this install's folders already hold numba's own cache) or ``not installed: <why>``;
+    it never raises (it runs at import).
 
     One process at a time installs (a lock file in ``cache_dir``); the marker file that says it is
     done is written last, and a failed install removes what it wrote, so a later process tries again."""
     global _status
-    _status = _install(Path(cache_dir), fingerprint)
+    try:
+        _status = _install(Path(cache_dir), fingerprint)
+    except Exception as e:  # called at import: whatever goes wrong here, nmr_env imports and compiles
+        _status = f"not installed: {type(e).__name__}: {e}"
     return _status
 
 
 @contextlib.contextmanager
 def _locked(cache_dir: Path):
-    if fcntl is None:
+    """An exclusive lock on ``cache_dir/prebuilt.lock`` while the block runs, or none where there is
+    no flock, the file cannot be opened (a directory shared with another user) or the filesystem
+    refuses locks (NFS without a lock daemon): the install is then unserialised, as numba's own
+    cache writes are."""
+    lock = None
+    if fcntl is not None:
+        try:
+            lock = open(cache_dir / "prebuilt.lock", "a")  # noqa: SIM115 (closed in finally)
+            fcntl.flock(lock, fcntl.LOCK_EX)
+        except OSError:
+            if lock is not None:
+                lock.close()
+            lock = None
+    try:
         yield
-        return
-    with open(cache_dir / "prebuilt.lock", "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
-        yield
+    finally:
+        if lock is not None:
+            lock.close()  # releases the lock
+
+
+def _pinned() -> dict:
+    """numba's target settings of this process (``None``: left to the host)."""
+    return {"cpu_name": config.CPU_NAME, "cpu_features": config.CPU_FEATURES}
 
 
 def _install(cache_dir: Path, fingerprint: str) -> str:
@@ -257,11 +273,14 @@ def _install(cache_dir: Path, fingerprint: str) -> str:
             if not marker.exists():
                 return _install_locked(cache_dir, fingerprint, marker)
     try:
-        why = _target_unfit(json.loads(marker.read_text()), check_host=False)
-    except (OSError, ValueError) as e:
+        installed_for = json.loads(marker.read_text())["target"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
         return f"installed earlier, but its marker {marker} cannot be read ({type(e).__name__}: {e})"
-    # installed for the host's own target: a process pinned to another compiles its own code
-    return "installed earlier" if why is None else f"not installed: {why}"
+    # the index keys name the target of the process that installed them: another one compiles its own
+    if installed_for != _pinned():
+        return (f"not installed: installed earlier for numba's target {installed_for}, this process's is "
+                f"{_pinned()} (None: the host's)")
+    return "installed earlier (for the installing host's CPU)"
 
 
 def _install_locked(cache_dir: Path, fingerprint: str, marker: Path) -> str:
@@ -275,7 +294,7 @@ def _install_locked(cache_dir: Path, fingerprint: str, marker: Path) -> str:
             manifest = json.loads(archive.read(MANIFEST))
             why = _unfit(manifest, fingerprint)
             members = {m: archive.read(m) for m in archive.namelist() if m != MANIFEST} if why is None else {}
-    except (OSError, zipfile.BadZipFile, KeyError, ValueError) as e:
+    except Exception as e:  # a damaged archive: zipfile, zlib or json errors alike
         return f"not installed: the archive {ARCHIVE} cannot be read ({type(e).__name__}: {e})"
     if why is not None:
         return f"not installed: {why}"
@@ -295,8 +314,8 @@ def _install_locked(cache_dir: Path, fingerprint: str, marker: Path) -> str:
                 path, data = targets[folder] / name, members[member]
             _write(path, data)
             written.append(path)
-        _write(marker, json.dumps({"archive": str(ARCHIVE), **manifest}, indent=1).encode())
-    except (OSError, ValueError, KeyError) as e:
+        _write(marker, json.dumps({"archive": str(ARCHIVE), "target": _pinned(), **manifest}, indent=1).encode())
+    except Exception as e:
         for path in written:  # a half-filled cache would read as "compiled here earlier" for good
             with contextlib.suppress(OSError):
                 path.unlink()

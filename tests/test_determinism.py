@@ -61,6 +61,7 @@ def _host_has_avx2() -> bool:
     return "+avx2" in llvm.get_host_cpu_features().flatten().split(",")
 
 
+@pytest.mark.slow  # compiles the whole engine for the generic CPU (about 50 s), as the host test above does
 def test_portable_target_gives_the_same_episodes():
     # the subprocess must really compile for the generic CPU: its loops then use no AVX register
     probe = _run({"NUMBA_CPU_NAME": "generic"}, "-c", _ASM)

@@ -371,7 +371,9 @@ def test_a_pid_run_keeps_its_integral_across_a_resume(tmp_path):
     assert final.integral > 2.0 and e > 0.99  # every episode costs far more than the limit
     assert final.lam == pytest.approx(min(0.5 * e + 0.2 * final.integral, 10.0))
     first = next(r for r in read_history(run / CSV_FILE) if r["episodes"])
-    assert first["lambda"] > 0.4 + 0.2 * 0.99  # it went on from lambda_init: integral 0.4 / 0.2 = 2 at the start
+    e1 = normalised_error(first["episode_cost"], 1e-3)
+    # it went on from lambda_init: the integral starts at 0.4 / 0.2 = 2 (from 0 it would be 0.5 e1 + 0.2 e1)
+    assert first["lambda"] == pytest.approx(0.5 * e1 + 0.2 * (2.0 + e1))
     ckpt = sorted((run / "checkpoints").glob("rl_model_*_steps.zip"))[0]
     saved = DualState.load(multiplier_path_of(ckpt))
     assert 0 < saved.integral <= final.integral

@@ -242,7 +242,9 @@ def test_the_worked_examples_apply_do_what_they_say_and_are_the_ones_shown(patch
     assert patch.read_text() in (ROOT / "docs" / "architecture.md").read_text()
     assert patch.stem in _WORKED_EXAMPLE_CHECKS, f"docs/examples/{patch.name} has no check of its effect here"
     shutil.copytree(ROOT / "nmr_env", tmp_path / "nmr_env", ignore=shutil.ignore_patterns("__pycache__", "*.zip"))
-    subprocess.run(["git", "apply", str(patch)], cwd=tmp_path, check=True, capture_output=True)
+    # outside any work tree (git apply inside one would skip the paths it does not track)
+    git_env = {**os.environ, "GIT_CEILING_DIRECTORIES": str(tmp_path.parent)}
+    subprocess.run(["git", "apply", str(patch)], cwd=tmp_path, check=True, capture_output=True, env=git_env)
     env = {**os.environ, "NUMBA_DISABLE_JIT": "1", "PYTHONPATH": str(tmp_path)}
     run = subprocess.run([sys.executable, "-c", _WORKED_EXAMPLE_CHECKS[patch.stem]], cwd=tmp_path, env=env,
                          capture_output=True, text=True, timeout=300)

@@ -161,7 +161,8 @@ def test_two_installs_take_their_first_step_without_compiling(wheel, tmp_path):
         assert Path(out["nmr_env"]).resolve().is_relative_to(site.resolve())
         assert out["compiles"] == [], f"{site.name} compiled {out['compiles']} ({out['status']})"
         seen.append(out["status"])
-    assert seen[0].startswith("installed ") and seen[1].startswith("installed ") and seen[2] == "installed earlier"
+    assert seen[0].startswith("installed ") and seen[1].startswith("installed ")
+    assert seen[2] == "installed earlier (for the installing host's CPU)"
     assert "nmr_env: compiling" not in run.stderr
     # the archive's code itself: the reference trajectories hash to the committed values, compiling nothing
     check = subprocess.run([sys.executable, "-I", "-c", _SELFTEST, str(site)], cwd=elsewhere, env=env,

@@ -82,9 +82,14 @@ def test_an_archive_is_installed_into_a_fresh_cache_and_loaded_instead_of_compil
     assert any(n.startswith("nmr_env/detmath.exp-") and n.endswith(".nbi.json") for n in names)
     out = json.loads(_python(_USE, str(archive), cache=tmp_path / "use").stdout.splitlines()[-1])
     assert out["at_import"] == []  # importing nmr_env compiles nothing
-    assert out["first"].startswith("installed ") and out["again"] == "installed earlier"
+    assert out["first"].startswith("installed ") and out["again"] == "installed earlier (for the installing host's CPU)"
     assert out["compiles"] == []  # loaded from the archive's files
     assert out["value"] == built_value
+    # whatever goes wrong in an install, import goes on: a marker that is not what it should be
+    marker = next((tmp_path / "use").rglob("prebuilt-*.json"))
+    marker.write_text("[1, 2]")
+    broken = json.loads(_python(_USE, str(archive), cache=tmp_path / "use").stdout.splitlines()[-1])
+    assert broken["first"].startswith("installed earlier, but its marker ") and broken["compiles"] == []
 
 
 def test_an_archive_of_other_sources_or_versions_is_refused_with_the_reason(small_archive, tmp_path):
@@ -133,7 +138,9 @@ def test_a_process_pinned_to_another_target_after_the_install_compiles_and_says_
     assert first["first"].startswith("installed ")
     run = _python(_USE, str(archive), cache=tmp_path / "c", NUMBA_CPU_NAME="generic")
     out = json.loads(run.stdout.splitlines()[-1])
-    assert out["first"].startswith("not installed: numba's target is pinned") and out["compiles"] == ["exp"]
+    assert out["first"] == ("not installed: installed earlier for numba's target {'cpu_name': None, 'cpu_features': "
+                            "None}, this process's is {'cpu_name': 'generic', 'cpu_features': ''} (None: the host's)")
+    assert out["compiles"] == ["exp"]
     assert "nmr_env: compiling kernels" in run.stderr
 
 
@@ -177,7 +184,7 @@ def failing(path, data):
     real(path, data)
 prebuilt._write = failing
 failed = prebuilt.install(jit.CACHE_DIR, jit.FINGERPRINT)
-left = sorted(p.name for p in Path(jit.CACHE_DIR).rglob("*") if p.is_file() and p.suffix in (".nbc", ".nbi"))
+left = sorted(p.name for p in Path(jit.CACHE_DIR).rglob("*") if p.is_file() and p.suffix in (".nbc", ".nbi", ".tmp"))
 prebuilt._write = real
 again = prebuilt.install(jit.CACHE_DIR, jit.FINGERPRINT)
 detmath.exp(0.3)

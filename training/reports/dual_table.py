@@ -25,7 +25,7 @@ from ..sb3.lagrangian import CONFIG_FILE, CSV_FILE, load_lagrangian_config, read
 __all__ = ["dual_row", "dual_table", "main"]
 
 HEADER = ("run", "update", "seed", "updates", "updates >= 0.9 cap", "lambda peak", "lambda final",
-          "episode cost (last updates) / limit", "eval return", "eval RMS z_d [m]", "eval violations")
+          "episode cost (last updates) / limit", "eval return", "eval RMS z_d [m]", "eval violations per episode")
 
 
 def dual_row(run: Path, last: int = 10) -> tuple[str, ...]:

@@ -159,8 +159,8 @@ class LagrangianConfig:
     """The multiplier at the start of a fresh run (0 with lr_lambda 0 is plain PPO, cost logged)."""
     lambda_max: float = 100.0
     """Upper clip of lambda, so an infeasible early stretch cannot bury the task reward for good
-    (``ascent`` lowers lambda by at most lr_lambda * cost_limit per update, ``pid`` by up to
-    ``kp + ki``)."""
+    (``ascent`` lowers lambda by at most lr_lambda * cost_limit per update; ``pid`` by up to
+    ``2 kp + ki + 2 kd`` in one update, when the error swings from 1 to -1)."""
     update: str = "ascent"
     """The dual update, a name of :data:`DUAL_UPDATES`: ``ascent`` (uses ``lr_lambda``) or ``pid``
     (uses ``kp``, ``ki``, ``kd``)."""
