@@ -86,7 +86,8 @@ MEASUREMENTS = {
 }
 
 
-def _run(tree: Path, what: str, extra_env: dict | None = None) -> float:
+def run_measurement(tree: Path, what: str, extra_env: dict | None = None) -> float:
+    """One measurement ``what`` of :data:`MEASUREMENTS` in a fresh interpreter on the code of ``tree``."""
     env = {**os.environ, "PYTHONPATH": str(tree), **(extra_env or {})}
     cmd = [sys.executable, "-c", _SNIPPET, what]
     pin = MEASUREMENTS[what]["pin"]
@@ -128,7 +129,7 @@ def main(argv=None) -> dict:
         if args.base_patch:
             subprocess.run(["git", "apply", str(Path(args.base_patch).resolve())], cwd=base, check=True)
         trees = {"base": base, "head": ROOT}
-        values = interleaved(lambda name, what: _run(trees[name], what), whats, args.rounds)
+        values = interleaved(lambda name, what: run_measurement(trees[name], what), whats, args.rounds)
     finally:
         subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=ROOT, check=False,
                        capture_output=True)

@@ -16,7 +16,7 @@ import argparse
 import sys
 import tempfile
 
-from .compare import MEASUREMENTS, ROOT, _run, checked_measurements, interleaved, report
+from .compare import MEASUREMENTS, ROOT, checked_measurements, interleaved, report, run_measurement
 
 
 def main(argv=None) -> dict:
@@ -35,7 +35,7 @@ def main(argv=None) -> dict:
         # base: compiled for this host; head: the prebuilt kernels
         caches = {"base": {"NUMBA_CACHE_DIR": f"{tmp}/host", "NMR_ENV_PREBUILT": "0"},
                   "head": {"NUMBA_CACHE_DIR": f"{tmp}/prebuilt", "NMR_ENV_PREBUILT": "1"}}
-        values = interleaved(lambda name, what: _run(ROOT, what, caches[name]), whats, args.rounds)
+        values = interleaved(lambda name, what: run_measurement(ROOT, what, caches[name]), whats, args.rounds)
     return report("kernels compiled for this host (NMR_ENV_PREBUILT=0)",
                   f"the prebuilt kernels ({TARGET_CPU}, nmr_env/prebuilt.zip)", args.rounds, values, args.out)
 

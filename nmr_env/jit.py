@@ -156,15 +156,16 @@ class _CompileLog(event.Listener):
 
     def __init__(self):
         self.names: list[str] = []
+        self.said = False
 
     def on_start(self, ev) -> None:
         # defensive: an exception in a listener would abort the compile it reports
-        fn = getattr(ev.data.get("dispatcher"), "py_func", None)
-        self.note(getattr(fn, "__module__", None) or "", getattr(fn, "__qualname__", "?"))
+        self.note(getattr(ev.data.get("dispatcher"), "py_func", None))
 
-    def note(self, module: str, qualname: str) -> None:
-        ours = module.split(".")[0] in prebuilt.PACKAGES
-        if ours and not any(n.split(".")[0] in prebuilt.PACKAGES for n in self.names):
+    def note(self, fn) -> None:
+        module = getattr(fn, "__module__", None) or ""
+        if not self.said and module.split(".")[0] in prebuilt.PACKAGES:
+            self.said = True
             if CACHE_DIR is None:  # the warning of the cache's choice said why
                 print("nmr_env: compiling kernels for this machine, about a minute for the whole engine, in "
                       "every process (no cache)", file=sys.stderr)
@@ -172,7 +173,7 @@ class _CompileLog(event.Listener):
                 print(f"nmr_env: compiling kernels for this machine, once (about a minute for the whole engine; "
                       f"prebuilt kernels: {prebuilt.status()}); later processes load them from {CACHE_DIR}",
                       file=sys.stderr)
-        self.names.append(f"{module}.{qualname}")
+        self.names.append(f"{module}.{getattr(fn, '__qualname__', '?')}")
 
     def on_end(self, ev) -> None:
         pass
@@ -185,7 +186,7 @@ event.register("numba:compile", _LOG)
 def note_compiled(fn) -> None:
     """Log a compile numba's events do not report: a ``cfunc`` (:class:`nmr_env.controller.Kernel`)
     compiled rather than loaded from the cache."""
-    _LOG.note(getattr(fn, "__module__", None) or "", getattr(fn, "__qualname__", "?"))
+    _LOG.note(fn)
 
 
 def compiled() -> tuple[str, ...]:

@@ -50,6 +50,7 @@ cache it was installed into earlier keeps what it holds.
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import pickle
@@ -126,10 +127,14 @@ def host_magic() -> tuple[str, str, str]:
     return tuple(cpu_target.target_context.codegen().magic_tuple())
 
 
+def _missing_features() -> list[str]:
+    host = ll.get_host_cpu_features()
+    return [f for f in REQUIRED_FEATURES if not host.get(f, False)]
+
+
 def host_fits() -> bool:
     """Whether this CPU has every feature of :data:`TARGET_CPU` (so the archive's code runs here)."""
-    host = ll.get_host_cpu_features()
-    return all(host.get(f, False) for f in REQUIRED_FEATURES)
+    return not _missing_features()
 
 
 def _versions() -> dict:
@@ -141,7 +146,7 @@ def _versions() -> dict:
 def _target_unfit(manifest: dict) -> str | None:
     """Why numba's target in this process is not one the archive's code is for (``None``: it is)."""
     if config.CPU_NAME is None and config.CPU_FEATURES is None:
-        missing = [f for f in REQUIRED_FEATURES if not ll.get_host_cpu_features().get(f, False)]
+        missing = _missing_features()
         return f"this CPU lacks {', '.join(missing)} of {TARGET_CPU}" if missing else None
     # a pinned target gets exactly that target's code: the archive's only if both match
     # (NUMBA_CPU_NAME alone keeps the host's features)
@@ -198,7 +203,6 @@ class _Pickled:
 def _index_template(index: Path, magic) -> dict:
     """A numba index file (a pickled version string, then ``(source stamp, {(signature, magic tuple,
     hashes): data file})`` as one more pickle) as JSON data, each signature as its pickle."""
-
     with open(index, "rb") as f:
         version = pickle.load(f)
         stamp, overloads = pickle.loads(f.read())
@@ -334,8 +338,7 @@ def build(out: Path = ARCHIVE, verbose: bool = True) -> dict:
         script = ("import sys; from pathlib import Path; from nmr_env import jit, prebuilt, warmup; "
                   "seconds = warmup.warm_up(verbose=False); "
                   "prebuilt.pack(jit.CACHE_DIR, Path(sys.argv[1]), prebuilt.host_magic(), seconds, jit.FINGERPRINT)")
-        subprocess.run([sys.executable, "-c", script, str(out)], env=env, check=True,
-                       cwd=Path(__file__).resolve().parent.parent)
+        subprocess.run([sys.executable, "-c", script, str(out)], env=env, check=True, cwd=_root())
     with zipfile.ZipFile(out) as archive:
         manifest = json.loads(archive.read(MANIFEST))
         count = len(archive.namelist()) - 1
@@ -366,13 +369,12 @@ def pack(cache: Path, out: Path, magic, compile_seconds: float, fingerprint: str
                 members.append((f"{folders[sub.name]}/{f.name}.json", template))
             elif f.suffix == ".nbc":
                 members.append((f"{folders[sub.name]}/{f.name}", f.read_bytes()))
-    out = Path(out)
-    tmp_out = out.with_name(f"{out.name}.tmp.{os.getpid()}")
-    with zipfile.ZipFile(tmp_out, "w", zipfile.ZIP_DEFLATED) as archive:
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
         archive.writestr(zipfile.ZipInfo(MANIFEST), json.dumps(manifest, indent=1), zipfile.ZIP_DEFLATED)
         for name, data in members:
             archive.writestr(zipfile.ZipInfo(name), data, zipfile.ZIP_DEFLATED)
-    os.replace(tmp_out, out)
+    _write(Path(out), buffer.getvalue())
     return manifest
 
 

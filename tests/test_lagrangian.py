@@ -363,9 +363,9 @@ def test_resume_restores_lambda(run_dir, tmp_path):
 def test_a_pid_run_keeps_its_integral_across_a_resume(tmp_path):
     """The pid update in a real run: its memory (integral, last error) is in every multiplier file,
     and a resumed run goes on from the checkpoint's, not from zero."""
-    cfg = tiny({"update": "pid", "kp": 0.5, "ki": 0.2, "kd": 0.0, "lambda_max": 10.0, "cost_limit": 1e-3,
-                "lambda_init": 0.4})
-    run = train(cfg, tmp_path / "pid")
+    pid = {"update": "pid", "kp": 0.5, "ki": 0.2, "kd": 0.0, "lambda_max": 10.0, "cost_limit": 1e-3,
+           "lambda_init": 0.4}
+    run = train(tiny(pid), tmp_path / "pid")
     final = DualState.load(run / "lagrangian.json")
     e = final.error
     assert final.integral > 2.0 and e > 0.99  # every episode costs far more than the limit
@@ -379,16 +379,10 @@ def test_a_pid_run_keeps_its_integral_across_a_resume(tmp_path):
     assert 0 < saved.integral <= final.integral
     for name in ("model.zip", "train_info.json"):  # as if killed after its first checkpoint
         (run / name).unlink()
-    train(replace_total(cfg, 768), run, resume=ckpt)
+    train(tiny(pid, total_timesteps=768), run, resume=ckpt)
     resumed = DualState.load(run / "lagrangian.json")
     updates = sum(1 for r in read_history(run / CSV_FILE) if r["timesteps"] > saved.timesteps and r["episodes"])
     assert resumed.integral == pytest.approx(saved.integral + updates * e, rel=0.01)
-
-
-def replace_total(cfg: LagrangianRunConfig, total: int) -> LagrangianRunConfig:
-    from dataclasses import replace
-
-    return replace(cfg, train=replace(cfg.train, total_timesteps=total))
 
 
 def test_resume_with_other_lagrangian_settings_is_refused(run_dir, tmp_path):

@@ -40,9 +40,9 @@ def dual_row(run: Path, last: int = 10) -> tuple[str, ...]:
     with open(run / EVALUATIONS_FILE, newline="") as f:
         evaluations = list(csv.DictReader(f))
     final = evaluations[-1] if evaluations else {}
-    rule = lag.update if lag.update == "ascent" else f"{lag.update} (kp {lag.kp:g}, ki {lag.ki:g}, kd {lag.kd:g})"
-    if lag.update == "ascent":
-        rule += f" (lr {lag.lr_lambda:g})"
+    # a rule's own settings only: the config refuses pid gains with ascent, and pid never reads lr_lambda
+    gains = f"lr {lag.lr_lambda:g}" if lag.update == "ascent" else f"kp {lag.kp:g}, ki {lag.ki:g}, kd {lag.kd:g}"
+    rule = f"{lag.update} ({gains})"
     return (run.name, rule, str(cfg.train.seed), str(len(history)),
             str(sum(1 for lam in lams if lam >= 0.9 * lag.lambda_max)), f"{max(lams):.1f}", f"{lams[-1]:.1f}",
             f"{sum(tail) / len(tail):.2f} / {lag.cost_limit:g}", _cell(final, "return", "{:.0f}"),
