@@ -110,8 +110,8 @@ def test_target_check_rows(evaluation):
     for r in rows:  # the zero-initialised residual is the expert: no reduction, equal events
         assert r["rms_zd_reduction"] == pytest.approx(0.0) and r["rms_zd_ss_reduction"] == pytest.approx(0.0)
         assert not r["rms_ok"] and r["events_ok"] and not r["return_ok"] and not r["all_ok"]
-        # equal means are a tie, not dominance, either way
-        assert not r["dominates_expert"] and r["dominated_by"] == () and r["classical_ok"]
+        # equal means are a tie, not dominance, either way: on the (fallback) front, not above it
+        assert not r["dominates_expert"] and r["front"].verdict == "on" and r["classical_ok"]
         assert not r["held_out"]
 
 
@@ -151,12 +151,14 @@ def test_scoring_reward_drops_the_shaping_terms():
 
 def test_worker_processes_give_the_serial_results(zero_model, tmp_path):
     # two spawned workers rebuild each policy and sweep point; every episode must equal the serial run's
-    kw = {"n_seeds": 2, "scenarios": ["random_init", "procedural"], "plots": False, "lambda_sweep_values": [0.05]}
+    kw = {"n_seeds": 2, "scenarios": ["random_init", "procedural"], "plots": False, "lambda_sweep_values": [0.05],
+          "front_families": ["expert", "computed_torque"]}
     pols = ["expert", f"ppo_residual={zero_model}"]
     serial = evaluate_main(pols, tmp_path / "serial", **kw)
     parallel = evaluate_main(pols, tmp_path / "parallel", workers=2, **kw)
     assert parallel["episodes"] == serial["episodes"] and parallel["summary"] == serial["summary"]
-    assert [e["policy"] for e in parallel["episodes"]][::4] == ["expert", "ppo_residual", "expert_lam0.05"]
+    assert [e["policy"] for e in parallel["episodes"]][::4] == ["expert", "ppo_residual", "expert_lam0.05",
+                                                                 "computed_torque_lam0.05"]
     with pytest.raises(ValueError, match=r"workers = 0 is invalid"):
         evaluate_main(pols, tmp_path / "x", workers=0, **kw)
 

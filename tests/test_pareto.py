@@ -95,7 +95,7 @@ def swept(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("pareto")
     doc = evaluate_main(["expert", "computed_torque_ff"], out, n_seeds=2, scenarios=["paper", "random_init"],
-                        lambda_sweep_values=[0.05], sweep_seeds=1)
+                        lambda_sweep_values=[0.05], sweep_seeds=1, front_families=["expert"])
     return out, doc
 
 
@@ -189,19 +189,10 @@ def test_trigger_usage_counts_steps_at_the_bound():
     assert "| `trig` | paper | 100.0% | 50.0% | +1.000 | +0.475 |" in "\n".join(_trigger_section([traced, fixed], meta))
 
 
-def test_the_report_knows_the_evaluations_classical_baselines():
-    # report.py repeats evaluate.CLASSICAL (it reads results files without importing the evaluation)
+def test_a_results_file_without_a_front_reads_the_evaluations_classical_baselines():
+    # front.py repeats evaluate.CLASSICAL for results files written before meta["front"] (it reads
+    # results files without importing the evaluation)
     from training.evaluate import CLASSICAL
-    from training.reports.report import CLASSICAL_NAMES
+    from training.reports.front import FALLBACK_CLASSICAL
 
-    assert tuple(CLASSICAL_NAMES) == tuple(CLASSICAL)
-
-
-def test_a_sweep_on_fewer_seeds_is_not_a_classical_baseline_of_the_target_check():
-    from training.reports.report import _classical
-
-    meta = {"policies": ["expert", "expert_lam0.2", "ppo"], "seeds": [1, 2],
-            "sweeps": {"expert": {"seeds": [1], "points": {"expert_lam0.2": 0.2, "expert": 0.01}}}}
-    assert _classical(meta) == ["expert"]
-    meta["sweeps"]["expert"]["seeds"] = [1, 2]
-    assert _classical(meta) == ["expert", "expert_lam0.2"]
+    assert tuple(FALLBACK_CLASSICAL) == tuple(CLASSICAL)

@@ -16,8 +16,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "training"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
-    # helpers: a run directory, command-line types, procedural worlds
-    ("training", "training.shipped", "training.runs", "training.cli", "training.worlds"),
+    # helpers: a run directory, command-line types, procedural worlds, intervals
+    ("training", "training.shipped", "training.runs", "training.cli", "training.worlds", "training.stats"),
     ("training.config",),
     ("training.rollout", "training.rollout.episodes", "training.rollout.video"),
     # the two stacks, side by side
@@ -26,9 +26,9 @@ LAYERS: tuple[tuple[str, ...], ...] = (
      "training.sb3.lagrangian",
      "training.marl", "training.marl.config", "training.marl.agent", "training.marl.checkpoint",
      "training.marl.train", "training.marl.__main__"),
-    ("training.reports", "training.reports.report", "training.reports.readme_tables", "training.reports.marl_table",
-     "training.reports.dual_table"),
-    ("training.evaluation", "training.evaluation.stats", "training.evaluation.results",
+    ("training.reports", "training.reports.front", "training.reports.report", "training.reports.readme_tables",
+     "training.reports.marl_table", "training.reports.dual_table"),
+    ("training.evaluation", "training.evaluation.results",
      "training.evaluation.policies", "training.evaluation.sweeps", "training.evaluation.suite"),
     # the commands: each imports only the layers below, never another command
     ("training.train", "training.lagrangian", "training.evaluate", "training.marl_eval", "training.main",

@@ -20,9 +20,14 @@ any controller name     registered in :mod:`nmr_env.registry` (``computed_torque
 ====================== =====================================================================
 
 :data:`CLASSICAL` are the classical baselines every evaluation of a learned policy includes (the
-command line's default), and ``--lambda-sweep`` adds the expert at other relative thresholds
-``lambda`` of its trigger (:func:`lambda_sweep`, policies ``expert_lam<lambda>``), so that the
-fixed relative rule is a curve on the error-events plane of the report, not one point. A learned
+command line's default), and ``--lambda-sweep`` adds every classical family of ``--front``
+(default :data:`FRONT_FAMILIES`: ``expert``, ``paper_tuned``, ``computed_torque``,
+``computed_torque_ff``; any registered controller can be named) at other relative thresholds
+``lambda`` of its trigger (:func:`family_sweep`, policies ``<family>_lam<lambda>``), so that each
+classical controller is a curve on the error-events plane of the report, not one point, and every
+learned policy is judged against the classical front they make (:mod:`training.reports.front`: its
+error against the front's at its own event count, paired over seeds); the sweep reaches further
+(:data:`LAMBDA_EXTENSION`) while a policy sends fewer events than every classical point. A learned
 policy that chooses its trigger (``trigger_action``) is also evaluated with its trigger entries
 held at the constants of ``--trigger-sweep`` (:func:`fixed_trigger_sweep`, policies
 ``<name>_fixed<s>``): its own residual under fixed thresholds, the curve its learned trigger
@@ -60,7 +65,6 @@ from .cli import config_arg, float_list, int_in
 from .config import MAX_SEED
 from .evaluation.policies import AGENT_INTERFACE_KEYS, ALIASES, CLASSICAL, Policy, make_policy
 from .evaluation.results import REPORT_METRICS, EpisodeResult, summarize, write_results
-from .evaluation.stats import mean_ci95, t_quantile_975
 from .evaluation.suite import (
     HELD_OUT,
     SCENARIOS,
@@ -73,10 +77,19 @@ from .evaluation.suite import (
     reference_config,
     scoring_env,
 )
-from .evaluation.sweeps import LAMBDA_SWEEP, TRIGGER_SWEEP, fixed_trigger_sweep, lambda_sweep
+from .evaluation.sweeps import (
+    FRONT_FAMILIES,
+    LAMBDA_EXTENSION,
+    LAMBDA_SWEEP,
+    TRIGGER_SWEEP,
+    family_sweep,
+    fixed_trigger_sweep,
+    lambda_sweep,
+)
 from .rollout.episodes import Act, EpisodeRecording, run_episodes
 from .rollout.video import frame_steps, gif_bytes, video_frames, video_name, write_video
 from .sb3.model import MIN_BATCH, load_model, sb3_act
+from .stats import mean_ci95, t_quantile_975
 
 __all__ = [
     "AGENT_INTERFACE_KEYS",
@@ -93,11 +106,14 @@ __all__ = [
     "Act",
     "EpisodeRecording",
     "EpisodeResult",
+    "FRONT_FAMILIES",
     "HeldOutWorlds",
+    "LAMBDA_EXTENSION",
     "Policy",
     "default_workers",
     "evaluate_main",
     "evaluate_suite",
+    "family_sweep",
     "fixed_trigger_sweep",
     "float_list",
     "frame_steps",
@@ -138,8 +154,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--video", action="store_true",
                    help="also write OUT/videos/<policy>__<scenario>.mp4 of each first seed's episode")
     p.add_argument("--lambda-sweep", type=float_list, default=LAMBDA_SWEEP,
-                   help="comma-separated trigger thresholds lambda of the expert's sweep ('' for none; "
-                        f"default {','.join(f'{v:g}' for v in LAMBDA_SWEEP)})")
+                   help="comma-separated trigger thresholds lambda at which each --front family is swept ('' for "
+                        f"none; default {','.join(f'{v:g}' for v in LAMBDA_SWEEP)})")
+    p.add_argument("--front", default=",".join(FRONT_FAMILIES),
+                   help="comma-separated classical families of the front, each swept over --lambda-sweep: aliases "
+                        f"or registered controllers under the relative rule (default {','.join(FRONT_FAMILIES)})")
     p.add_argument("--trigger-sweep", type=float_list, default=TRIGGER_SWEEP,
                    help="comma-separated fixed trigger exponents at which each learned trigger policy is also "
                         f"evaluated ('' for none; default {','.join(f'{v:g}' for v in TRIGGER_SWEEP)})")
@@ -152,7 +171,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     evaluate_main([s for s in a.policies.split(",") if s], a.out, a.model, a.n_seeds, a.first_seed,
                   a.scenarios.split(",") if a.scenarios else None, a.config, not a.no_plots, video=a.video,
                   lambda_sweep_values=a.lambda_sweep, sweep_seeds=a.sweep_seeds,
-                  trigger_sweep_values=a.trigger_sweep, workers=a.workers)
+                  trigger_sweep_values=a.trigger_sweep, workers=a.workers,
+                  front_families=[s for s in a.front.split(",") if s])
 
 
 if __name__ == "__main__":

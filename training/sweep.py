@@ -27,9 +27,9 @@ from .cli import config_arg
 from .config import ConfigError, TrainConfig, env_kwargs, from_dict
 from .evaluation.policies import make_policy
 from .evaluation.results import summarize
-from .evaluation.stats import mean_ci95
 from .evaluation.suite import evaluate_suite
 from .sb3.run import train
+from .stats import mean_ci95
 
 SCENARIOS = {"paper": {}, "perturbed_plant": {"param_spread": 0.2}}
 METRICS = ("rms_zd", "events", "return", "violations")

@@ -16,19 +16,22 @@ import numpy as np
 from nmr_env.env import EnvConfig
 
 from ..runs import write_atomic
-from .stats import mean_ci95
+from ..stats import mean_ci95
 
 __all__ = ["REPORT_METRICS", "EpisodeResult", "reward_weights", "summarize", "write_results"]
 
 # Team metrics reported (SPEC section 6 names, plus the derived event total).
 REPORT_METRICS = ("return", "rms_zd", "rms_zphi", "events", "saving_paper", "saving_per_channel",
                   "violations", "max_zd_ratio", "max_zphi_ratio", "min_inter_event_s", "energy",
-                  "length", "rms_zd_ss", "rms_zphi_ss", "events_ss", "settling_s", "cost", "cost_per_follower")
+                  "length", "rms_zd_ss", "rms_zphi_ss", "events_ss", "settling_s", "cost", "cost_per_follower",
+                  "peak_wheel_tau")
 """The ``_ss`` metrics are those of the steady state (from ``ScenarioConfig.steady_after``, 2 s) and
 ``settling_s`` the time the transient takes (:mod:`nmr_env.metrics`): every episode starts at
 ``|z_d| = 0.4 m``, which dominates the whole-episode RMS. ``cost`` is the team's episode safety cost
 (summed over followers), ``cost_per_follower`` its mean per follower, the unit of a PPO-Lagrangian
-run's ``cost_limit`` (:mod:`training.sb3.lagrangian`)."""
+run's ``cost_limit`` (:mod:`training.sb3.lagrangian`). ``peak_wheel_tau`` [N m] bounds either wheel's
+commanded torque, ``max over followers of (peak |tau_v| + peak |tau_omega|) / 2``, to hold against a
+``tau_max``."""
 
 
 @dataclass

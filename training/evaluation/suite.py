@@ -10,6 +10,7 @@ whole evaluation (policies, sweeps, worker processes, results files, report).
 from __future__ import annotations
 
 import json
+import math
 import multiprocessing
 import os
 import time
@@ -29,13 +30,23 @@ from nmr_env.named_scenarios import SCENARIOS as NAMED_SCENARIOS
 from nmr_env.worlds import HELD_OUT_SEEDS, ProceduralWorldConfig, held_out_worlds
 
 from ..config import DEFAULT_CONFIG, MAX_SEED, TrainConfig, env_kwargs, load_config
+from ..reports.front import episode_table, unspanned
 from ..reports.report import write_report
 from ..rollout.episodes import EpisodeRecording, run_episodes
 from ..rollout.video import video_name, write_video
 from ..runs import CONFIG_FILE
 from .policies import AGENT_INTERFACE_KEYS, Policy, make_policy
 from .results import EpisodeResult, reward_weights, write_results
-from .sweeps import expert_lambda, fixed_point, fixed_trigger_sweep, lambda_point, lambda_sweep
+from .sweeps import (
+    FRONT_FAMILIES,
+    LAMBDA_EXTENSION,
+    family_env,
+    family_lambda,
+    family_point,
+    family_sweep,
+    fixed_point,
+    fixed_trigger_sweep,
+)
 
 __all__ = ["HELD_OUT", "SCENARIOS", "SHAPING_TERMS", "SUITE", "HeldOutWorlds", "default_workers", "evaluate_main",
            "evaluate_suite", "reference_config", "scoring_env", "write_videos"]
@@ -176,21 +187,36 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
                   plots: bool = True, training_runs: Mapping[str, Path] | None = None,
                   extra: str = "", video: bool = False, lambda_sweep_values: Sequence[float] = (),
                   sweep_seeds: int | None = None, trigger_sweep_values: Sequence[float] = (),
-                  workers: int = 1) -> dict:
+                  workers: int = 1, front_families: Sequence[str] = FRONT_FAMILIES,
+                  lambda_extension: Sequence[float] = LAMBDA_EXTENSION) -> dict:
     """Evaluate, write results under ``out`` and the markdown report (used by training.main);
     with ``video``, also ``out/videos/<policy>__<scenario>.mp4`` of each first seed's episode.
 
     ``scenarios`` are names of :data:`SUITE` (default all: the named worlds and the held-out
     procedural set :data:`HELD_OUT`, which the results' ``meta`` describes under ``held_out``).
-    ``lambda_sweep_values`` adds the expert at those trigger thresholds (:func:`lambda_sweep`) and
+    ``lambda_sweep_values`` adds each classical family of ``front_families`` (:func:`family_sweep`:
+    an alias or a registered controller under the relative rule) at those trigger thresholds and
     ``trigger_sweep_values`` every learned trigger policy at those fixed exponents
     (:func:`fixed_trigger_sweep`), both on the first ``sweep_seeds`` of the seeds (default: all
-    ``n_seeds``); the results' ``meta`` names them under ``sweeps``. ``workers`` > 1 runs the
-    policies and sweep points in that many processes (:func:`_run_jobs`), with the same results.
+    ``n_seeds``); the results' ``meta`` names them under ``sweeps``. The classical front
+    (:mod:`training.reports.front`: the families' points and every policy without a learned action,
+    on the sweeps' seeds, ``meta["front"]``) must span the events of every
+    other policy: while one sends fewer events than every classical point on some scenario, the
+    families are also run at the next threshold of ``lambda_extension`` (coarser than the sweep's),
+    and ``meta["front"]`` says which were added and where the front still does not reach.
+    ``workers`` > 1 runs the policies and sweep points in that many processes (:func:`_run_jobs`),
+    with the same results.
     """
     sweep_seeds = n_seeds if sweep_seeds is None else sweep_seeds
     names = _check_plan(policies, n_seeds, first_seed, scenarios, lambda_sweep_values, sweep_seeds, workers)
-    sweep = lambda_sweep(lambda_sweep_values)
+    for f in front_families:
+        family_env(f)  # a bad family is refused even when there is no sweep to run it in
+    families = list(dict.fromkeys(front_families)) if lambda_sweep_values else []
+    family_points = {f: family_sweep(f, lambda_sweep_values) for f in families}
+    extension = [float(lam) for lam in lambda_extension if lam > max(lambda_sweep_values, default=1.0)]
+    for f in families:
+        family_sweep(f, extension)  # refused now, not after the evaluation
+    sweep = [q for points in family_points.values() for q in points]
     torch.set_num_threads(1)  # small MLPs: one thread is several times faster than two
     pols = [make_policy(p, model) for p in policies]
     triggered = [p for p in pols if p.env.get("trigger_action")] if trigger_sweep_values else []
@@ -226,10 +252,16 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
             evaluate_suite(swept, scens, seeds[:sweep_seeds], scoring, into=results)
         else:
             jobs = [_Job(partial(make_policy, spec, model), seeds, video) for spec in policies]
-            jobs += [_Job(partial(lambda_point, lam), seeds[:sweep_seeds]) for lam in lambda_sweep_values]
+            jobs += [_Job(partial(family_point, f, lam), seeds[:sweep_seeds])
+                     for f in families for lam in lambda_sweep_values]
             jobs += [_Job(partial(fixed_point, spec, model, float(s)), seeds[:sweep_seeds])
                      for spec, p in zip(policies, pols, strict=True) if p.name in fixed for s in trigger_sweep_values]
             _run_jobs(jobs, scens, scoring, workers, recordings, into=results)
+        # classical: every policy without a learned action (a controller with zero residual), and the sweeps
+        classical = [p.name for p in pols if p.act is None] + [q.name for q in sweep]
+        others = [p.name for p in pols + swept if p.name not in classical]
+        added, short = _extend_front(family_points, extension, classical, others, names, scens, seeds[:sweep_seeds],
+                                     scoring, workers, results)
     except BaseException as e:  # stopped half-way (an error, Ctrl-C): what ran is kept, then it goes on up
         if results:
             # beside, not over, the results of an earlier complete evaluation into the same out
@@ -243,7 +275,13 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
                               stacklevel=2)
         raise
     meta["wall_s"] = time.perf_counter() - t0
-    sweeps = _sweeps_meta(sweep, fixed, trigger_sweep_values, seeds[:sweep_seeds], "expert" in meta["policies"])
+    meta["policies"] += [q.name for f in families for q in family_points[f] if q.name not in meta["policies"]]
+    if families:
+        meta["front"] = {"families": families, "points": classical, "seeds": seeds[:sweep_seeds],
+                         "extended": added, "unspanned": short,
+                         "tau_max": {p.name: _limit(p.env.get("tau_max", scoring.get("tau_max", math.inf)))
+                                     for p in pols + swept}}
+    sweeps = _sweeps_meta(family_points, fixed, trigger_sweep_values, seeds[:sweep_seeds], meta["policies"])
     if sweeps:
         if t_sweep is not None:  # with workers the sweeps run beside the policies: no time of their own
             for entry in sweeps.values():
@@ -275,17 +313,58 @@ def _check_plan(policies: Sequence[str], n_seeds: int, first_seed: int, scenario
     return names
 
 
-def _sweeps_meta(sweep: Sequence[Policy], fixed: Mapping[str, Sequence[Policy]], exponents: Sequence[float],
-                 seeds: Sequence[int], with_expert: bool) -> dict[str, Any]:
+def _extend_front(family_points: dict[str, list[Policy]], extension: Sequence[float], classical: list[str],
+                  others: Sequence[str], names: Sequence[str], scens: Mapping[str, Any], seeds: Sequence[int],
+                  scoring: Mapping[str, Any], workers: int, results: list[EpisodeResult]
+                  ) -> tuple[list[float], dict[str, list[str]]]:
+    """Run every family at the next coarser threshold of ``extension`` while some policy of ``others``
+    sends fewer events than every classical point on a scenario (:func:`unspanned`); the thresholds
+    added (``family_points`` and ``classical`` grow by their points) and where the front still falls
+    short."""
+    added: list[float] = []
+
+    def short() -> dict[str, list[str]]:
+        table = episode_table({"policy": r.policy, "scenario": r.scenario, "seed": r.seed, "team": r.team}
+                              for r in results)
+        return unspanned(table, classical, others, names, seeds)
+
+    missing = short() if family_points else {}
+    for lam in extension:
+        if not missing:
+            break
+        print(f"the classical front does not reach the events of {missing}; adding lambda = {lam:g}", flush=True)
+        points = [family_point(f, lam) for f in family_points]
+        if workers == 1:
+            evaluate_suite(points, scens, seeds, scoring, into=results)
+        else:
+            _run_jobs([_Job(partial(family_point, f, lam), seeds) for f in family_points], scens, scoring, workers,
+                      into=results)
+        for f, q in zip(family_points, points, strict=True):
+            family_points[f].append(q)
+            classical.append(q.name)
+        added.append(lam)
+        missing = short()
+    return added, missing
+
+
+def _limit(tau_max: Any) -> float | None:
+    """A policy's wheel torque limit for the results file: the smallest of its followers', ``None``
+    for none (``inf``)."""
+    low = float(np.min(np.asarray(tau_max, dtype=np.float64)))
+    return None if math.isinf(low) else low
+
+
+def _sweeps_meta(family_points: Mapping[str, Sequence[Policy]], fixed: Mapping[str, Sequence[Policy]],
+                 exponents: Sequence[float], seeds: Sequence[int], evaluated: Sequence[str]) -> dict[str, Any]:
     """What the results' ``meta["sweeps"]`` says of each curve: its parameter, seeds and points."""
     sweeps = {}
-    if sweep:
-        # the expert's own point (lambda 0.01) joins its curve when it was evaluated
-        points = {p.name: p.env["trigger"]["lam"] for p in sweep}
-        if with_expert:
-            points["expert"] = expert_lambda()
-        sweeps["expert"] = {"parameter": "trigger.lam", "seeds": list(seeds),
-                            "points": dict(sorted(points.items(), key=lambda kv: kv[1]))}
+    for family, points in family_points.items():
+        # the family's own point (its trigger's lambda, the paper's 0.01) joins its curve when it was evaluated
+        values = {p.name: p.env["trigger"]["lam"] for p in points}
+        if family in evaluated:
+            values[family] = family_lambda(family)
+        sweeps[family] = {"parameter": "trigger.lam", "classical": True, "seeds": list(seeds),
+                          "points": dict(sorted(values.items(), key=lambda kv: kv[1]))}
     for name, fixed_points in fixed.items():
         # the exponents of the fixed points; the learned trigger itself is drawn apart from its curve
         values = {q.name: float(s) for q, s in zip(fixed_points, exponents, strict=True)}

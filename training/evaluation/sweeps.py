@@ -1,54 +1,101 @@
-"""Sweeps beside the policies: the expert at other trigger thresholds, a learned trigger held fixed."""
+"""Sweeps beside the policies: each classical family at other trigger thresholds (the classical
+front's points), a learned trigger held fixed."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from nmr_env.registry import CONTROLLERS
 from nmr_env.trigger import TriggerConfig
 
 from ..rollout.episodes import Act
 from .policies import ALIASES, Policy, make_policy
 
-__all__ = ["FIXED_NAME", "LAMBDA_SWEEP", "SWEEP_NAME", "TRIGGER_SWEEP", "expert_lambda", "fixed_point",
-           "fixed_trigger_sweep", "lambda_point", "lambda_sweep"]
+__all__ = ["FIXED_NAME", "FRONT_FAMILIES", "LAMBDA_EXTENSION", "LAMBDA_SWEEP", "SWEEP_NAME", "TRIGGER_SWEEP",
+           "expert_lambda", "family_env", "family_lambda", "family_point", "family_sweep", "fixed_point",
+           "fixed_trigger_sweep", "lambda_point", "lambda_sweep", "sweep_name"]
 
 LAMBDA_SWEEP = (0.0025, 0.005, 0.02, 0.05, 0.1, 0.2, 0.4)
-"""Relative trigger thresholds ``lambda`` at which the expert is evaluated beside its own 0.01
-(``--lambda-sweep``): from a quarter of it to 40 times it. On the paper scenario the events fall
-from 26,628 to 1,463 over that range (13,184 at 0.01) while RMS z_d stays within 0.0732-0.0743 m."""
+"""Relative trigger thresholds ``lambda`` at which each classical family is evaluated beside its own
+0.01 (``--lambda-sweep``): from a quarter of it to 40 times it. On the paper scenario the expert's
+events fall from 26,628 to 1,463 over that range (13,184 at 0.01) while RMS z_d stays within
+0.0732-0.0743 m."""
 
+LAMBDA_EXTENSION = (0.6, 0.8, 0.9)
+"""Coarser thresholds tried, in this order, when a policy of the evaluation sends fewer events than
+every classical point on some scenario (:func:`training.evaluation.suite.evaluate_main`): the front
+must span the event counts it is compared at, or a policy could "win" by sending less than the
+coarsest swept point."""
+
+FRONT_FAMILIES = ("expert", "paper_tuned", "computed_torque", "computed_torque_ff")
+"""The classical families every full evaluation sweeps (``--front``): the paper's design, its tuned
+gains, computed torque without and with its feed-forward; any registered controller can be named."""
 
 SWEEP_NAME = "expert_lam"
-"""Prefix of the sweep's policy names: ``expert_lam0.05`` is the expert with ``lambda = 0.05``."""
+"""Prefix of the expert's sweep names: ``expert_lam0.05`` is the expert with ``lambda = 0.05``
+(:func:`sweep_name`: ``<family>_lam<lambda>`` for every family)."""
 
 
-def lambda_sweep(lams: Iterable[float]) -> list[Policy]:
-    """The expert (``ALIASES["expert"]``: the paper controller, zero residual) under the relative rule
-    at each ``lambda``, named ``expert_lam<lambda>``.
+def sweep_name(family: str, lam: float) -> str:
+    """The policy name of ``family`` at the relative threshold ``lam``: ``paper_tuned_lam0.2``."""
+    return f"{family}_lam{lam:g}"
+
+
+def family_env(family: str) -> dict[str, Any]:
+    """The env overrides of a classical family: an alias of :data:`ALIASES`, or any controller
+    registered in :mod:`nmr_env.registry` under the relative rule; refused, naming it, when it is
+    neither or its trigger is not the relative rule (there is no ``lambda`` to sweep)."""
+    if isinstance(family, str) and family in ALIASES:
+        env = dict(ALIASES[family])
+    else:
+        try:
+            CONTROLLERS.factory(family)
+        except (ValueError, TypeError) as e:
+            raise ValueError(f"front family {family!r} is neither an alias {sorted(ALIASES)} nor a registered "
+                             f"controller ({e})") from None
+        env = {"base_controller": family, "trigger": {"mode": "relative"}}
+    trigger = dict(env.get("trigger") or {"mode": "relative"})
+    if trigger.get("mode", "relative") != "relative":
+        raise ValueError(f"front family {family!r} uses the {trigger['mode']!r} trigger rule; only a family "
+                         "under the relative rule has a lambda to sweep")
+    if env.get("trigger_action"):
+        raise ValueError(f"front family {family!r} chooses its own trigger (trigger_action); it is not classical")
+    return {**env, "trigger": trigger}
+
+
+def family_sweep(family: str, lams: Iterable[float]) -> list[Policy]:
+    """``family`` (:func:`family_env`, zero residual) under the relative rule at each ``lambda``,
+    named :func:`sweep_name`.
 
     Only the trigger's ``lambda`` changes (``lambda2`` stays 0.049 N m); the controller keeps its
-    own design constant ``lambda = 0.01`` of (32)-(33). That isolates the trigger rule, the part a
-    learned trigger would replace, at the price of the paper's condition
+    own design constants (the paper's ``lambda = 0.01`` of (32)-(33)). That isolates the trigger rule,
+    the part a learned trigger would replace, at the price of the paper's condition
     ``lambar >= lambda2 / (1 - lambda)``, which the design's ``lambda`` keeps but a sweep ``lambda``
     above 0.02 would not.
     """
+    env = family_env(family)
     policies, seen = [], set()
     for lam in lams:
         if isinstance(lam, bool) or not isinstance(lam, (int, float)):
             raise ValueError(f"lambda sweep value {lam!r} is not a number; allowed: 0 <= lambda < 1")
         if not (math.isfinite(lam) and 0.0 <= lam < 1.0):
             raise ValueError(f"lambda sweep value {lam!r} is invalid; allowed: 0 <= lambda < 1")
-        name = f"{SWEEP_NAME}{lam:g}"
+        name = sweep_name(family, lam)
         if name in seen:
             raise ValueError(f"lambda sweep value {lam!r} is given twice")
         seen.add(name)
-        expert = ALIASES["expert"]
-        policies.append(Policy(name, {**expert, "trigger": {**expert["trigger"], "lam": float(lam)}}))
+        policies.append(Policy(name, {**env, "trigger": {**env["trigger"], "lam": float(lam)}}))
     return policies
+
+
+def lambda_sweep(lams: Iterable[float]) -> list[Policy]:
+    """The expert's sweep (:func:`family_sweep` of ``expert``, names ``expert_lam<lambda>``)."""
+    return family_sweep("expert", lams)
 
 
 TRIGGER_SWEEP = (-1.0, -0.5, 0.5, 1.0)
@@ -96,14 +143,25 @@ def _with_trigger(act: Act, exponent: float) -> Act:
     return fixed
 
 
+def family_lambda(family: str) -> float:
+    """The relative threshold of ``family``'s own trigger (the rule's default: the paper's 0.01)."""
+    trigger = family_env(family)["trigger"]
+    return TriggerConfig(**trigger).lam
+
+
 def expert_lambda() -> float:
     """The relative threshold of ``expert``'s trigger (the rule's default: the paper's 0.01)."""
-    return TriggerConfig(**ALIASES["expert"]["trigger"]).lam
+    return family_lambda("expert")
+
+
+def family_point(family: str, lam: float) -> Policy:
+    """The sweep point ``lam`` of ``family`` alone (a worker process rebuilds it)."""
+    return family_sweep(family, [lam])[0]
 
 
 def lambda_point(lam: float) -> Policy:
-    """The lambda sweep's point ``lam`` alone (a worker process rebuilds it)."""
-    return lambda_sweep([lam])[0]
+    """The expert's sweep point ``lam`` alone (a worker process rebuilds it)."""
+    return family_point("expert", lam)
 
 
 def fixed_point(spec: str, model_dir: str | Path | None, exponent: float) -> Policy:

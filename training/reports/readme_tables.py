@@ -23,6 +23,9 @@ Options of the opening comment:
 ``policies``   comma-separated policy names of the results, in row order within a scenario
 ``reference``  optional: a policy of ``policies``; the others' RMS z_d and events also show their
                change against it, in percent
+``kind``       optional: ``metrics`` (the default: the table above) or ``front``: per scenario,
+               which of ``policies`` the classical front does not dominate, and the closest one's
+               gap to it (:mod:`training.reports.front`)
 ============== ==================================================================================
 
 A cell is the mean over the evaluation's seeds, ``± the 95% half-width`` when that is not zero
@@ -42,6 +45,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .front import compare_all
+
 __all__ = ["BEGIN", "END", "TableSpec", "check_file", "render_table", "rewrite"]
 
 BEGIN = "results-table"
@@ -57,7 +62,8 @@ COLUMNS = (
     ("return", "return", "{:.1f}", +1),
 )
 _CHANGED = ("rms_zd", "events")  # the columns that show their change against the reference
-_OPTIONS = ("source", "scenarios", "policies", "reference")
+_OPTIONS = ("source", "scenarios", "policies", "reference", "kind")
+KINDS = ("metrics", "front")
 MINUS = "\u2212"  # typographic minus, as in the rest of the README
 
 
@@ -69,8 +75,11 @@ class TableSpec:
     scenarios: tuple[str, ...]
     policies: tuple[str, ...]
     reference: str | None = None
+    kind: str = "metrics"
 
     def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"results-table kind={self.kind!r} is unknown; known: {list(KINDS)}")
         if not isinstance(self.source, str) or not self.source:
             raise ValueError(f"results-table source must be a path, got {self.source!r}")
         for key in ("scenarios", "policies"):
@@ -99,7 +108,7 @@ class TableSpec:
         if missing:
             raise ValueError(f"results-table needs the option(s) {missing}")
         return cls(found["source"], tuple(found["scenarios"].split(",")), tuple(found["policies"].split(",")),
-                   found.get("reference"))
+                   found.get("reference"), found.get("kind", "metrics"))
 
 
 def _number(value: float, fmt: str) -> str:
@@ -126,6 +135,8 @@ def _change(value: float, reference: float) -> str:
 
 def render_table(doc: Mapping[str, Any], spec: TableSpec) -> str:
     """The markdown table of ``spec`` from an evaluation ``doc`` (the contents of a results.json)."""
+    if spec.kind == "front":
+        return render_front_table(doc, spec)
     index = {(r["policy"], r["scenario"], r["metric"]): r for r in doc["summary"]}
     known_scenarios = list(dict.fromkeys(r["scenario"] for r in doc["summary"]))
     known_policies = list(dict.fromkeys(r["policy"] for r in doc["summary"]))
@@ -154,6 +165,32 @@ def render_table(doc: Mapping[str, Any], spec: TableSpec) -> str:
                     text += _change(row["mean"], rows[spec.reference][metric]["mean"])
                 cells.append(f"**{text}**" if best.get(metric) == row["mean"] else text)
             lines.append(f"| {scen} | {pol} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def render_front_table(doc: Mapping[str, Any], spec: TableSpec) -> str:
+    """Per scenario of ``spec``: the policies of ``spec`` the classical front does not dominate, and
+    the one closest to it (the smallest relative gap at its own events) with its verdict."""
+    if "front" not in doc["meta"]:
+        raise ValueError(f"results-table kind=front: {spec.source} has no classical front (meta.front); evaluate "
+                         "with a lambda sweep")
+    fronts = compare_all(doc, spec.policies, spec.scenarios)
+    lines = ["| scenario | not dominated by the classical front | closest to the front | its RMS z_d [m] "
+             "| the front's at its events [m] | gap | verdict |", "|---|---|---|---|---|---|---|"]
+    for scen in spec.scenarios:
+        front, rows = fronts[scen]
+        if front is None or not rows:
+            raise ValueError(f"results-table: {spec.source} has no front or none of {list(spec.policies)} on "
+                             f"scenario {scen!r}")
+        winners = ", ".join(f"`{c.policy}`" for c in rows if c.not_dominated) or "none"
+        judged = [c for c in rows if c.mixture is not None]
+        if not judged:
+            lines.append(f"| {scen} | {winners} | - | - | - | - | all beyond the front's span |")
+            continue
+        best = min(judged, key=lambda c: c.gap / c.front_rms_zd)
+        gap = _number(100.0 * best.gap / best.front_rms_zd, "{:+.0f}") + "%"
+        lines.append(f"| {scen} | {winners} | `{best.policy}` | {_number(best.rms_zd, '{:.4f}')} | "
+                     f"{_number(best.front_rms_zd, '{:.4f}')} | {gap} | {best.label} |")
     return "\n".join(lines)
 
 

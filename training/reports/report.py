@@ -30,7 +30,7 @@ from __future__ import annotations
 import csv
 import math
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,8 +38,9 @@ from typing import Any
 import numpy as np
 
 from ..runs import EVALUATIONS_FILE
+from .front import Front, FrontComparison, compare_all, front_members
 
-__all__ = ["CLASSICAL_NAMES", "PARETO_AXES", "TABLE_METRICS", "Dominance", "ParetoPoint", "all_scenarios",
+__all__ = ["PARETO_AXES", "TABLE_METRICS", "Dominance", "ParetoPoint", "all_scenarios",
            "cost_check", "dominance", "pareto_points", "target_check", "trigger_usage", "write_report"]
 
 # (metric, column title, format): the whole-episode figures, each steady-state one beside it
@@ -58,9 +59,6 @@ TABLE_METRICS = (
     ("energy", "energy [N²m²s]", "{:.3g}"),
 )
 RMS_TARGET = 0.40  # issue 11: RMS z_d (whole episode and steady state) at least 40% below the expert's
-CLASSICAL_NAMES = ("expert", "expert_continuous", "computed_torque", "computed_torque_ff", "paper_tuned")
-"""The classical baselines of :data:`training.evaluate.CLASSICAL` (repeated: the report reads results files
-and does not import the evaluation); the expert's lambda-sweep points count as classical too."""
 PARETO_AXES = ("events", "rms_zd")
 """The error-events plane: x = trigger events (both channels, all followers), y = RMS z_d [m]."""
 
@@ -82,27 +80,20 @@ def all_scenarios(meta: Mapping[str, Any]) -> list[str]:
     return [*meta["scenarios"], *meta.get("held_out", {})]
 
 
-def _classical(meta: Mapping[str, Any]) -> list[str]:
-    """The classical baselines, and the expert's lambda-sweep points when the sweep ran on every seed
-    (on fewer, a point's means are over other episodes than a learned policy's: not comparable)."""
-    sweep = meta.get("sweeps", {}).get("expert", {})
-    same_seeds = list(sweep.get("seeds", [])) == list(meta["seeds"])
-    return [p for p in meta["policies"] if p in CLASSICAL_NAMES or (same_seeds and p in sweep.get("points", {}))]
-
-
 def target_check(doc: Mapping[str, Any], learned: str, expert: str = "expert") -> list[dict[str, Any]]:
     """Per scenario (named and held out), the targets of issue 11 for ``learned`` against ``expert``.
 
     Residual targets: RMS z_d of the whole episode and of the steady state both at least 40% below
     the expert's (``rms_ok``, ``rms_ss_ok``), no more trigger events (``events_ok``), zero violations,
-    a higher return, and no classical baseline (:data:`CLASSICAL_NAMES` and the expert's lambda
-    sweep) that dominates it (``classical_ok``; ``dominated_by`` names them). Trigger target:
-    ``dominates_expert``, strictly lower mean RMS z_d and strictly fewer mean events. ``all_ok`` is
-    the residual targets together.
+    a higher return, and not dominated by the classical front (``classical_ok``: on or below it at
+    its own events, no worse in RMS z_phi, within its torque limit, :mod:`training.reports.front`;
+    ``front`` is the comparison, ``None`` where no front ran or it lies beyond the front's span,
+    which is no pass). Trigger target: ``dominates_expert``, strictly lower mean RMS z_d and strictly
+    fewer mean events. ``all_ok`` is the residual targets together.
     """
     idx = _index(doc["summary"])
     meta = doc["meta"]
-    classical = [p for p in _classical(meta) if p != learned]
+    fronts = compare_all(doc, [learned], all_scenarios(meta))
     rows = []
     for scen in all_scenarios(meta):
         if (learned, scen, "rms_zd") not in idx or (expert, scen, "rms_zd") not in idx:
@@ -112,9 +103,7 @@ def target_check(doc: Mapping[str, Any], learned: str, expert: str = "expert") -
             row = idx.get((pol, scen, metric))
             return math.nan if row is None else row["mean"]
 
-        mine = ParetoPoint(learned, m(learned, "events"), 0.0, m(learned, "rms_zd"), 0.0)
-        by = [c for c in classical if (c, scen, "rms_zd") in idx
-              and ParetoPoint(c, m(c, "events"), 0.0, m(c, "rms_zd"), 0.0).dominates(mine)]
+        cmp = next(iter(fronts[scen][1]), None)
         row = {
             "scenario": scen,
             "held_out": scen in meta.get("held_out", {}),
@@ -122,7 +111,7 @@ def target_check(doc: Mapping[str, Any], learned: str, expert: str = "expert") -
             "rms_zd_ss_reduction": 1.0 - m(learned, "rms_zd_ss") / m(expert, "rms_zd_ss"),
             "events_ratio": m(learned, "events") / m(expert, "events"),
             "return_gain": m(learned, "return") - m(expert, "return"),
-            "dominated_by": tuple(by),
+            "front": cmp,
         }
         row.update({
             "rms_ok": row["rms_zd_reduction"] >= RMS_TARGET,
@@ -130,7 +119,7 @@ def target_check(doc: Mapping[str, Any], learned: str, expert: str = "expert") -
             "events_ok": m(learned, "events") <= m(expert, "events"),
             "violations_ok": m(learned, "violations") == 0,
             "return_ok": m(learned, "return") > m(expert, "return"),
-            "classical_ok": not by,
+            "classical_ok": cmp is not None and cmp.not_dominated,
             "dominates_expert": (m(learned, "rms_zd") < m(expert, "rms_zd")
                                  and m(learned, "events") < m(expert, "events")),
         })
@@ -235,17 +224,17 @@ def _target_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]
     lines = ["## Target check (issue 11)", "",
              "Against `expert`, per scenario, the held-out procedural set last. Residual targets: RMS z_d at least "
              "40% lower over the whole episode and in the steady state (t ≥ 2 s), no more trigger events, zero "
-             "violations, a higher return, and no classical baseline (the five of `CLASSICAL` and the expert's λ "
-             "sweep) that dominates it on the error-events plane. Trigger target: dominates the expert (strictly "
-             "lower mean RMS z_d and strictly fewer mean events).", "",
+             "violations, a higher return, and not dominated by the classical front (on or below it at its own "
+             "events, no worse in RMS z_phi, within its torque limit: the next section). Trigger target: dominates "
+             "the expert (strictly lower mean RMS z_d and strictly fewer mean events).", "",
              "| policy | scenario | RMS z_d vs expert | steady RMS z_d vs expert | events vs expert | zero violations "
-             "| return − expert | dominated by (classical) | residual targets | dominates expert |",
+             "| return − expert | vs the classical front | residual targets | dominates expert |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     verdicts = []
     for pol in learned:
         rows = target_check(doc, pol)
         for r in rows:
-            by = ", ".join(f"`{c}`" for c in r["dominated_by"]) or "none"
+            by = _verdict(r["front"])
             lines.append(f"| `{pol}` | {r['scenario']} | {_pct(-r['rms_zd_reduction'])} | "
                          f"{_pct(-r['rms_zd_ss_reduction'])} | {_pct(r['events_ratio'] - 1)} | "
                          f"{yes[r['violations_ok']]} | {r['return_gain']:+.1f} | {by} | {yes[r['all_ok']]} | "
@@ -258,6 +247,79 @@ def _target_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]
                             + f"; dominates the expert on {len(rows) - len(under)} of {len(rows)}"
                             + (f" (not on {', '.join(under)})" if under else "") + ".")
     return lines + [""] + verdicts + [""]
+
+
+def _signed(mean: float, ci: float) -> str:
+    """``+0.00814 ± 0.00120``: a signed gap and its half-width (``-`` when unknown)."""
+    if not math.isfinite(mean):
+        return "-"
+    text = f"{mean:+.5f}".replace("-", "−")
+    return text if not math.isfinite(ci) else f"{text} ± {ci:.5f}"
+
+
+def _verdict(c: FrontComparison | None) -> str:
+    return "-" if c is None else c.label
+
+def _front_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]:
+    """Every learned policy against the classical front, per scenario, headline first."""
+    meta = doc["meta"]
+    front_meta = meta.get("front")
+    if not learned or front_meta is None:
+        return []
+    scenarios = all_scenarios(meta)
+    fronts = compare_all(doc, learned, scenarios)
+    families = ", ".join(f"`{f}`" for f in front_meta["families"])
+    lams = sorted({v for f in front_meta["families"] for v in meta.get("sweeps", {}).get(f, {}).get("points", {}
+                                                                                                    ).values()})
+    lines = ["## Against the classical front", "",
+             f"The classical front of each scenario: the lower convex hull, on the error-events plane, of every "
+             f"classical point — the families {families} at λ = {', '.join(f'{v:g}' for v in lams)}"
+             + (f" (extended by {', '.join(f'{v:g}' for v in front_meta['extended'])} so that it spans the "
+                "policies' events)" if front_meta.get("extended") else "")
+             + " and every other policy without a learned action — from its fewest events down to its lowest "
+             "error (mixing two classical controllers over episodes reaches every point of a segment). "
+             f"Means over the front's {len(front_meta['seeds'])} seeds (the first of the evaluation's). A policy is "
+             "placed at its own mean events; `front` is the front's RMS z_d there (which points make it, and the "
+             "mixture's weight), `gap` the policy's minus it, paired per seed with its 95% interval (± 0: a "
+             "deterministic scenario). `below`: lower error than any classical point or mixture at its events; "
+             "`above`: the front beats it; `(clear)`: the interval excludes 0; `beyond its span`: fewer events "
+             "than the coarsest classical point (not judged). *Not dominated* also needs its RMS z_phi no higher "
+             "than the front's at its events, its peak wheel torque within its τ_max (none: ∞, the paper's "
+             "setting) and zero violations.", ""]
+    headline = []
+    for scen in scenarios:
+        front, rows = fronts[scen]
+        if front is None:
+            continue
+        winners = [c.policy for c in rows if c.not_dominated]
+        judged = [c for c in rows if c.verdict != "beyond"]
+        if winners:
+            headline.append(f"- **{scen}**: not dominated by the classical front: "
+                            + ", ".join(f"`{w}`" for w in winners) + ".")
+        elif judged:
+            best = min(judged, key=lambda c: c.gap / c.front_rms_zd)
+            headline.append(f"- **{scen}**: every learned policy is dominated by the classical front; the closest, "
+                            f"`{best.policy}`, errs {_pct(best.gap / best.front_rms_zd)} against it at its "
+                            f"{best.events:.0f} events ({_verdict(best)}).")
+        else:
+            headline.append(f"- **{scen}**: no learned policy lies within the front's span.")
+    short = front_meta.get("unspanned") or {}
+    if short:
+        headline.append("- The front does not reach the events of "
+                        + "; ".join(f"{', '.join(f'`{p}`' for p in pols)} on {scen}" for scen, pols in short.items())
+                        + f" even at λ = {max(lams):g}.")
+    lines += headline + ["", "| scenario | policy | events | RMS z_d [m] | front [m] | made of | gap [m] | gap "
+                         "| RMS z_phi − front [rad] | peak wheel torque [N m] | verdict | not dominated |",
+                         "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    yes = {True: "yes", False: "**no**"}
+    for scen in scenarios:
+        for c in fronts[scen][1]:
+            made = "-" if c.mixture is None else c.mixture.names()
+            lines.append(f"| {scen} | `{c.policy}` | {c.events:.0f} | {c.rms_zd:.5f} | {c.front_rms_zd:.5f} | {made} | "
+                         f"{_signed(c.gap, c.gap_ci)} | {_pct(c.gap / c.front_rms_zd)} | "
+                         f"{_signed(c.zphi_gap, c.zphi_gap_ci)} | {c.peak_wheel_tau:.3g} | {_verdict(c)} | "
+                         f"{yes[c.not_dominated]} |")
+    return lines + [""]
 
 
 def _pct(x: float) -> str:
@@ -356,8 +418,8 @@ def _pareto_section(doc: Mapping[str, Any]) -> list[str]:
              "so read the margins in the tables."]
     for owner, sweep in sweeps.items():
         pts = ", ".join(f"{v:g}" for v in sweep["points"].values())
-        if owner == "expert":
-            lines[-1] += (f" The expert's λ sweep (`expert_lam<λ>`, λ = {pts}; only the trigger's λ changes, the "
+        if sweep.get("parameter") == "trigger.lam":
+            lines[-1] += (f" `{owner}`'s λ sweep (`{owner}_lam<λ>`, λ = {pts}; only the trigger's λ changes, the "
                           "controller keeps its own)")
         else:
             lines[-1] += (f" `{owner}` with its trigger exponents held fixed (`{owner}_fixed<s>`, s = {pts}: its own "
@@ -436,14 +498,20 @@ def write_report(out: Path, doc: Mapping[str, Any], results: Sequence[Any] | Non
     # a PPO-Lagrangian policy has the cost targets, not the residual's
     learned = [p for p in policies if p.startswith("ppo") and p not in _swept(meta)
                and p not in meta.get("cost_limits", {})]
+    classical = set(front_members(meta))
+    lines += _front_section(doc, [p for p in policies if p not in classical and p not in _swept(meta)])
     if learned and "expert" in policies:
         lines += _target_section(doc, learned)
     lines += _cost_section(doc)
     lines += _pareto_section(doc)
     if plots:
         sweeps = {owner: _sweep_points(meta, owner) for owner in meta.get("sweeps", {})}
+        fronts = compare_all(doc, [], all_scenarios(meta)) if "front" in meta else {}
+        lam_owners = [o for o, sw in meta.get("sweeps", {}).items() if sw.get("parameter") == "trigger.lam"]
         for scen in all_scenarios(meta):
-            fig = _drawn(_plot_pareto, out / f"fig_pareto_{scen}.png", pareto_points(doc, scen), sweeps, scen)
+            front = fronts.get(scen, (None, []))[0]
+            fig = _drawn(_plot_pareto, out / f"fig_pareto_{scen}.png", pareto_points(doc, scen), sweeps, scen,
+                         front, lam_owners)
             if fig is not None:
                 lines.append(f"![{fig.stem}]({fig.name})")
         lines.append("")
@@ -579,10 +647,12 @@ def _plot_trajectories(path: Path, tr: Mapping[str, Mapping[str, np.ndarray]], s
 
 
 def _plot_pareto(path: Path, points: Sequence[ParetoPoint], sweeps: Mapping[str, Mapping[str, float]],
-                 scen: str) -> Path:
+                 scen: str, front: Front | None = None, lam_sweeps: Collection[str] = ("expert",)) -> Path:
     """Every policy at (mean events, mean RMS z_d) with its 95% intervals as error bars, each sweep
-    (owner -> {point name: swept value}) as a line in the order of its values, the Pareto front as a
-    dashed staircase."""
+    (owner -> {point name: swept value}) as a line in the order of its values: a classical family's
+    λ sweep (an owner of ``lam_sweeps``) or a learned trigger at fixed exponents; the classical
+    front (:mod:`training.reports.front`) as one thick line, or without one the Pareto front of all
+    points as a dashed staircase."""
     import matplotlib  # matplotlib: drawn only with figures (--no-plots skips them)
 
     matplotlib.use("Agg")
@@ -596,9 +666,9 @@ def _plot_pareto(path: Path, points: Sequence[ParetoPoint], sweeps: Mapping[str,
         swept |= {p.policy for p in curve if p.policy != owner}
         if not curve:
             continue
-        color = ("0.45", "tab:olive", "tab:cyan")[k % 3]
-        label = ("expert, λ sweep (labels: λ)" if owner == "expert"
-                 else f"{owner}, fixed trigger exponent (labels: s)")
+        color = ("0.45", "tab:olive", "tab:cyan", "tab:pink", "tab:brown", "tab:purple")[k % 6]
+        kind = "λ sweep (labels: λ)" if owner in lam_sweeps else "fixed trigger exponent (labels: s)"
+        label = f"{owner}, {kind}"
         ax.plot([p.events for p in curve], [p.rms_zd for p in curve], "-o", color=color, ms=4, lw=1.2,
                 label=label, zorder=2)
         for j, p in enumerate(curve):  # labels above and below in turn: neighbours sit close on a log axis
@@ -609,10 +679,19 @@ def _plot_pareto(path: Path, points: Sequence[ParetoPoint], sweeps: Mapping[str,
     for k, p in enumerate(others):
         ax.errorbar(p.events, p.rms_zd, xerr=_bar(p.events_ci), yerr=_bar(p.rms_zd_ci), fmt="s", ms=6,
                     color=f"C{k % 10}", capsize=3, label=p.policy, zorder=3)
-    front = sorted((d.point for d in dominance(points) if d.on_front), key=lambda p: p.events)
-    if len(front) > 1:
-        ax.step([p.events for p in front], [p.rms_zd for p in front], where="post", ls="--", color="k", lw=0.8,
-                alpha=0.6, label="Pareto front", zorder=1)
+    if front is not None:
+        # sampled along its segments: a straight segment in events is a curve on a log axis
+        last = front.vertices[-1].events
+        right = max([last, *(p.events for p in points)])
+        xs = np.concatenate([np.linspace(a.events, b.events, 32) for a, b in zip(front.vertices, front.vertices[1:],
+                                                                               strict=False)] + [[last, right]])
+        ax.plot(xs, [front.rms_zd_at(x) for x in xs], "-", color="k", lw=2.2, alpha=0.35,
+                label="classical front (lower convex hull)", zorder=1)
+    else:
+        pareto = sorted((d.point for d in dominance(points) if d.on_front), key=lambda p: p.events)
+        if len(pareto) > 1:
+            ax.step([p.events for p in pareto], [p.rms_zd for p in pareto], where="post", ls="--", color="k",
+                    lw=0.8, alpha=0.6, label="Pareto front", zorder=1)
     if points and max(p.events for p in points) > 20 * min(p.events for p in points):
         ax.set_xscale("log")  # continuous updating sends 10-100x the events of any triggered policy
     ax.set_xlabel("trigger events per episode (both channels, all followers)")

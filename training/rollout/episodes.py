@@ -75,8 +75,11 @@ def run_episodes(kwargs: Mapping[str, Any], act: Act | None, seeds: Sequence[int
     results = []
     for k, env in enumerate(envs):
         per, team = env.episode_metrics()
+        # |tau_1|, |tau_2| = |tau_v +- tau_omega| / 2 <= (peak |tau_v| + peak |tau_omega|) / 2: a bound of
+        # either wheel's commanded torque (the plant clips at tau_max) from the peaks the engine keeps
+        wheel = max(0.5 * (p["peak_tau_v"] + p["peak_tau_omega"]) for p in per)
         team = {**team, "events": team["n_v"] + team["n_omega"], "return": float(returns[k].mean()),
-                "length": int(lengths[k]), "cost_per_follower": team["cost"] / len(per)}
+                "length": int(lengths[k]), "cost_per_follower": team["cost"] / len(per), "peak_wheel_tau": wheel}
         results.append((team, per, _finish_trace(trace) if k == 0 and trace is not None else None))
         env.close()
     return results
