@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --upgrade pip
 	$(BIN)/pip install torch==2.13.0
-	$(BIN)/pip install -e ".[train,dev,torchrl,examples]"
+	$(BIN)/pip install -e ".[train,dev,torchrl,examples,oc]"
 	touch $(STAMP)
 
 # compiled once, for x86-64-v3; the warm-up then loads them into this user's cache (about a second)

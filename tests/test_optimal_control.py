@@ -1,0 +1,103 @@
+"""The optimal-control reference: the transcription finds a known optimum (a linear-quadratic problem
+and its Riccati recursion), the formation problem runs the engine's own equations (its trajectory
+re-simulated by the engine gives its cost), and what it cannot model is refused."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+ca = pytest.importorskip("casadi")
+
+from baselines.optimal_control import (  # noqa: E402
+    Ocp,
+    formation_problem,
+    hold_start,
+    predicted_z_d,
+    reference,
+    resimulate,
+    solve_multiple_shooting,
+    symbolic,
+)
+from nmr_env.dynamics import rate_constants, rk4_stages  # noqa: E402
+from nmr_env.named_scenarios import SCENARIOS  # noqa: E402
+
+
+def _riccati(A, B, Q, R, P, K):
+    """Finite-horizon discrete Riccati recursion: the cost-to-go matrices and the feedback gains."""
+    Ps, gains = [P], []
+    for _ in range(K):
+        G = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+        P = Q + A.T @ P @ (A - B @ G)
+        Ps.append(P)
+        gains.append(G)
+    return Ps[::-1], gains[::-1]
+
+
+def test_a_linear_quadratic_problem_reaches_the_riccati_optimum():
+    # a double integrator (position, velocity) pushed by a force, 40 samples of 0.1 s
+    h, K = 0.1, 40
+    A = np.array([[1.0, h], [0.0, 1.0]])
+    B = np.array([[0.5 * h * h], [h]])
+    Q, R, Pf = np.diag([1.0, 0.1]), np.array([[0.01]]), np.diag([10.0, 1.0])
+    x0 = np.array([1.0, -0.5])
+    x, u, p = ca.SX.sym("x", 2), ca.SX.sym("u", 1), ca.SX.sym("p", 1)
+    ocp = Ocp(step=ca.Function("f", [x, u, p], [ca.mtimes(ca.DM(A), x) + ca.mtimes(ca.DM(B), u)]),
+              stage=ca.Function("l", [x, u, p], [ca.bilin(ca.DM(Q), x, x) + ca.bilin(ca.DM(R), u, u)]),
+              terminal=ca.Function("t", [x, p], [ca.bilin(ca.DM(Pf), x, x)]),
+              x0=x0, horizon=K, u_lo=np.array([-np.inf]), u_hi=np.array([np.inf]), params=np.zeros((1, K + 1)))
+    sol = solve_multiple_shooting(ocp, np.zeros((K + 1, 2)), np.zeros((K, 1)))
+    Ps, gains = _riccati(A, B, Q, R, Pf, K)
+    assert sol.success
+    assert sol.cost == pytest.approx(float(x0 @ Ps[0] @ x0), rel=1e-8)
+    xk = x0.copy()
+    for k in range(K):  # the optimum is the Riccati feedback along its own trajectory
+        uk = -gains[k] @ xk
+        assert sol.u[k] == pytest.approx(uk, abs=1e-6)
+        xk = A @ xk + B @ uk
+    with pytest.raises(ValueError, match=r"the initial guess has shapes \(3, 2\), \(40, 1\)"):
+        solve_multiple_shooting(ocp, np.zeros((3, 2)), np.zeros((K, 1)))
+
+
+def test_the_engines_kernels_run_on_symbols_with_the_same_numbers():
+    row = np.array([0.15, 0.75, 1.2, 0.3, 0.4, 5.0, 5.0])
+    k = rate_constants(row)
+    assert symbolic(rate_constants)(row) == pytest.approx(k, rel=1e-15)
+    state, tau = (1.0, 2.0, 0.3, 4.0, 3.5), (12.0, -7.0)
+    compiled = rk4_stages(state, math.cos(0.3), math.sin(0.3), *tau, k, 1e-3, True)
+    s = ca.SX.sym("s", 5)
+    f = ca.Function("f", [s], [ca.vertcat(*symbolic(rk4_stages)(tuple(s[i] for i in range(5)), ca.cos(s[2]),
+                                                                 ca.sin(s[2]), *tau, k, 1e-3, True))])
+    assert np.asarray(f(np.array(state))).ravel() == pytest.approx(np.array(compiled), rel=1e-14, abs=1e-15)
+
+
+@pytest.mark.parametrize("scenario,seed", [("paper", 0), ("disturbance", 100_003)])
+def test_the_trajectory_found_re_simulated_by_the_engine_gives_its_cost(scenario, seed):
+    # a short horizon: 60 samples of four followers; 'disturbance' draws its wheel disturbances from
+    # the seed, which the problem takes as known inputs
+    prob = formation_problem(scenario, SCENARIOS[scenario], 0.06, 400.0, seed)
+    ref, sol = reference(prob, starts=("computed_torque", "hold"), progress=False)
+    assert all(s["status"] == "Solve_Succeeded" for s in ref.starts.values())
+    assert ref.rms_zd < min(s["start_rms_zd"] for s in ref.starts.values())  # better than where it started
+    engine = resimulate(prob, sol.u)
+    model = predicted_z_d(prob, sol.x)
+    assert engine.shape == model.shape == (61, 4)
+    np.testing.assert_allclose(engine, model, rtol=0, atol=1e-7)  # float32 actions: ~1e-7 of the limit
+    assert ref.resimulated_rms_zd == pytest.approx(ref.rms_zd, rel=1e-5)
+    assert np.all(np.abs(sol.u) <= 400.0 + 1e-6)
+
+
+def test_what_the_reference_cannot_model_is_refused():
+    with pytest.raises(ValueError, match=r"scenario 'noisy_sensing' has sensing = SensingConfig"):
+        formation_problem("noisy_sensing", SCENARIOS["noisy_sensing"], 0.01, 400.0, 0)
+    with pytest.raises(ValueError, match=r"scenario 'loss_30' has channel = ChannelConfig"):
+        formation_problem("loss_30", SCENARIOS["loss_30"], 0.01, 400.0, 0)
+    with pytest.raises(ValueError, match=r"tau_bound = inf is invalid"):
+        formation_problem("paper", SCENARIOS["paper"], 0.01, math.inf, 0)
+    with pytest.raises(ValueError, match=r"horizon_s = 30.0 is invalid; allowed: 0.001 .. 20.0 s"):
+        formation_problem("paper", SCENARIOS["paper"], 30.0, 400.0, 0)
+    prob = formation_problem("paper", SCENARIOS["paper"], 0.01, 400.0, 0)
+    x, u = hold_start(prob)
+    assert x.shape == (11, 20) and u.shape == (10, 8) and not u.any()
