@@ -204,3 +204,18 @@ def test_an_evaluation_stopped_half_way_writes_what_it_ran(tmp_path, monkeypatch
                       workers=1)
     assert (tmp_path / "done" / "results.json").read_bytes() == before
     assert (tmp_path / "done" / "partial" / "results.json").is_file()
+
+
+def test_the_report_is_drawn_again_from_the_results_files_alone(evaluation):
+    # --report-only: the same report (its figures from traces.npz) without running an episode
+    from training.evaluate import main
+
+    out, _ = evaluation
+    before = (out / "report.md").read_bytes()
+    (out / "report.md").unlink()
+    (out / "fig_errors_paper.png").unlink()
+    main(["--out", str(out), "--report-only"])
+    assert (out / "report.md").read_bytes() == before
+    assert (out / "fig_errors_paper.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(FileNotFoundError, match=r"results.json does not exist: not an evaluation's directory"):
+        main(["--out", str(out / "nothing"), "--report-only"])

@@ -12,7 +12,6 @@ import pytest
 from training.reports.front import (
     FrontPoint,
     build_front,
-    compare,
     compare_all,
     episode_table,
     front_members,
@@ -26,13 +25,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _episodes(points, seeds=(1, 2, 3), scenario="s"):
     """Episodes of ``name -> (events, rms_zd per seed, rms_zphi, peak)`` (one value or one per seed)."""
+    def pick(v, k):
+        return v[k] if isinstance(v, (list, tuple)) else v
+
     out = []
     for name, (events, zd, zphi, peak) in points.items():
         for k, seed in enumerate(seeds):
-            pick = (lambda v, k=k: v[k] if isinstance(v, (list, tuple)) else v)
             out.append({"policy": name, "scenario": scenario, "seed": seed,
-                        "team": {"events": pick(events), "rms_zd": pick(zd), "rms_zphi": pick(zphi),
-                                 "peak_wheel_tau": pick(peak), "violations": 0}})
+                        "team": {"events": pick(events, k), "rms_zd": pick(zd, k), "rms_zphi": pick(zphi, k),
+                                 "peak_wheel_tau": pick(peak, k), "violations": 0}})
     return out
 
 
@@ -141,6 +142,11 @@ def test_family_sweeps_name_their_points_and_refuse_what_has_no_lambda():
         family_sweep("nope", [0.1])
     with pytest.raises(ValueError, match=r"lambda sweep value 1.5 is invalid"):
         family_sweep("computed_torque", [1.5])
+    floor = family_sweep("paper_tuned", [0.9], lam2=2.5)[0]  # the extension's larger absolute floor
+    assert floor.name == "paper_tuned_lam0.9_floor2.5"
+    assert floor.env["trigger"] == {"mode": "relative", "lam": 0.9, "lam2": 2.5}
+    with pytest.raises(ValueError, match=r"lambda2 sweep value 0.0 is invalid"):
+        family_sweep("paper_tuned", [0.9], lam2=0.0)
 
 
 @pytest.mark.skipif(not (ROOT / "models" / "ppo_trigger" / "model.zip").is_file(), reason="no shipped ppo_trigger")
@@ -152,16 +158,16 @@ def test_an_evaluation_extends_the_sweep_until_the_front_spans_the_policies(tmp_
 
     doc = evaluate_main([f"ppo_trigger={ROOT / 'models' / 'ppo_trigger'}"], tmp_path, n_seeds=1, scenarios=["paper"],
                         plots=False, lambda_sweep_values=[0.02], front_families=["expert"],
-                        lambda_extension=[0.6, 0.9], trigger_sweep_values=())
+                        lambda_extension=[(0.6, None), (0.9, 0.5)], trigger_sweep_values=())
     front = doc["meta"]["front"]
-    assert front["extended"] == [0.6] and front["unspanned"] == {}
+    assert front["extended"] == [{"lam": 0.6, "lam2": None, "scenarios": ["paper"]}] and front["unspanned"] == {}
     assert front["points"] == ["expert_lam0.02", "expert_lam0.6"]
-    assert "expert_lam0.9" not in doc["meta"]["policies"] and "expert_lam0.6" in doc["meta"]["policies"]
+    assert "expert_lam0.9_floor0.5" not in doc["meta"]["policies"] and "expert_lam0.6" in doc["meta"]["policies"]
     assert doc["meta"]["sweeps"]["expert"]["points"] == {"expert_lam0.02": 0.02, "expert_lam0.6": 0.6}
     (_, rows), = compare_all(doc, ["ppo_trigger"], ["paper"]).values()
     assert rows[0].verdict != "beyond"
     report = (tmp_path / "report.md").read_text()
-    assert "## Against the classical front" in report and "extended by 0.6" in report
+    assert "## Against the classical front" in report and "by λ = 0.6 on paper)" in report
     assert np.isfinite(rows[0].peak_wheel_tau)
 
 

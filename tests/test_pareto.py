@@ -120,7 +120,8 @@ def test_the_report_draws_and_tabulates_the_plane(swept):
     report = (out / "report.md").read_text()
     assert "## Error-events plane (Pareto)" in report
     assert "### paper: dominance" in report and "### random_init: dominance" in report
-    assert "| `expert_lam0.05` |" in report and "ran on 1 of the 2 seeds" in report
+    assert "`expert`'s λ sweep (`expert_lam<λ>`, λ = 0.01, 0.05" in report and "ran on 1 of the 2 seeds" in report
+    assert "| `expert_lam0.05` |" not in report  # a sweep point has no row of its own
     for scen in ("paper", "random_init"):
         png = out / f"fig_pareto_{scen}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -60,11 +60,12 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+from pathlib import Path
 
 from .cli import config_arg, float_list, int_in
 from .config import MAX_SEED
 from .evaluation.policies import AGENT_INTERFACE_KEYS, ALIASES, CLASSICAL, Policy, make_policy
-from .evaluation.results import REPORT_METRICS, EpisodeResult, summarize, write_results
+from .evaluation.results import REPORT_METRICS, EpisodeResult, read_results, summarize, write_results
 from .evaluation.suite import (
     HELD_OUT,
     SCENARIOS,
@@ -86,6 +87,7 @@ from .evaluation.sweeps import (
     fixed_trigger_sweep,
     lambda_sweep,
 )
+from .reports.report import write_report
 from .rollout.episodes import Act, EpisodeRecording, run_episodes
 from .rollout.video import frame_steps, gif_bytes, video_frames, video_name, write_video
 from .sb3.model import MIN_BATCH, load_model, sb3_act
@@ -167,7 +169,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--workers", type=int_in(1), default=default_workers(),
                    help=f"processes that evaluate policies side by side (default {default_workers()}: the cores "
                         "this process may use; results do not depend on it)")
+    p.add_argument("--report-only", action="store_true",
+                   help="evaluate nothing: draw OUT/report.md and its figures again from OUT's results files")
     a = p.parse_args(argv)
+    if a.report_only:
+        doc, results = read_results(Path(a.out))
+        runs = {name: Path(d) for name, d in doc["meta"].get("models", {}).items() if Path(d).is_dir()}
+        print(f"wrote {write_report(Path(a.out), doc, results, plots=not a.no_plots, training_runs=runs)}")
+        return
     evaluate_main([s for s in a.policies.split(",") if s], a.out, a.model, a.n_seeds, a.first_seed,
                   a.scenarios.split(",") if a.scenarios else None, a.config, not a.no_plots, video=a.video,
                   lambda_sweep_values=a.lambda_sweep, sweep_seeds=a.sweep_seeds,

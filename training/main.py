@@ -13,11 +13,17 @@
    trigger ``ppo_trigger``, the safe from-scratch ``ppo_lagrangian``, the residual trained on
    procedural worlds ``ppo_residual_procedural``; ``--shipped-dir DIR`` for
    another directory) on the whole suite (the named worlds and the held-out procedural set) with
-   ``--n-seeds`` seeds, the expert's lambda sweep (:data:`training.evaluate.LAMBDA_SWEEP`) and the
-   learned trigger at fixed exponents (:data:`training.evaluate.TRIGGER_SWEEP`), both on the first
-   ``--sweep-seeds`` of them;
-3. write ``OUT/report.md`` (tables, the issue's target check, the error-events plane with its
-   dominance table, figures) beside CSV/JSON.
+   ``--n-seeds`` seeds, every classical family of the front (:data:`training.evaluate.FRONT_FAMILIES`)
+   at every threshold of the lambda sweep (:data:`training.evaluate.LAMBDA_SWEEP`, extended while a
+   policy sends fewer events than the front's coarsest point) and the learned trigger at fixed
+   exponents (:data:`training.evaluate.TRIGGER_SWEEP`), both on the first ``--sweep-seeds`` of them;
+3. write ``OUT/report.md`` (every learned policy against the classical front, tables, the target
+   check, the error-events plane with its dominance table, figures) beside CSV/JSON.
+
+The committed evaluation (``docs/results``) runs the same check with every sweep on all 20 seeds; the
+main job runs it on the first :data:`DEFAULT_SWEEP_SEEDS` (the fronts of the deterministic named worlds
+are the same, those of the randomised ones and the held-out set are over fewer episodes) to keep
+within its 10 minutes.
 """
 
 from __future__ import annotations
@@ -43,10 +49,10 @@ SHIPPED = {"ppo_residual_shipped": "ppo_residual", "ppo_residual_procedural": "p
 """Evaluation name -> directory under ``--shipped-dir`` of the shipped policies the main job evaluates."""
 # Fits the 10-minute budget of the main job on 2 cores together with the evaluation.
 DEFAULT_BUDGET = 1_500_000
-# The sweeps' seeds: on the deterministic named worlds one seed is every seed, on the randomised
-# ones and the held-out set 5 keep the sweeps' share of the 10 minutes small (python -m
-# training.evaluate --sweep-seeds 20 for the full curves, as docs/results has).
-DEFAULT_SWEEP_SEEDS = 5
+DEFAULT_SWEEP_SEEDS = 2
+"""The sweeps' seeds in the main job: on the deterministic named worlds one seed is every seed; on the
+randomised ones and the held-out set two give a paired interval and keep the four families' 28 sweep
+points within the 10 minutes (``python -m training.evaluate`` sweeps all 20, as docs/results has)."""
 
 
 def main(argv: Sequence[str] | None = None) -> Path:

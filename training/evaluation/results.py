@@ -18,7 +18,7 @@ from nmr_env.env import EnvConfig
 from ..runs import write_atomic
 from ..stats import mean_ci95
 
-__all__ = ["REPORT_METRICS", "EpisodeResult", "reward_weights", "summarize", "write_results"]
+__all__ = ["REPORT_METRICS", "EpisodeResult", "read_results", "reward_weights", "summarize", "write_results"]
 
 # Team metrics reported (SPEC section 6 names, plus the derived event total).
 REPORT_METRICS = ("return", "rms_zd", "rms_zphi", "events", "saving_paper", "saving_per_channel",
@@ -100,6 +100,27 @@ def write_results(results: Sequence[EpisodeResult], out: Path, meta: Mapping[str
               for k, v in r.trace.items()}
     np.savez_compressed(out / "traces.npz", **traces)
     return doc
+
+
+def read_results(out: Path) -> tuple[dict, list[EpisodeResult]]:
+    """An evaluation's ``results.json`` and its episodes as :class:`EpisodeResult` (team metrics; the
+    first seed's trace of each pair from ``traces.npz`` when it is there; no follower metrics), what
+    :func:`training.reports.report.write_report` draws a report from again."""
+    path = Path(out) / "results.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist: not an evaluation's directory")
+    doc = json.loads(path.read_text())
+    traces: dict[tuple[str, str], dict[str, np.ndarray]] = {}
+    if (Path(out) / "traces.npz").is_file():
+        with np.load(Path(out) / "traces.npz") as z:
+            for key in z.files:
+                policy, scenario, name = key.rsplit("/", 2)
+                traces.setdefault((policy, scenario), {})[name] = z[key]
+    results = []
+    for e in doc["episodes"]:  # the first episode of a pair is the traced one (its first seed)
+        trace = traces.pop((e["policy"], e["scenario"]), None)
+        results.append(EpisodeResult(e["policy"], e["scenario"], int(e["seed"]), dict(e["team"]), [], trace))
+    return doc, results
 
 
 def reward_weights(kwargs: Mapping[str, Any]) -> dict[str, float]:

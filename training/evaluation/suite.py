@@ -188,7 +188,7 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
                   extra: str = "", video: bool = False, lambda_sweep_values: Sequence[float] = (),
                   sweep_seeds: int | None = None, trigger_sweep_values: Sequence[float] = (),
                   workers: int = 1, front_families: Sequence[str] = FRONT_FAMILIES,
-                  lambda_extension: Sequence[float] = LAMBDA_EXTENSION) -> dict:
+                  lambda_extension: Sequence[tuple[float, float | None]] = LAMBDA_EXTENSION) -> dict:
     """Evaluate, write results under ``out`` and the markdown report (used by training.main);
     with ``video``, also ``out/videos/<policy>__<scenario>.mp4`` of each first seed's episode.
 
@@ -202,7 +202,8 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
     (:mod:`training.reports.front`: the families' points and every policy without a learned action,
     on the sweeps' seeds, ``meta["front"]``) must span the events of every
     other policy: while one sends fewer events than every classical point on some scenario, the
-    families are also run at the next threshold of ``lambda_extension`` (coarser than the sweep's),
+    families are also run at the next threshold ``(lambda, lambda2)`` of ``lambda_extension`` on those
+    scenarios (the ones with a ``lambda`` above the sweep's),
     and ``meta["front"]`` says which were added and where the front still does not reach.
     ``workers`` > 1 runs the policies and sweep points in that many processes (:func:`_run_jobs`),
     with the same results.
@@ -213,9 +214,10 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
         family_env(f)  # a bad family is refused even when there is no sweep to run it in
     families = list(dict.fromkeys(front_families)) if lambda_sweep_values else []
     family_points = {f: family_sweep(f, lambda_sweep_values) for f in families}
-    extension = [float(lam) for lam in lambda_extension if lam > max(lambda_sweep_values, default=1.0)]
+    extension = [(float(lam), lam2) for lam, lam2 in lambda_extension if lam > max(lambda_sweep_values, default=1.0)]
     for f in families:
-        family_sweep(f, extension)  # refused now, not after the evaluation
+        for lam, lam2 in extension:
+            family_sweep(f, [lam], lam2)  # refused now, not after the evaluation
     sweep = [q for points in family_points.values() for q in points]
     torch.set_num_threads(1)  # small MLPs: one thread is several times faster than two
     pols = [make_policy(p, model) for p in policies]
@@ -313,15 +315,16 @@ def _check_plan(policies: Sequence[str], n_seeds: int, first_seed: int, scenario
     return names
 
 
-def _extend_front(family_points: dict[str, list[Policy]], extension: Sequence[float], classical: list[str],
+def _extend_front(family_points: dict[str, list[Policy]], extension: Sequence[tuple[float, float | None]],
+                  classical: list[str],
                   others: Sequence[str], names: Sequence[str], scens: Mapping[str, Any], seeds: Sequence[int],
                   scoring: Mapping[str, Any], workers: int, results: list[EpisodeResult]
-                  ) -> tuple[list[float], dict[str, list[str]]]:
-    """Run every family at the next coarser threshold of ``extension`` while some policy of ``others``
-    sends fewer events than every classical point on a scenario (:func:`unspanned`); the thresholds
-    added (``family_points`` and ``classical`` grow by their points) and where the front still falls
-    short."""
-    added: list[float] = []
+                  ) -> tuple[list[dict[str, Any]], dict[str, list[str]]]:
+    """Run every family at the next coarser threshold of ``extension``, on the scenarios where some
+    policy of ``others`` sends fewer events than every classical point (:func:`unspanned`), while
+    there are such scenarios; the thresholds added with the scenarios each ran on (``family_points``
+    and ``classical`` grow by their points) and where the front still falls short."""
+    added: list[dict[str, Any]] = []
 
     def short() -> dict[str, list[str]]:
         table = episode_table({"policy": r.policy, "scenario": r.scenario, "seed": r.seed, "team": r.team}
@@ -329,20 +332,22 @@ def _extend_front(family_points: dict[str, list[Policy]], extension: Sequence[fl
         return unspanned(table, classical, others, names, seeds)
 
     missing = short() if family_points else {}
-    for lam in extension:
+    for lam, lam2 in extension:
         if not missing:
             break
-        print(f"the classical front does not reach the events of {missing}; adding lambda = {lam:g}", flush=True)
-        points = [family_point(f, lam) for f in family_points]
+        print(f"the classical front does not reach the events of {missing}; adding lambda = {lam:g}"
+              + ("" if lam2 is None else f", lambda2 = {lam2:g} N m") + " there", flush=True)
+        points = [family_point(f, lam, lam2) for f in family_points]
+        short_scens = {s: scens[s] for s in missing}
         if workers == 1:
-            evaluate_suite(points, scens, seeds, scoring, into=results)
+            evaluate_suite(points, short_scens, seeds, scoring, into=results)
         else:
-            _run_jobs([_Job(partial(family_point, f, lam), seeds) for f in family_points], scens, scoring, workers,
-                      into=results)
+            _run_jobs([_Job(partial(family_point, f, lam, lam2), seeds) for f in family_points], short_scens, scoring,
+                      workers, into=results)
         for f, q in zip(family_points, points, strict=True):
             family_points[f].append(q)
             classical.append(q.name)
-        added.append(lam)
+        added.append({"lam": lam, "lam2": lam2, "scenarios": list(short_scens)})
         missing = short()
     return added, missing
 
@@ -361,10 +366,12 @@ def _sweeps_meta(family_points: Mapping[str, Sequence[Policy]], fixed: Mapping[s
     for family, points in family_points.items():
         # the family's own point (its trigger's lambda, the paper's 0.01) joins its curve when it was evaluated
         values = {p.name: p.env["trigger"]["lam"] for p in points}
+        floors = {p.name: p.env["trigger"]["lam2"] for p in points if "lam2" in p.env["trigger"]}
         if family in evaluated:
             values[family] = family_lambda(family)
+        order = sorted(values, key=lambda name: (values[name], floors.get(name, 0.0)))
         sweeps[family] = {"parameter": "trigger.lam", "classical": True, "seeds": list(seeds),
-                          "points": dict(sorted(values.items(), key=lambda kv: kv[1]))}
+                          "points": {name: values[name] for name in order}, "lam2": floors}
     for name, fixed_points in fixed.items():
         # the exponents of the fixed points; the learned trigger itself is drawn apart from its curve
         values = {q.name: float(s) for q, s in zip(fixed_points, exponents, strict=True)}

@@ -26,11 +26,15 @@ LAMBDA_SWEEP = (0.0025, 0.005, 0.02, 0.05, 0.1, 0.2, 0.4)
 events fall from 26,628 to 1,463 over that range (13,184 at 0.01) while RMS z_d stays within
 0.0732-0.0743 m."""
 
-LAMBDA_EXTENSION = (0.6, 0.8, 0.9)
-"""Coarser thresholds tried, in this order, when a policy of the evaluation sends fewer events than
-every classical point on some scenario (:func:`training.evaluation.suite.evaluate_main`): the front
-must span the event counts it is compared at, or a policy could "win" by sending less than the
-coarsest swept point."""
+LAMBDA_EXTENSION: tuple[tuple[float, float | None], ...] = (
+    (0.6, None), (0.8, None), (0.9, None), (0.9, 0.25), (0.9, 0.5), (0.9, 1.0), (0.9, 2.5), (0.9, 5.0))
+"""Coarser thresholds ``(lambda, lambda2)`` tried, in this order, on the scenarios where a policy of
+the evaluation sends fewer events than every classical point (:func:`training.evaluation.suite.evaluate_main`):
+the front must span the event counts it is compared at, or a policy could "win" by sending less than
+the coarsest swept point. First a larger relative threshold; then, at ``lambda = 0.9``, a larger
+absolute floor ``lambda2`` [N m] (``None``: the rule's 0.049), which is what a relative rule needs
+where noise on the command, not the command, fires it (sensor noise: ``lambda |u|`` cannot grow
+past the noise's jitter)."""
 
 FRONT_FAMILIES = ("expert", "paper_tuned", "computed_torque", "computed_torque_ff")
 """The classical families every full evaluation sweeps (``--front``): the paper's design, its tuned
@@ -41,9 +45,10 @@ SWEEP_NAME = "expert_lam"
 (:func:`sweep_name`: ``<family>_lam<lambda>`` for every family)."""
 
 
-def sweep_name(family: str, lam: float) -> str:
-    """The policy name of ``family`` at the relative threshold ``lam``: ``paper_tuned_lam0.2``."""
-    return f"{family}_lam{lam:g}"
+def sweep_name(family: str, lam: float, lam2: float | None = None) -> str:
+    """The policy name of ``family`` at the relative threshold ``lam`` (and the absolute floor ``lam2``
+    [N m] when given): ``paper_tuned_lam0.2``, ``expert_lam0.9_floor2.5``."""
+    return f"{family}_lam{lam:g}" + ("" if lam2 is None else f"_floor{lam2:g}")
 
 
 def family_env(family: str) -> dict[str, Any]:
@@ -68,9 +73,9 @@ def family_env(family: str) -> dict[str, Any]:
     return {**env, "trigger": trigger}
 
 
-def family_sweep(family: str, lams: Iterable[float]) -> list[Policy]:
-    """``family`` (:func:`family_env`, zero residual) under the relative rule at each ``lambda``,
-    named :func:`sweep_name`.
+def family_sweep(family: str, lams: Iterable[float], lam2: float | None = None) -> list[Policy]:
+    """``family`` (:func:`family_env`, zero residual) under the relative rule at each ``lambda`` (and
+    the absolute floor ``lam2`` [N m], when given), named :func:`sweep_name`.
 
     Only the trigger's ``lambda`` changes (``lambda2`` stays 0.049 N m); the controller keeps its
     own design constants (the paper's ``lambda = 0.01`` of (32)-(33)). That isolates the trigger rule,
@@ -79,13 +84,17 @@ def family_sweep(family: str, lams: Iterable[float]) -> list[Policy]:
     above 0.02 would not.
     """
     env = family_env(family)
+    if lam2 is not None:
+        if isinstance(lam2, bool) or not isinstance(lam2, (int, float)) or not (math.isfinite(lam2) and lam2 > 0):
+            raise ValueError(f"lambda2 sweep value {lam2!r} is invalid; allowed: a number > 0 [N m]")
+        env = {**env, "trigger": {**env["trigger"], "lam2": float(lam2)}}
     policies, seen = [], set()
     for lam in lams:
         if isinstance(lam, bool) or not isinstance(lam, (int, float)):
             raise ValueError(f"lambda sweep value {lam!r} is not a number; allowed: 0 <= lambda < 1")
         if not (math.isfinite(lam) and 0.0 <= lam < 1.0):
             raise ValueError(f"lambda sweep value {lam!r} is invalid; allowed: 0 <= lambda < 1")
-        name = sweep_name(family, lam)
+        name = sweep_name(family, lam, lam2)
         if name in seen:
             raise ValueError(f"lambda sweep value {lam!r} is given twice")
         seen.add(name)
@@ -154,9 +163,9 @@ def expert_lambda() -> float:
     return family_lambda("expert")
 
 
-def family_point(family: str, lam: float) -> Policy:
-    """The sweep point ``lam`` of ``family`` alone (a worker process rebuilds it)."""
-    return family_sweep(family, [lam])[0]
+def family_point(family: str, lam: float, lam2: float | None = None) -> Policy:
+    """The sweep point ``lam`` (``lam2``) of ``family`` alone (a worker process rebuilds it)."""
+    return family_sweep(family, [lam], lam2)[0]
 
 
 def lambda_point(lam: float) -> Policy:

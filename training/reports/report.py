@@ -269,13 +269,15 @@ def _front_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]:
     scenarios = all_scenarios(meta)
     fronts = compare_all(doc, learned, scenarios)
     families = ", ".join(f"`{f}`" for f in front_meta["families"])
+    extended = front_meta.get("extended", [])
+    added = {e["lam"] for e in extended}
     lams = sorted({v for f in front_meta["families"] for v in meta.get("sweeps", {}).get(f, {}).get("points", {}
-                                                                                                    ).values()})
+                                                                                                    ).values()} - added)
     lines = ["## Against the classical front", "",
              f"The classical front of each scenario: the lower convex hull, on the error-events plane, of every "
              f"classical point — the families {families} at λ = {', '.join(f'{v:g}' for v in lams)}"
-             + (f" (extended by {', '.join(f'{v:g}' for v in front_meta['extended'])} so that it spans the "
-                "policies' events)" if front_meta.get("extended") else "")
+             + (f" (extended, so that it spans the policies' events, by {_extension_text(extended)})"
+                if extended else "")
              + " and every other policy without a learned action — from its fewest events down to its lowest "
              "error (mixing two classical controllers over episodes reaches every point of a segment). "
              f"Means over the front's {len(front_meta['seeds'])} seeds (the first of the evaluation's). A policy is "
@@ -320,6 +322,13 @@ def _front_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]:
                          f"{_signed(c.zphi_gap, c.zphi_gap_ci)} | {c.peak_wheel_tau:.3g} | {_verdict(c)} | "
                          f"{yes[c.not_dominated]} |")
     return lines + [""]
+
+
+def _extension_text(extended: Sequence[Mapping[str, Any]]) -> str:
+    """``λ = 0.6 on noisy_sensing; λ = 0.9, λ2 = 5 N m on noisy_sensing``: the thresholds an
+    evaluation added to its front, and where."""
+    return "; ".join(f"λ = {e['lam']:g}" + ("" if e["lam2"] is None else f", λ2 = {e['lam2']:g} N m")
+                     + f" on {', '.join(e['scenarios'])}" for e in extended)
 
 
 def _pct(x: float) -> str:
@@ -429,9 +438,14 @@ def _pareto_section(doc: Mapping[str, Any]) -> list[str]:
         lines[-1] += ("." if len(sweep["seeds"]) == len(meta["seeds"]) else
                       " (the first ones): on the randomised scenarios its means and intervals are over fewer "
                       "episodes than the other policies'.")
-    tables = {scen: dominance(pareto_points(doc, scen)) for scen in scenarios}
+    # every point dominates and is dominated, but only the policies themselves get a row: the sweeps'
+    # points are the curves (and the classical front) they are measured against
+    swept = _swept(meta)
+    tables = {scen: [d for d in dominance(pareto_points(doc, scen)) if d.point.policy not in swept]
+              for scen in scenarios}
     policies = list(dict.fromkeys(d.point.policy for doms in tables.values() for d in doms))
-    lines += ["", "Overview: `front` = not dominated; otherwise by how many policies (clear ones in brackets).",
+    lines += ["", "Overview (the policies; the sweeps' points count as dominating points but have no row): `front` = "
+              "not dominated; otherwise by how many points (clear ones in brackets).",
               "", "| policy | " + " | ".join(scenarios) + " |", "|---|" + "---|" * len(scenarios)]
     for pol in policies:
         cells = []
@@ -508,10 +522,11 @@ def write_report(out: Path, doc: Mapping[str, Any], results: Sequence[Any] | Non
         sweeps = {owner: _sweep_points(meta, owner) for owner in meta.get("sweeps", {})}
         fronts = compare_all(doc, [], all_scenarios(meta)) if "front" in meta else {}
         lam_owners = [o for o, sw in meta.get("sweeps", {}).items() if sw.get("parameter") == "trigger.lam"]
+        floors = {q: v for sw in meta.get("sweeps", {}).values() for q, v in sw.get("lam2", {}).items()}
         for scen in all_scenarios(meta):
             front = fronts.get(scen, (None, []))[0]
             fig = _drawn(_plot_pareto, out / f"fig_pareto_{scen}.png", pareto_points(doc, scen), sweeps, scen,
-                         front, lam_owners)
+                         front, lam_owners, floors)
             if fig is not None:
                 lines.append(f"![{fig.stem}]({fig.name})")
         lines.append("")
@@ -647,10 +662,12 @@ def _plot_trajectories(path: Path, tr: Mapping[str, Mapping[str, np.ndarray]], s
 
 
 def _plot_pareto(path: Path, points: Sequence[ParetoPoint], sweeps: Mapping[str, Mapping[str, float]],
-                 scen: str, front: Front | None = None, lam_sweeps: Collection[str] = ("expert",)) -> Path:
+                 scen: str, front: Front | None = None, lam_sweeps: Collection[str] = ("expert",),
+                 floors: Mapping[str, float] | None = None) -> Path:
     """Every policy at (mean events, mean RMS z_d) with its 95% intervals as error bars, each sweep
     (owner -> {point name: swept value}) as a line in the order of its values: a classical family's
-    λ sweep (an owner of ``lam_sweeps``) or a learned trigger at fixed exponents; the classical
+    λ sweep (an owner of ``lam_sweeps``; a point of ``floors`` is also labelled with its λ2) or a learned
+    trigger at fixed exponents; the classical
     front (:mod:`training.reports.front`) as one thick line, or without one the Pareto front of all
     points as a dashed staircase."""
     import matplotlib  # matplotlib: drawn only with figures (--no-plots skips them)
@@ -658,6 +675,7 @@ def _plot_pareto(path: Path, points: Sequence[ParetoPoint], sweeps: Mapping[str,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # matplotlib: drawn only with figures (--no-plots skips them)
 
+    floors = dict(floors or {})
     fig, ax = plt.subplots(figsize=(8, 5.2))
     by_name = {p.policy: p for p in points}
     swept = set()
@@ -667,13 +685,14 @@ def _plot_pareto(path: Path, points: Sequence[ParetoPoint], sweeps: Mapping[str,
         if not curve:
             continue
         color = ("0.45", "tab:olive", "tab:cyan", "tab:pink", "tab:brown", "tab:purple")[k % 6]
-        kind = "λ sweep (labels: λ)" if owner in lam_sweeps else "fixed trigger exponent (labels: s)"
+        kind = "λ sweep (labels: λ, or λ/λ2 [N m])" if owner in lam_sweeps else "fixed trigger exponent (labels: s)"
         label = f"{owner}, {kind}"
         ax.plot([p.events for p in curve], [p.rms_zd for p in curve], "-o", color=color, ms=4, lw=1.2,
                 label=label, zorder=2)
         for j, p in enumerate(curve):  # labels above and below in turn: neighbours sit close on a log axis
             if p.policy != owner:
-                ax.annotate(f"{sweep[p.policy]:g}", (p.events, p.rms_zd), textcoords="offset points",
+                text = f"{sweep[p.policy]:g}" + (f"/{floors[p.policy]:g}" if p.policy in floors else "")
+                ax.annotate(text, (p.events, p.rms_zd), textcoords="offset points",
                             xytext=(3, 5 if j % 2 == 0 else -11), fontsize=7, color=color)
     others = [p for p in points if p.policy not in swept]
     for k, p in enumerate(others):
