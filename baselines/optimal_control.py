@@ -10,14 +10,18 @@ much is left). The problem of a scenario (:func:`formation_problem`):
   holds them with the trigger ``every_sample``: no event budget, which only makes the reference
   lower), the leader on its known track;
 - the dynamics: the engine's own RK4 step of eq. 1 (:func:`nmr_env.dynamics.rk4_stages`, its series
-  rotation, with the plant constants of :func:`nmr_env.dynamics.plant_constants`), run on CasADi
-  symbols by :func:`symbolic`: one source of truth for the equations, so a trajectory found here and
-  re-simulated by the engine agrees to round-off (:func:`resimulate`);
+  rotation, held within ``SERIES_MAX`` a stage as the engine's fast path is, with the plant constants
+  of :func:`nmr_env.dynamics.rate_constants`), run on CasADi symbols by :func:`symbolic`: one source
+  of truth for the equations, so a trajectory found here and re-simulated by the engine agrees to
+  round-off (:func:`resimulate`, which reads the engine's own sensing and accounting);
 - the cost: the mean over followers and samples ``k = 0 .. K-1`` of ``z_d(t_k)^2``, exactly what
   the engine's ``rms_zd`` squares and averages over the same samples (it accounts a sample before it
   integrates it);
-- the constraints (7)-(8) at every sample, ``d_col <= d <= d_con``, ``|phi| <= phi_con``, and the
-  torque limits ``|tau1|, |tau2| <= tau_bound``.
+- the constraints at every sample: the barrier set ``|z_d| < kb_d``, ``|z_phi| < kb_phi`` (inside
+  (7)-(8), and where the engine ends an episode), no two robots closer than two body radii (the
+  engine's contact), each :data:`MARGIN` inside its bound, and the torque limits
+  ``|tau1|, |tau2| <= tau_bound``. The cost is z_d alone, so the optimum may spend z_phi (up to its
+  bound): the reference reports its RMS z_phi beside its RMS z_d.
 
 The whole episode (20 s, 20,000 samples of 4 followers: 560,000 unknowns) is a large problem; the
 horizon can be cut to the transient (the first ``horizon_s`` seconds, where most of the error is),
@@ -43,16 +47,16 @@ from typing import Any
 
 import numpy as np
 
-from nmr_env.dynamics import rate_constants, rk4_stages
+from nmr_env.dynamics import SERIES_MAX, rate_constants, rk4_stages
 from nmr_env.formation_v0 import parallel_env
 from nmr_env.layout import group_fields
-from nmr_env.named_scenarios import SCENARIOS
 from nmr_env.scenario import ScenarioConfig
-from nmr_env.worlds import ProceduralWorldConfig, held_out_worlds
+from nmr_env.worlds import HELD_OUT_SEEDS, held_out_worlds, make_world_config
 
-__all__ = ["FIRST_SEED", "STARTS", "FormationProblem", "Ocp", "OcpSolution", "Reference", "controller_start",
+__all__ = ["MARGIN", "STARTS", "FormationProblem", "Ocp", "OcpSolution", "Reference", "Resimulation",
+           "controller_start",
            "disturbance",
-           "episode_rms", "episodes", "formation_problem", "hold_start", "main", "predicted_z_d", "reference",
+           "episode_rms", "episodes", "formation_problem", "hold_start", "main", "predicted", "reference",
            "resimulate", "solve_multiple_shooting", "symbolic", "torque_bound", "write_reference"]
 
 
@@ -87,10 +91,12 @@ def symbolic(fn: Callable) -> Callable:
 class Ocp:
     """A discrete-time optimal-control problem: minimise ``sum_k stage(x_k, u_k, p_k) + terminal(x_K,
     p_K)`` over ``u_0 .. u_{K-1}`` subject to ``x_{k+1} = step(x_k, u_k, p_k)``, ``x_0`` given,
-    ``u_lo <= u_k <= u_hi`` and ``g_lo <= path(x_k, p_k) <= g_hi`` for ``k = 1 .. K``.
+    ``u_lo <= u_k <= u_hi``, ``g_lo <= path(x_k, p_k) <= g_hi`` for ``k = 1 .. K`` (the states the
+    controls reach) and ``c_lo <= coupled(x_k, u_k, p_k) <= c_hi`` for ``k = 0 .. K-1``.
 
-    ``step``, ``stage``, ``terminal`` and ``path`` are CasADi functions of those arguments; ``params``
-    is ``(n_p, K + 1)``, the known time-varying data (the leader's track, the disturbances)."""
+    ``step``, ``stage``, ``terminal``, ``path`` and ``coupled`` are CasADi functions of those
+    arguments; ``params`` is ``(n_p, K + 1)``, the known time-varying data (the leader's track, the
+    disturbances)."""
 
     step: Any
     stage: Any
@@ -103,6 +109,20 @@ class Ocp:
     path: Any = None
     g_lo: np.ndarray | None = None
     g_hi: np.ndarray | None = None
+    coupled: Any = None
+    c_lo: np.ndarray | None = None
+    c_hi: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.params.shape[1:] != (self.horizon + 1,):
+            raise ValueError(f"params has shape {self.params.shape}; the problem needs (n_p, {self.horizon + 1})")
+        for fn, lo, hi, name in ((self.path, self.g_lo, self.g_hi, "path"),
+                                 (self.coupled, self.c_lo, self.c_hi, "coupled")):
+            if fn is None:
+                continue
+            if lo is None or hi is None or lo.shape != hi.shape or lo.shape != (fn.size1_out(0),):
+                raise ValueError(f"{name} has {fn.size1_out(0)} outputs; its bounds must be two arrays of that "
+                                 f"length, got {None if lo is None else lo.shape}, {None if hi is None else hi.shape}")
 
 
 @dataclass(frozen=True)
@@ -144,11 +164,13 @@ def solve_multiple_shooting(ocp: Ocp, x_guess: np.ndarray, u_guess: np.ndarray, 
     lbg = [np.zeros(nx * K)]
     ubg = [np.zeros(nx * K)]
     if ocp.path is not None:
-        ng = ocp.g_lo.size
         g.append(ca.vec(ocp.path.map(K)(X[:, 1:], P[:, 1:])))
         lbg.append(np.tile(ocp.g_lo, K))
         ubg.append(np.tile(ocp.g_hi, K))
-        assert ng == ocp.path.size1_out(0)
+    if ocp.coupled is not None:
+        g.append(ca.vec(ocp.coupled.map(K)(X[:, :K], U, P[:, :K])))
+        lbg.append(np.tile(ocp.c_lo, K))
+        ubg.append(np.tile(ocp.c_hi, K))
     w = ca.veccat(X, U)
     lbx = np.concatenate([np.concatenate([ocp.x0, np.full(nx * K, -np.inf)]), np.tile(ocp.u_lo, K)])
     ubx = np.concatenate([np.concatenate([ocp.x0, np.full(nx * K, np.inf)]), np.tile(ocp.u_hi, K)])
@@ -171,6 +193,11 @@ def solve_multiple_shooting(ocp: Ocp, x_guess: np.ndarray, u_guess: np.ndarray, 
 # the formation problem
 # ---------------------------------------------------------------------------
 
+MARGIN = 1e-3
+"""Every state constraint is held this share inside its bound: the engine's own tests are strict
+(``|z| < kb``), and an optimum on a bound would fail them by round-off."""
+
+
 @dataclass(frozen=True)
 class FormationProblem:
     """One episode's formation problem (module docstring) and what re-simulates it."""
@@ -185,18 +212,20 @@ class FormationProblem:
     """The env keyword arguments of the scenario (its ``ScenarioConfig`` fields)."""
     seed: int
     """The episode's seed (its initial poses, plants and disturbances where the scenario draws them)."""
-    z_d: Any
-    """CasADi function ``(x, p) -> z_d`` of every follower."""
+    z: Any
+    """CasADi function ``(x, p) -> (z_d, z_phi)`` of every follower."""
 
     @property
     def horizon_s(self) -> float:
         return self.ocp.horizon * self.dt
 
 
-def _scenario_env(kwargs: Mapping[str, Any], base_controller: str | None, tau_limit: float):
+def _scenario_env(kwargs: Mapping[str, Any], base_controller: str | None, tau_limit: float,
+                  tau_max: float = math.inf):
     """The scenario's env with torques updated at every sample (decimation 1, trigger ``every_sample``);
-    with ``base_controller=None`` an action is the body torques over ``tau_limit``."""
-    return parallel_env(**kwargs, base_controller=base_controller, decimation=1,
+    with ``base_controller=None`` an action is the body torques over ``tau_limit``; the plant clips
+    its wheel torques at ``tau_max``."""
+    return parallel_env(**kwargs, base_controller=base_controller, decimation=1, tau_max=tau_max,
                         trigger={"mode": "every_sample"}, residual_limit=(tau_limit, tau_limit))
 
 
@@ -227,6 +256,8 @@ def formation_problem(name: str, kwargs: Mapping[str, Any], horizon_s: float, ta
     spec = e.engine.spec
     n = spec.n_followers
     consts = [symbolic(rate_constants)(row) for row in np.asarray(e.engine.plant[0])]
+    kb_d, kb_phi = np.asarray(spec.kb_d, dtype=np.float64), np.asarray(spec.kb_phi, dtype=np.float64)
+    contact = 2.0 * cfg.radius
     x0 = np.asarray(e.engine.states[0], dtype=np.float64).ravel()
     times = np.arange(K + 1) * dt
     params = np.vstack([cfg.leader_trajectory.sample(times)[:, :2].T,  # the leader's x, y
@@ -237,29 +268,33 @@ def formation_problem(name: str, kwargs: Mapping[str, Any], horizon_s: float, ta
     xs = ca.SX.sym("x", 5 * n)
     us = ca.SX.sym("u", 2 * n)
     ps = ca.SX.sym("p", 2 + 2 * n)
-    nxt, zd, dist, phi = [], [], [], []
+    nxt, turns, zd, zphi = [], [], [], []
     for i in range(n):
         x, y, psi, w1, w2 = (xs[5 * i + c] for c in range(5))
         out = rk4((x, y, psi, w1, w2), ca.cos(psi), ca.sin(psi), us[2 * i] + ps[2 + 2 * i],
                   us[2 * i + 1] + ps[3 + 2 * i], consts[i], dt, True)
         nxt += list(out[:5])
+        turns.append(out[5])
         j = int(spec.parents[i])
         xj, yj = (ps[0], ps[1]) if j == 0 else (xs[5 * (j - 1)], xs[5 * (j - 1) + 1])
         dx, dy = xj - x, yj - y
-        d = ca.sqrt(dx * dx + dy * dy)  # (4)
-        dist.append(d)
-        phi.append(ca.atan2(-ca.sin(psi) * dx + ca.cos(psi) * dy, ca.cos(psi) * dx + ca.sin(psi) * dy))  # (5)-(6)
-        zd.append(d - _per(spec.d_des, n)[i])
-    zvec = ca.vertcat(*zd)
+        zd.append(ca.sqrt(dx * dx + dy * dy) - _per(spec.d_des, n)[i])  # (4), (9)
+        phi = ca.atan2(-ca.sin(psi) * dx + ca.cos(psi) * dy, ca.cos(psi) * dx + ca.sin(psi) * dy)  # (5)-(6)
+        zphi.append(phi - _per(spec.phi_des, n)[i])
+    zvec, zphivec = ca.vertcat(*zd), ca.vertcat(*zphi)
+    pos = [(ps[0], ps[1])] + [(xs[5 * i], xs[5 * i + 1]) for i in range(n)]  # the leader, then the followers
+    gaps = [ca.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2) for k, a in enumerate(pos) for b in pos[k + 1:]]
     step = ca.Function("step", [xs, us, ps], [ca.vertcat(*nxt)])
     stage = ca.Function("stage", [xs, us, ps], [ca.sumsqr(zvec) / (n * K)])
-    path = ca.Function("path", [xs, ps], [ca.vertcat(*dist, *phi)])
-    g_lo = np.concatenate([_per(spec.d_col, n), -_per(spec.phi_con, n)])
-    g_hi = np.concatenate([_per(spec.d_con, n), _per(spec.phi_con, n)])
+    path = ca.Function("path", [xs, ps], [ca.vertcat(zvec, zphivec, *gaps)])
+    inner = 1.0 - MARGIN
+    g_lo = np.concatenate([-inner * kb_d, -inner * kb_phi, np.full(len(gaps), contact / inner)])
+    g_hi = np.concatenate([inner * kb_d, inner * kb_phi, np.full(len(gaps), np.inf)])
+    turn = ca.Function("turn", [xs, us, ps], [ca.vertcat(*turns)])
     ocp = Ocp(step, stage, x0, K, np.full(2 * n, -float(tau_bound)), np.full(2 * n, float(tau_bound)), params,
-              None, path, g_lo, g_hi)
+              None, path, g_lo, g_hi, turn, np.zeros(n), np.full(n, SERIES_MAX))
     return FormationProblem(name, ocp, n, dt, float(tau_bound), dict(kwargs), int(seed),
-                            ca.Function("z_d", [xs, ps], [zvec]))
+                            ca.Function("z", [xs, ps], [zvec, zphivec]))
 
 
 def _per(value: Any, n: int) -> np.ndarray:
@@ -284,8 +319,9 @@ def disturbance(rows: np.ndarray, times: np.ndarray) -> np.ndarray:
 
 def controller_start(problem: FormationProblem, base_controller: str) -> tuple[np.ndarray, np.ndarray]:
     """A starting point: the states and wheel torques of ``base_controller`` updated at every sample
-    (the engine's episode), its torques clipped to the problem's bound."""
-    env = _scenario_env(problem.kwargs, base_controller, 1.0)
+    (the engine's episode) on a plant that clips its wheel torques at the problem's bound, so that
+    the start is a trajectory of the problem's dynamics."""
+    env = _scenario_env(problem.kwargs, base_controller, 1.0, problem.tau_bound)
     env.reset(seed=problem.seed)
     e = env.unwrapped
     agents = env.possible_agents
@@ -312,29 +348,49 @@ def hold_start(problem: FormationProblem) -> tuple[np.ndarray, np.ndarray]:
     return np.tile(problem.ocp.x0, (K + 1, 1)), np.zeros((K, problem.ocp.u_lo.size))
 
 
-def resimulate(problem: FormationProblem, u: np.ndarray) -> np.ndarray:
-    """The engine's z_d of every follower at ``t_0 .. t_K``, ``(K + 1, n)``, under the wheel torques
-    ``u (K, 2 n)`` held sample by sample: an env without a controller whose action is the body
-    torques ``tau_v = tau1 + tau2``, ``tau_omega = tau1 - tau2`` over its residual limit (float32,
-    as every action: the torques agree to about 1e-7 of the limit)."""
+@dataclass(frozen=True)
+class Resimulation:
+    """What the engine makes of a torque sequence: its own measurements and accounting."""
+
+    z_d: np.ndarray
+    """``(K, n)``: every follower's z_d at ``t_1 .. t_K`` as the engine senses it."""
+    z_phi: np.ndarray
+    team: dict[str, float]
+    """The engine's episode metrics of the ``K`` samples run (``rms_zd`` over ``t_0 .. t_{K-1}``)."""
+
+
+def resimulate(problem: FormationProblem, u: np.ndarray) -> Resimulation:
+    """Run the wheel torques ``u (K, 2 n)`` in the engine, held sample by sample: an env without a
+    controller whose action is the body torques ``tau_v = tau1 + tau2``, ``tau_omega = tau1 - tau2``
+    over its residual limit (float32, as every action: the torques agree to about 1e-7 of the
+    limit). An episode the engine ends before the last sample (a barrier exit, a violation) is an
+    error naming the sample."""
     limit = 2.0 * problem.tau_bound
     env = _scenario_env(problem.kwargs, None, limit)
     env.reset(seed=problem.seed)
-    e = env.unwrapped
     agents = env.possible_agents
-    par = problem.ocp.params
-    out = [np.asarray(problem.z_d(e.engine.states[0].ravel(), par[:, 0])).ravel()]
-    for k in range(u.shape[0]):
-        env.step({a: np.array([(u[k, 2 * i] + u[k, 2 * i + 1]) / limit, (u[k, 2 * i] - u[k, 2 * i + 1]) / limit],
-                              dtype=np.float32) for i, a in enumerate(agents)})
-        out.append(np.asarray(problem.z_d(e.engine.states[0].ravel(), par[:, k + 1])).ravel())
+    K = u.shape[0]
+    zd, zphi = np.empty((K, len(agents))), np.empty((K, len(agents)))
+    for k in range(K):
+        _, _, term, trunc, infos = env.step(
+            {a: np.array([(u[k, 2 * i] + u[k, 2 * i + 1]) / limit, (u[k, 2 * i] - u[k, 2 * i + 1]) / limit],
+                         dtype=np.float32) for i, a in enumerate(agents)})
+        zd[k] = [infos[a]["z_d"] for a in agents]
+        zphi[k] = [infos[a]["z_phi"] for a in agents]
+        if any(term.values()) or (k + 1 < K and any(trunc.values())):
+            status = infos[agents[0]].get("status", "ended")
+            raise RuntimeError(f"the engine ended the episode of {problem.name!r} at sample {k + 1} of {K} ({status}); "
+                               "the torques found leave the constraints")
+    team = dict(env.unwrapped.episode_metrics()[1])
     env.close()
-    return np.asarray(out)
+    return Resimulation(zd, zphi, team)
 
 
-def predicted_z_d(problem: FormationProblem, x: np.ndarray) -> np.ndarray:
-    """z_d of every follower along states ``x (K + 1, 5 n)``, ``(K + 1, n)``."""
-    return np.asarray(problem.z_d.map(x.shape[0])(x.T, problem.ocp.params[:, :x.shape[0]])).T
+def predicted(problem: FormationProblem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(z_d, z_phi)`` of every follower along states ``x (T, 5 n)`` (the problem's own geometry),
+    each ``(T, n)``."""
+    zd, zphi = problem.z.map(x.shape[0])(x.T, problem.ocp.params[:, :x.shape[0]])
+    return np.asarray(zd).T, np.asarray(zphi).T
 
 
 STARTS = ("computed_torque", "paper_tuned", "hold")
@@ -352,7 +408,9 @@ class Reference:
     rms_zd: float
     """sqrt of the cost: RMS z_d over followers and the horizon's samples [m]."""
     resimulated_rms_zd: float
-    """The same from the engine's re-simulation of the torques found."""
+    """The engine's ``rms_zd`` of the torques found, run for the horizon's samples."""
+    rms_zphi: float
+    """The engine's RMS z_phi of the same run [rad] (not in the cost)."""
     starts: dict[str, dict[str, Any]]
     """Per starting point: its own RMS z_d, the optimum's, IPOPT's status, iterations and time."""
     best: str
@@ -369,7 +427,7 @@ def reference(problem: FormationProblem, starts: Sequence[str] = STARTS, max_ite
         xg, ug = hold_start(problem) if start == "hold" else controller_start(problem, start)
         sol = solve_multiple_shooting(problem.ocp, xg, ug, max_iter=max_iter)
         found[start] = sol
-        report[start] = {"start_rms_zd": float(np.sqrt(np.mean(predicted_z_d(problem, xg)[:K] ** 2))),
+        report[start] = {"start_rms_zd": float(np.sqrt(np.mean(predicted(problem, xg)[0][:K] ** 2))),
                          "rms_zd": math.sqrt(max(sol.cost, 0.0)), "status": sol.status,
                          "iterations": sol.iterations, "wall_s": round(sol.wall_s, 1)}
         if progress:
@@ -381,38 +439,47 @@ def reference(problem: FormationProblem, starts: Sequence[str] = STARTS, max_ite
         raise RuntimeError(f"IPOPT solved {problem.name!r} from none of {list(starts)}: "
                            f"{ {k: s.status for k, s in found.items()} }")
     best = min(ok, key=lambda k: ok[k].cost)
-    zd = resimulate(problem, ok[best].u)
+    run = resimulate(problem, ok[best].u)
     return (Reference(problem.name, problem.seed, problem.horizon_s, problem.tau_bound, math.sqrt(ok[best].cost),
-                      float(np.sqrt(np.mean(zd[:K] ** 2))), report, best), ok[best])
+                      float(run.team["rms_zd"]), float(run.team["rms_zphi"]), report, best), ok[best])
 
 
 # ---------------------------------------------------------------------------
 # the command: references of an evaluation's episodes, the policies beside them
 # ---------------------------------------------------------------------------
 
-FIRST_SEED = 100_000
-"""The evaluation's first seed (``training.evaluate --first-seed``): a named scenario's reference is
-of its episode; held-out world ``k`` ran with seed ``FIRST_SEED + k``."""
-
-
-def episodes(scenarios: Sequence[str], held_out: int) -> list[tuple[str, dict[str, Any], int, str]]:
-    """``(name, ScenarioConfig fields, seed, the evaluation's scenario name)`` of the named scenarios'
-    first evaluation episodes and of the first ``held_out`` held-out procedural worlds."""
-    unknown = [s for s in scenarios if s not in SCENARIOS]
+def episodes(meta: Mapping[str, Any], scenarios: Sequence[str], held_out: int
+             ) -> list[tuple[str, dict[str, Any], int, str]]:
+    """``(name, ScenarioConfig fields, seed, the evaluation's scenario name)`` of the first episode
+    (the first seed of ``meta["seeds"]``) of each named scenario and of the first ``held_out``
+    worlds of the evaluation's held-out set (``meta["held_out"]``: world ``k`` ran with seed
+    ``seeds[k]``, from the generator config and world seeds it records)."""
+    known = list(meta["scenarios"])
+    unknown = [s for s in scenarios if s not in known]
     if unknown:
-        raise ValueError(f"scenario(s) {unknown} are not named scenarios; known: {sorted(SCENARIOS)}")
-    out = [(s, dict(SCENARIOS[s]), FIRST_SEED, s) for s in scenarios]
-    worlds = held_out_worlds(ProceduralWorldConfig(), held_out)
-    out += [(f"procedural_{k}", dict(fields), FIRST_SEED + k, "procedural") for k, fields in enumerate(worlds.values())]
+        raise ValueError(f"scenario(s) {unknown} are not in the evaluation; it has {known}")
+    seeds = list(meta["seeds"])
+    out = [(s, dict(meta["scenarios"][s]), int(seeds[0]), s) for s in scenarios]
+    if held_out:
+        sets = meta.get("held_out", {})
+        if len(sets) != 1:
+            raise ValueError(f"the evaluation has {len(sets)} held-out sets {list(sets)}; --held-out needs one")
+        (name, held), = sets.items()
+        if held_out > len(seeds):
+            raise ValueError(f"held_out = {held_out} is invalid; the evaluation ran {len(seeds)} worlds")
+        first = int(held["world_seeds"][0]) - HELD_OUT_SEEDS.start
+        worlds = held_out_worlds(make_world_config(held["config"]), held_out, first)
+        out += [(f"{name}_{k}", dict(fields), int(seeds[k]), name) for k, fields in enumerate(worlds.values())]
     return out
 
 
-def episode_rms(team: Mapping[str, float], cfg: ScenarioConfig, horizon_s: float) -> float:
+def episode_rms(team: Mapping[str, float], cfg: ScenarioConfig, horizon_s: float, full_length: int) -> float:
     """An evaluation episode's RMS z_d over the reference's horizon: the whole episode's ``rms_zd``
     when the horizon is the episode, the transient's (the samples before ``steady_after``, from
     ``rms_zd`` and ``rms_zd_ss``, the steady state's) when it is ``steady_after``; NaN for another
-    horizon or an episode with a violation (it may have been cut short, its RMS over fewer samples)."""
-    if team["violations"] > 0:
+    horizon, or an episode shorter than ``full_length`` agent steps or with a violation (its RMS is
+    over fewer samples)."""
+    if team["violations"] > 0 or team["length"] < full_length:
         return math.nan
     total = int(round(cfg.episode_seconds / cfg.dt))
     transient = int(round(cfg.steady_after / cfg.dt))
@@ -427,8 +494,8 @@ def episode_rms(team: Mapping[str, float], cfg: ScenarioConfig, horizon_s: float
 
 def torque_bound(doc: Mapping[str, Any], scenario: str, seed: int) -> float:
     """The largest ``peak_wheel_tau`` of any policy's episode ``seed`` on ``scenario`` in an evaluation
-    ``doc``: a bound within which every evaluated policy's wheel torques stayed, so the reference
-    allows each of them what it used (and no more)."""
+    ``doc`` (each an upper bound of that episode's wheel torques): every evaluated policy's torques
+    stayed within it."""
     peaks = [e["team"]["peak_wheel_tau"] for e in doc["episodes"]
              if e["scenario"] == scenario and e["seed"] == seed and "peak_wheel_tau" in e["team"]]
     if not peaks:
@@ -448,33 +515,37 @@ def write_reference(out: Path, refs: Sequence[dict[str, Any]], meta: Mapping[str
              "Generated by `python -m baselines.optimal_control` (`baselines/optimal_control.py`; the command and its "
              f"options are in `reference.json`'s `meta.command`). RMS z_d over the {what}, every follower, of one "
              "evaluation episode per row: the lowest found by direct multiple shooting (CasADi + IPOPT) with the "
-             "engine's own RK4 step of eq. 1, the constraints (7)-(8) at every sample, wheel torques free at every "
-             "sample within the bound (the largest peak wheel torque any evaluated policy commanded in that "
-             "episode) and updated at every sample (no event budget), from the starting points "
-             f"{', '.join(f'`{s}`' for s in meta['starts'])}. A local optimum, so a reference, not a bound; the "
-             "engine's re-simulation of the torques found gives the next column. Beside it, every policy of the "
-             f"evaluation `{meta['results']}` on the same episode.", ""]
-    pols = list(dict.fromkeys(p for r in refs for p in r["policies"]))
-    lines += ["| episode | τ bound [N m] | reference [m] | re-simulated [m] | best start | best classical | "
-              "best learned |", "|---|---|---|---|---|---|---|"]
+             "engine's own RK4 step of eq. 1, the barrier set |z| < kb (inside (7)-(8)) and no contact at every "
+             f"sample (each {meta['margin']:g} inside its bound), wheel torques free at every sample within the bound "
+             "(the largest `peak_wheel_tau`, a bound of the wheel torques, of any evaluated policy in that episode) "
+             "and updated at every sample (no event budget), from the starting points "
+             f"{', '.join(f'`{s}`' for s in meta['starts'])}. A local optimum, so a reference, not a bound. "
+             "`engine` is the engine's own `rms_zd` of the torques found, run for the same samples; the cost is z_d "
+             "alone, so the reference's RMS z_phi is beside it. Then the best classical point (of the evaluation's "
+             "classical front: every family at every threshold) and the best learned policy of the evaluation "
+             f"`{meta['results']}` on the same episode, and how far above the reference each is.", ""]
+    lines += ["| episode | τ bound [N m] | reference RMS z_d [m] | engine [m] | its RMS z_phi [rad] | best start "
+              "| best classical | best learned |", "|---|---|---|---|---|---|---|---|"]
     for r in refs:
         cells = []
         for group in ("classical", "learned"):
             mine = {p: v for p, v in r["policies"].items() if p in meta[group] and math.isfinite(v)}
             if mine:
                 best = min(mine, key=mine.get)
-                cells.append(f"`{best}` {mine[best]:.4f} (+{100 * (mine[best] / r['rms_zd'] - 1):.0f}%)")
+                cells.append(f"`{best}` {mine[best]:.4f} ({_excess(mine[best], r['rms_zd'])})")
             else:
                 cells.append("-")
         lines.append(f"| {r['name']} (seed {r['seed']}) | {r['tau_bound']:.0f} | {r['rms_zd']:.4f} | "
-                     f"{r['resimulated_rms_zd']:.4f} | {r['best']} | {cells[0]} | {cells[1]} |")
-    lines += ["", "Every policy on every episode, RMS z_d [m] (and its excess over the reference):", "",
+                     f"{r['resimulated_rms_zd']:.4f} | {r['rms_zphi']:.4f} | {r['best']} | {cells[0]} | {cells[1]} |")
+    pols = [p for p in meta["named"] if any(p in r["policies"] for r in refs)]
+    lines += ["", "The named policies on every episode, RMS z_d [m] (and its excess over the reference; `-`: the "
+              "episode ended early or had a violation):", "",
               "| policy | " + " | ".join(r["name"] for r in refs) + " |", "|---|" + "---|" * len(refs)]
     for p in pols:
         cells = []
         for r in refs:
             v = r["policies"].get(p, math.nan)
-            cells.append("-" if not math.isfinite(v) else f"{v:.4f} (+{100 * (v / r['rms_zd'] - 1):.0f}%)")
+            cells.append("-" if not math.isfinite(v) else f"{v:.4f} ({_excess(v, r['rms_zd'])})")
         lines.append(f"| `{p}` | " + " | ".join(cells) + " |")
     lines += ["", "Starting points (RMS z_d of the start → of the optimum IPOPT reached from it, its status and "
               "iterations):", "", "| episode | " + " | ".join(meta["starts"]) + " |",
@@ -488,6 +559,10 @@ def write_reference(out: Path, refs: Sequence[dict[str, Any]], meta: Mapping[str
     return path
 
 
+def _excess(value: float, ref: float) -> str:
+    return f"{100 * (value / ref - 1):+.0f}%".replace("-", "\u2212")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--results", required=True, help="an evaluation's results.json (training.evaluate): its episodes "
@@ -497,42 +572,51 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--horizon", type=float, default=2.0,
                    help="seconds optimised from the start: the scenario's steady_after (the transient, default) "
                         "or its whole episode")
+    p.add_argument("--tau-bound", type=float, default=None,
+                   help="wheel torque bound [N m] (default: the largest peak_wheel_tau of the episode in the results)")
     p.add_argument("--starts", default=",".join(STARTS), help="comma-separated starting points: controllers or hold")
     p.add_argument("--max-iter", type=int, default=500, help="IPOPT's iteration limit")
     p.add_argument("--out", required=True, help="output directory (reference.json, README.md)")
     a = p.parse_args(argv)
     if a.held_out < 0:
         p.error(f"--held-out {a.held_out} is invalid; allowed: 0 or more")
+    if a.max_iter < 1:
+        p.error(f"--max-iter {a.max_iter} is invalid; allowed: 1 or more")
     doc = json.loads(Path(a.results).read_text())
     meta = doc["meta"]
-    classical = set(meta.get("front", {}).get("points", [])) | {"expert", "expert_continuous", "computed_torque",
-                                                               "computed_torque_ff", "paper_tuned"}
-    swept = {q for sw in meta.get("sweeps", {}).values() for q in sw.get("points", {})}
-    refs = []
+    if "front" not in meta:
+        p.error(f"--results {a.results} has no classical front (meta.front): evaluate with a lambda sweep")
+    classical = set(meta["front"]["points"])
+    learned = set(meta.get("models", {}))
+    swept = {q for sw in meta.get("sweeps", {}).values() for q in sw.get("points", {})} - set(meta.get("sweeps", {}))
     starts = [s for s in a.starts.split(",") if s]
+    refs = []
     t0 = time.perf_counter()
-    whole = None
-    for name, fields, seed, scen in episodes([s for s in a.scenarios.split(",") if s], a.held_out):
-        bound = torque_bound(doc, scen, seed)
+    try:
+        plan = episodes(meta, [s for s in a.scenarios.split(",") if s], a.held_out)
+    except ValueError as e:
+        p.error(str(e))
+    for name, fields, seed, scen in plan:
+        bound = a.tau_bound if a.tau_bound is not None else torque_bound(doc, scen, seed)
         prob = formation_problem(name, fields, a.horizon, bound, seed)
         cfg = ScenarioConfig(**fields)
         if not (math.isclose(prob.horizon_s, cfg.steady_after) or math.isclose(prob.horizon_s, cfg.episode_seconds)):
             p.error(f"--horizon {a.horizon} is neither steady_after ({cfg.steady_after} s) nor the episode "
                     f"({cfg.episode_seconds} s) of {name}: the policies' RMS over it is not in the results")
-        whole = math.isclose(prob.horizon_s, cfg.episode_seconds)
         ref, _ = reference(prob, starts, max_iter=a.max_iter)
-        row = {"name": name, "scenario": scen, "seed": seed, "tau_bound": bound, "rms_zd": ref.rms_zd,
-               "resimulated_rms_zd": ref.resimulated_rms_zd, "best": ref.best,
-               "starts": {k: {kk: vv for kk, vv in v.items() if kk != "wall_s"} for k, v in ref.starts.items()},
-               "policies": {e["policy"]: episode_rms(e["team"], cfg, prob.horizon_s) for e in doc["episodes"]
-                            if e["scenario"] == scen and e["seed"] == seed}}
-        refs.append(row)
-    policies = list(dict.fromkeys(q for r in refs for q in r["policies"]))
+        mine = [e for e in doc["episodes"] if e["scenario"] == scen and e["seed"] == seed]
+        full = max(e["team"]["length"] for e in mine)
+        refs.append({"name": name, "scenario": scen, "seed": seed, "tau_bound": bound, "rms_zd": ref.rms_zd,
+                     "resimulated_rms_zd": ref.resimulated_rms_zd, "rms_zphi": ref.rms_zphi, "best": ref.best,
+                     "starts": {k: {kk: vv for kk, vv in v.items() if kk != "wall_s"} for k, v in ref.starts.items()},
+                     "policies": {e["policy"]: episode_rms(e["team"], cfg, prob.horizon_s, full) for e in mine
+                                  if e["policy"] in classical or e["policy"] in learned}})
     args = list(argv) if argv is not None else sys.argv[1:]
-    out_meta = {"command": "python -m baselines.optimal_control " + " ".join(args),
-                "results": a.results, "horizon_s": a.horizon, "whole_episode": bool(whole), "starts": starts,
-                "max_iter": a.max_iter, "classical": [q for q in policies if q in classical],
-                "learned": [q for q in policies if q not in classical and q not in swept]}
+    whole = all(math.isclose(a.horizon, ScenarioConfig(**f).episode_seconds) for _, f, _, _ in plan)
+    out_meta = {"command": "python -m baselines.optimal_control " + " ".join(args), "results": a.results,
+                "horizon_s": a.horizon, "whole_episode": whole, "starts": starts, "max_iter": a.max_iter,
+                "margin": MARGIN, "classical": sorted(classical), "learned": sorted(learned),
+                "named": [q for q in meta["policies"] if q in learned or (q in classical and q not in swept)]}
     path = write_reference(Path(a.out), refs, out_meta)
     print(f"wrote {path} ({time.perf_counter() - t0:.0f} s)", flush=True)
     return 0

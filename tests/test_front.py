@@ -12,6 +12,7 @@ import pytest
 from training.reports.front import (
     FrontPoint,
     build_front,
+    compare,
     compare_all,
     episode_table,
     front_members,
@@ -52,6 +53,9 @@ def test_the_front_is_the_lower_convex_hull_down_to_the_lowest_error():
            FrontPoint("tie_events", 1000, 0.08)]  # a's events, more error
     hull = lower_front(pts)
     assert [p.policy for p in hull] == ["a", "b", "d"]  # c lies above the chord b-d
+    # a point on a segment adds nothing: the mixture of its neighbours reaches it already
+    line = [FrontPoint("p", 0, 0.3), FrontPoint("mid", 1, 0.2), FrontPoint("q", 2, 0.1)]
+    assert [p.policy for p in lower_front(line)] == ["p", "q"]
     with pytest.raises(ValueError, match=r"at least one classical point"):
         lower_front([])
     with pytest.raises(ValueError, match=r"\['n'\] have no finite"):
@@ -74,8 +78,6 @@ def test_a_policy_dominated_by_a_swept_point_and_by_no_named_one_is_dominated():
     points = {"expert": (13184, 0.0734, 0.024, 300.0), "ct_ff": (14013, 0.0237, 0.021, 300.0),
               "ct_ff_lam0.2": (2213, 0.0240, 0.021, 300.0), "learned": (2625, 0.0579, 0.024, 300.0)}
     doc = _doc(points, ["expert", "ct_ff", "ct_ff_lam0.2"])
-    named_dominates = [n for n in ("expert", "ct_ff") if points[n][0] < 2625 and points[n][1] < 0.0579]
-    assert named_dominates == []
     (front, rows), = compare_all(doc, ["learned"], ["s"]).values()
     c = rows[0]
     assert c.verdict == "above" and not c.not_dominated and c.label == "above (clear)"
@@ -116,10 +118,24 @@ def test_beyond_the_span_is_not_judged_and_a_win_that_pays_is_no_win():
     assert unspanned(episode_table(doc["episodes"]), ["a", "b"], ["few", "zphi"], ["s"], [1, 2, 3]) == {"s": ["few"]}
 
 
+def test_a_results_file_without_the_torque_metric_is_not_held_against_a_policy():
+    eps = _episodes({"a": (1000, 0.03, 0.02, 1.0), "b": (4000, 0.02, 0.02, 1.0), "p": (2000, 0.01, 0.01, 1.0)})
+    for e in eps:
+        del e["team"]["peak_wheel_tau"]
+    doc = _doc({}, ["a", "b"])
+    doc["episodes"] = eps
+    c = compare_all(doc, ["p"], ["s"])["s"][1][0]
+    assert math.isnan(c.peak_wheel_tau) and c.torque_ok and c.not_dominated
+
+
 def test_front_points_must_share_the_fronts_seeds():
     eps = _episodes({"a": (1000, 0.03, 0.02, 1.0)}, seeds=(1, 2)) + _episodes({"b": (2000, 0.02, 0.02, 1.0)}, (1,))
     with pytest.raises(ValueError, match=r"classical point 'b' has no episode of seed\(s\) \[2\] on 's'"):
         build_front(episode_table(eps), ["a", "b"], "s", [1, 2])
+    table = episode_table(eps)
+    front = build_front(table, ["a"], "s", [1, 2])
+    with pytest.raises(ValueError, match=r"policy 'b' has no episode of seed\(s\) \[2\] on 's'"):
+        compare(table, front, "b")
 
 
 def test_a_results_file_without_a_front_falls_back_to_the_named_baselines_and_the_experts_sweep():

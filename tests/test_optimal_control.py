@@ -15,7 +15,7 @@ from baselines.optimal_control import (  # noqa: E402
     Ocp,
     formation_problem,
     hold_start,
-    predicted_z_d,
+    predicted,
     reference,
     resimulate,
     solve_multiple_shooting,
@@ -60,6 +60,19 @@ def test_a_linear_quadratic_problem_reaches_the_riccati_optimum():
     with pytest.raises(ValueError, match=r"the initial guess has shapes \(3, 2\), \(40, 1\)"):
         solve_multiple_shooting(ocp, np.zeros((3, 2)), np.zeros((K, 1)))
 
+    # a state bound the unconstrained optimum crosses (its velocity dips to about -0.5 at k = 0 and
+    # further after): held at x_1 .. x_K, not at the given x_0, and active
+    free_low = float(sol.x[1:, 1].min())
+    floor = free_low + 0.05
+    assert free_low < floor < x0[1]
+    bounded = Ocp(ocp.step, ocp.stage, x0, K, ocp.u_lo, ocp.u_hi, ocp.params, ocp.terminal,
+                  path=ca.Function("v", [x, p], [x[1]]), g_lo=np.array([floor]), g_hi=np.array([np.inf]))
+    low = solve_multiple_shooting(bounded, sol.x, sol.u)
+    assert low.success and low.cost > sol.cost
+    assert low.x[1:, 1].min() == pytest.approx(floor, abs=1e-7)  # active at some sample
+    with pytest.raises(ValueError, match=r"path has 1 outputs; its bounds must be two arrays of that length"):
+        Ocp(ocp.step, ocp.stage, x0, K, ocp.u_lo, ocp.u_hi, ocp.params, path=bounded.path, g_lo=np.array([0.0]))
+
 
 def test_the_engines_kernels_run_on_symbols_with_the_same_numbers():
     row = np.array([0.15, 0.75, 1.2, 0.3, 0.4, 5.0, 5.0])
@@ -73,20 +86,25 @@ def test_the_engines_kernels_run_on_symbols_with_the_same_numbers():
     assert np.asarray(f(np.array(state))).ravel() == pytest.approx(np.array(compiled), rel=1e-14, abs=1e-15)
 
 
-@pytest.mark.parametrize("scenario,seed", [("paper", 0), ("disturbance", 100_003)])
-def test_the_trajectory_found_re_simulated_by_the_engine_gives_its_cost(scenario, seed):
+@pytest.mark.parametrize("scenario,seed,bound", [("paper", 0, 400.0), ("disturbance", 100_003, 400.0),
+                                                 ("paper", 0, 40.0)])
+def test_the_trajectory_found_re_simulated_by_the_engine_gives_its_cost(scenario, seed, bound):
     # a short horizon: 60 samples of four followers; 'disturbance' draws its wheel disturbances from
-    # the seed, which the problem takes as known inputs
-    prob = formation_problem(scenario, SCENARIOS[scenario], 0.06, 400.0, seed)
+    # the seed, which the problem takes as known inputs; over 60 ms the optimum rides the torque bound
+    prob = formation_problem(scenario, SCENARIOS[scenario], 0.06, bound, seed)
     ref, sol = reference(prob, starts=("computed_torque", "hold"), progress=False)
-    assert all(s["status"] == "Solve_Succeeded" for s in ref.starts.values())
+    assert all(s["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level") for s in ref.starts.values())
     assert ref.rms_zd < min(s["start_rms_zd"] for s in ref.starts.values())  # better than where it started
-    engine = resimulate(prob, sol.u)
-    model = predicted_z_d(prob, sol.x)
-    assert engine.shape == model.shape == (61, 4)
-    np.testing.assert_allclose(engine, model, rtol=0, atol=1e-7)  # float32 actions: ~1e-7 of the limit
-    assert ref.resimulated_rms_zd == pytest.approx(ref.rms_zd, rel=1e-5)
-    assert np.all(np.abs(sol.u) <= 400.0 + 1e-6)
+    run = resimulate(prob, sol.u)
+    zd, zphi = predicted(prob, sol.x)
+    assert run.z_d.shape == zd[1:].shape == (60, 4)
+    # the engine's own sensing of its own states; float32 actions: torques within ~1e-7 of the limit
+    np.testing.assert_allclose(run.z_d, zd[1:], rtol=0, atol=1e-7)
+    np.testing.assert_allclose(run.z_phi, zphi[1:], rtol=0, atol=1e-7)
+    # and its own accounting of t_0 .. t_59 is the cost
+    assert ref.resimulated_rms_zd == pytest.approx(ref.rms_zd, rel=1e-6)
+    assert run.team["violations"] == 0 and run.team["n_contact"] == 0
+    assert np.abs(sol.u).max() <= bound * (1 + 1e-9) and np.isclose(np.abs(sol.u), bound, rtol=1e-6).mean() > 0.1
 
 
 def test_what_the_reference_cannot_model_is_refused():

@@ -121,7 +121,8 @@ def test_the_report_draws_and_tabulates_the_plane(swept):
     assert "## Error-events plane (Pareto)" in report
     assert "### paper: dominance" in report and "### random_init: dominance" in report
     assert "`expert`'s λ sweep (`expert_lam<λ>`, λ = 0.01, 0.05" in report and "ran on 1 of the 2 seeds" in report
-    assert "| `expert_lam0.05` |" not in report  # a sweep point has no row of its own
+    dominance = report.split("### paper: dominance")[1].split("###")[0]
+    assert "| `expert` |" in dominance and "| `expert_lam0.05` |" not in dominance  # the sweep is a curve, no row
     for scen in ("paper", "random_init"):
         png = out / f"fig_pareto_{scen}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -261,7 +261,8 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
             _run_jobs(jobs, scens, scoring, workers, recordings, into=results)
         # classical: every policy without a learned action (a controller with zero residual), and the sweeps
         classical = [p.name for p in pols if p.act is None] + [q.name for q in sweep]
-        others = [p.name for p in pols + swept if p.name not in classical]
+        # the policies judged against the front (not the fixed-trigger curves, which are drawn beside it)
+        others = [p.name for p in pols if p.name not in classical]
         added, short = _extend_front(family_points, extension, classical, others, names, scens, seeds[:sweep_seeds],
                                      scoring, workers, results)
     except BaseException as e:  # stopped half-way (an error, Ctrl-C): what ran is kept, then it goes on up
@@ -281,8 +282,8 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
     if families:
         meta["front"] = {"families": families, "points": classical, "seeds": seeds[:sweep_seeds],
                          "extended": added, "unspanned": short,
-                         "tau_max": {p.name: _limit(p.env.get("tau_max", scoring.get("tau_max", math.inf)))
-                                     for p in pols + swept}}
+                         # an agent's own limit (AGENT_INTERFACE_KEYS: the scoring env's never reaches its episodes)
+                         "tau_max": {p.name: _limit(p.env.get("tau_max", math.inf)) for p in pols + swept}}
     sweeps = _sweeps_meta(family_points, fixed, trigger_sweep_values, seeds[:sweep_seeds], meta["policies"])
     if sweeps:
         if t_sweep is not None:  # with workers the sweeps run beside the policies: no time of their own

@@ -28,7 +28,13 @@ grading as in the dominance tables:
   that far, :data:`training.evaluation.sweeps.LAMBDA_EXTENSION`).
 
 A policy must also not pay in another metric: ``zphi_ok`` (its mean RMS z_phi no higher than the
-front's at ``e``) and ``torque_ok`` (its peak commanded wheel torque within its ``tau_max``).
+front's at ``e``) and ``torque_ok`` (its ``peak_wheel_tau``, a bound of its commanded wheel torques,
+within its ``tau_max``; unknown, and not held against it, in a results file without the metric).
+
+What the interval does not hold: the uncertainty of the front itself (which points are its vertices,
+and the weight ``w``, are taken from the front's means as if exact). The front is the lower envelope
+of many noisy means, so on a randomised scenario with few seeds it sits a little below the
+classical controllers' true front: the comparison leans against the policy there.
 """
 
 from __future__ import annotations
@@ -43,7 +49,8 @@ import numpy as np
 from ..stats import mean_ci95
 
 __all__ = ["FALLBACK_CLASSICAL", "VERDICTS", "Front", "FrontComparison", "FrontPoint", "Mixture", "build_front",
-           "compare", "compare_all", "episode_table", "front_members", "front_seeds", "lower_front", "unspanned"]
+           "compare", "compare_all", "episode_table", "front_members", "front_seeds", "lower_front", "standing",
+           "unspanned"]
 
 FALLBACK_CLASSICAL = ("expert", "expert_continuous", "computed_torque", "computed_torque_ff", "paper_tuned")
 """The classical policies of a results file written before ``meta["front"]`` existed (the named
@@ -230,8 +237,8 @@ class FrontComparison:
 
     @property
     def torque_ok(self) -> bool:
-        """Its peak commanded wheel torque is within its limit."""
-        return self.peak_wheel_tau <= self.tau_max
+        """Its ``peak_wheel_tau`` is within its limit (true when the results file has no peak)."""
+        return not self.peak_wheel_tau > self.tau_max
 
     @property
     def not_dominated(self) -> bool:
@@ -258,9 +265,11 @@ def compare(table: Table, front: Front, policy: str, tau_max: float = math.inf) 
     runs = table.get((policy, front.scenario))
     if runs is None:
         return None
-    seeds = [s for s in front.seeds if s in runs]
-    if not seeds:
-        raise ValueError(f"policy {policy!r} ran none of the front's seeds on {front.scenario!r}")
+    missing = [s for s in front.seeds if s not in runs]
+    if missing:
+        raise ValueError(f"policy {policy!r} has no episode of seed(s) {missing[:5]} on {front.scenario!r}; it is "
+                         "compared with the front over the front's seeds")
+    seeds = list(front.seeds)
 
     def per_seed(name: str, metric: str) -> np.ndarray:
         return np.array([table[(name, front.scenario)][s][metric] for s in seeds], dtype=np.float64)
@@ -287,6 +296,15 @@ def _paired(diff: np.ndarray) -> tuple[float, float]:
     if not np.all(np.isfinite(diff)):
         return math.nan, math.nan
     return mean_ci95(diff)
+
+
+def standing(rows: Sequence[FrontComparison]) -> tuple[list[str], FrontComparison | None]:
+    """Of one scenario's comparisons: the policies the front does not dominate, and the one nearest
+    to (or furthest below) the front, by the gap relative to the front's error (``None`` when every
+    policy lies beyond the front's span)."""
+    winners = [c.policy for c in rows if c.not_dominated]
+    judged = [c for c in rows if c.mixture is not None]
+    return winners, min(judged, key=lambda c: c.gap / c.front_rms_zd) if judged else None
 
 
 def compare_all(doc: Mapping[str, Any], policies: Sequence[str], scenarios: Sequence[str]

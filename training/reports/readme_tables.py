@@ -45,7 +45,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .front import compare_all
+from .front import compare_all, standing
 
 __all__ = ["BEGIN", "END", "TableSpec", "check_file", "render_table", "rewrite"]
 
@@ -170,24 +170,24 @@ def render_table(doc: Mapping[str, Any], spec: TableSpec) -> str:
 
 def render_front_table(doc: Mapping[str, Any], spec: TableSpec) -> str:
     """Per scenario of ``spec``: the policies of ``spec`` the classical front does not dominate, and
-    the one closest to it (the smallest relative gap at its own events) with its verdict."""
+    the one nearest to it or furthest below it (the smallest relative gap at its own events,
+    :func:`training.reports.front.standing`) with its verdict."""
     if "front" not in doc["meta"]:
         raise ValueError(f"results-table kind=front: {spec.source} has no classical front (meta.front); evaluate "
                          "with a lambda sweep")
     fronts = compare_all(doc, spec.policies, spec.scenarios)
-    lines = ["| scenario | not dominated by the classical front | closest to the front | its RMS z_d [m] "
+    lines = ["| scenario | not dominated by the classical front | nearest to the front | its RMS z_d [m] "
              "| the front's at its events [m] | gap | verdict |", "|---|---|---|---|---|---|---|"]
     for scen in spec.scenarios:
         front, rows = fronts[scen]
         if front is None or not rows:
             raise ValueError(f"results-table: {spec.source} has no front or none of {list(spec.policies)} on "
                              f"scenario {scen!r}")
-        winners = ", ".join(f"`{c.policy}`" for c in rows if c.not_dominated) or "none"
-        judged = [c for c in rows if c.mixture is not None]
-        if not judged:
+        names, best = standing(rows)
+        winners = ", ".join(f"`{w}`" for w in names) or "none"
+        if best is None:
             lines.append(f"| {scen} | {winners} | - | - | - | - | all beyond the front's span |")
             continue
-        best = min(judged, key=lambda c: c.gap / c.front_rms_zd)
         gap = _number(100.0 * best.gap / best.front_rms_zd, "{:+.0f}") + "%"
         lines.append(f"| {scen} | {winners} | `{best.policy}` | {_number(best.rms_zd, '{:.4f}')} | "
                      f"{_number(best.front_rms_zd, '{:.4f}')} | {gap} | {best.label} |")

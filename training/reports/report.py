@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from ..runs import EVALUATIONS_FILE
-from .front import Front, FrontComparison, compare_all, front_members
+from .front import Front, FrontComparison, compare_all, front_members, standing
 
 __all__ = ["PARETO_AXES", "TABLE_METRICS", "Dominance", "ParetoPoint", "all_scenarios",
            "cost_check", "dominance", "pareto_points", "target_check", "trigger_usage", "write_report"]
@@ -280,38 +280,43 @@ def _front_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]:
                 if extended else "")
              + " and every other policy without a learned action — from its fewest events down to its lowest "
              "error (mixing two classical controllers over episodes reaches every point of a segment). "
-             f"Means over the front's {len(front_meta['seeds'])} seeds (the first of the evaluation's). A policy is "
+             f"Means over the front's {len(front_meta['seeds'])} seeds (the first of the evaluation's "
+             f"{len(meta['seeds'])}: the policies are compared over the same episodes). A policy is "
              "placed at its own mean events; `front` is the front's RMS z_d there (which points make it, and the "
              "mixture's weight), `gap` the policy's minus it, paired per seed with its 95% interval (± 0: a "
              "deterministic scenario). `below`: lower error than any classical point or mixture at its events; "
              "`above`: the front beats it; `(clear)`: the interval excludes 0; `beyond its span`: fewer events "
              "than the coarsest classical point (not judged). *Not dominated* also needs its RMS z_phi no higher "
-             "than the front's at its events, its peak wheel torque within its τ_max (none: ∞, the paper's "
-             "setting) and zero violations.", ""]
+             "than the front's at its events, its `peak_wheel_tau` (a bound of its commanded wheel torques: the two "
+             "channels' peaks over 2, which may fall at different samples) within its τ_max (none: ∞, the paper's "
+             "setting) and zero violations. The markers of the figures below are means over all the evaluation's "
+             "seeds, the front's line over its own.", ""]
     headline = []
     for scen in scenarios:
         front, rows = fronts[scen]
         if front is None:
             continue
-        winners = [c.policy for c in rows if c.not_dominated]
-        judged = [c for c in rows if c.verdict != "beyond"]
+        winners, best = standing(rows)
         if winners:
             headline.append(f"- **{scen}**: not dominated by the classical front: "
-                            + ", ".join(f"`{w}`" for w in winners) + ".")
-        elif judged:
-            best = min(judged, key=lambda c: c.gap / c.front_rms_zd)
-            headline.append(f"- **{scen}**: every learned policy is dominated by the classical front; the closest, "
-                            f"`{best.policy}`, errs {_pct(best.gap / best.front_rms_zd)} against it at its "
-                            f"{best.events:.0f} events ({_verdict(best)}).")
+                            + ", ".join(f"`{w}` ({next(c.label for c in rows if c.policy == w)})" for w in winners)
+                            + ".")
+        elif best is not None:
+            headline.append(f"- **{scen}**: no learned policy is on or below the classical front without paying; the "
+                            f"nearest, `{best.policy}`, errs {_pct(best.gap / best.front_rms_zd)} against it at its "
+                            f"{best.events:.0f} events ({best.label}).")
         else:
             headline.append(f"- **{scen}**: no learned policy lies within the front's span.")
     short = front_meta.get("unspanned") or {}
     if short:
+        last = extended[-1] if extended else None
+        reach = ("" if last is None else f" even at λ = {last['lam']:g}"
+                 + ("" if last["lam2"] is None else f", λ2 = {last['lam2']:g} N m"))
         headline.append("- The front does not reach the events of "
                         + "; ".join(f"{', '.join(f'`{p}`' for p in pols)} on {scen}" for scen, pols in short.items())
-                        + f" even at λ = {max(lams):g}.")
+                        + f"{reach}: not judged there.")
     lines += headline + ["", "| scenario | policy | events | RMS z_d [m] | front [m] | made of | gap [m] | gap "
-                         "| RMS z_phi − front [rad] | peak wheel torque [N m] | verdict | not dominated |",
+                         "| RMS z_phi − front [rad] | wheel torque bound [N m] | verdict | not dominated |",
                          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     yes = {True: "yes", False: "**no**"}
     for scen in scenarios:
@@ -319,7 +324,8 @@ def _front_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]:
             made = "-" if c.mixture is None else c.mixture.names()
             lines.append(f"| {scen} | `{c.policy}` | {c.events:.0f} | {c.rms_zd:.5f} | {c.front_rms_zd:.5f} | {made} | "
                          f"{_signed(c.gap, c.gap_ci)} | {_pct(c.gap / c.front_rms_zd)} | "
-                         f"{_signed(c.zphi_gap, c.zphi_gap_ci)} | {c.peak_wheel_tau:.3g} | {_verdict(c)} | "
+                         f"{_signed(c.zphi_gap, c.zphi_gap_ci)} | {_fmt(c.peak_wheel_tau, math.nan, '{:.0f}')} | "
+                         f"{_verdict(c)} | "
                          f"{yes[c.not_dominated]} |")
     return lines + [""]
 
@@ -705,7 +711,7 @@ def _plot_pareto(path: Path, points: Sequence[ParetoPoint], sweeps: Mapping[str,
         xs = np.concatenate([np.linspace(a.events, b.events, 32) for a, b in zip(front.vertices, front.vertices[1:],
                                                                                strict=False)] + [[last, right]])
         ax.plot(xs, [front.rms_zd_at(x) for x in xs], "-", color="k", lw=2.2, alpha=0.35,
-                label="classical front (lower convex hull)", zorder=1)
+                label=f"classical front (lower convex hull; means over its {len(front.seeds)} seeds)", zorder=1)
     else:
         pareto = sorted((d.point for d in dominance(points) if d.on_front), key=lambda p: p.events)
         if len(pareto) > 1:
