@@ -183,7 +183,7 @@ def test_an_evaluation_extends_the_sweep_until_the_front_spans_the_policies(tmp_
     (_, rows), = compare_all(doc, ["ppo_trigger"], ["paper"]).values()
     assert rows[0].verdict != "beyond"
     report = (tmp_path / "report.md").read_text()
-    assert "## Against the classical front" in report and "by λ = 0.6 on paper)" in report
+    assert "## Against the classical front" in report and "events, on paper: λ = 0.6)" in report
     assert np.isfinite(rows[0].peak_wheel_tau)
 
 
@@ -194,8 +194,9 @@ def test_the_readme_front_table_says_who_the_front_does_not_dominate():
                 "bad": (2000, 0.05, 0.01, 1.0)}, ["a", "b"])
     spec = TableSpec.parse("source=x.json scenarios=s policies=good,bad kind=front")
     table = render_table(doc, spec).splitlines()
-    assert table[2] == "| s | `good` | `good` | 0.0100 | 0.0267 | \u221262% | below (clear) |"
+    assert table[2] == "| s | `good` | `good` | 2000 | 0.0100 | 0.0267 | \u221262% | below (clear) |"
     spec = TableSpec.parse("source=x.json scenarios=s policies=bad kind=front")
-    assert render_table(doc, spec).splitlines()[2].startswith("| s | none | `bad` | 0.0500 | 0.0267 | +88% | above")
+    row = render_table(doc, spec).splitlines()[2]
+    assert row.startswith("| s | none | `bad` | 2000 | 0.0500 | 0.0267 | +88% | above")
     with pytest.raises(ValueError, match=r"kind='pareto' is unknown"):
         TableSpec.parse("source=x.json scenarios=s policies=bad kind=pareto")

@@ -86,6 +86,7 @@ def test_the_engines_kernels_run_on_symbols_with_the_same_numbers():
     assert np.asarray(f(np.array(state))).ravel() == pytest.approx(np.array(compiled), rel=1e-14, abs=1e-15)
 
 
+@pytest.mark.slow  # three optimisations of 60 samples and their engine runs (~15 s each)
 @pytest.mark.parametrize("scenario,seed,bound", [("paper", 0, 400.0), ("disturbance", 100_003, 400.0),
                                                  ("paper", 0, 40.0)])
 def test_the_trajectory_found_re_simulated_by_the_engine_gives_its_cost(scenario, seed, bound):

@@ -30,9 +30,13 @@ def test_the_readme_tables_agree_with_the_results_file():
 
 
 def _block_rows(text):
-    """The rows of every results-table block: ``(scenario, policy, cells)``."""
+    """The rows of every metrics results-table block (not the ``kind=front`` ones): ``(scenario, policy,
+    cells)``."""
     rows = []
-    for block in re.findall(r"<!--\s*results-table\b.*?-->(.*?)<!--\s*/results-table\s*-->", text, re.DOTALL):
+    for options, block in re.findall(r"<!--\s*results-table\b(.*?)-->(.*?)<!--\s*/results-table\s*-->", text,
+                                     re.DOTALL):
+        if "kind=front" in options:
+            continue
         for line in block.strip().splitlines()[2:]:
             cells = [c.strip() for c in line.strip().strip("|").split("|")]
             rows.append((cells[0], cells[1], cells[2:]))
@@ -146,11 +150,15 @@ def test_the_committed_report_tables_agree_with_the_results_file(summary):
     report = (ROOT / "docs" / "results" / "report.md").read_text()
     checked = 0
     scenarios = [*doc["meta"]["scenarios"], *doc["meta"].get("held_out", {})]  # the held-out set's table too
+    expected = 0
     for scen in scenarios:
         section = report.split(f"### {scen} ", 1)[1].split("\n### ", 1)[0]
         for pol in doc["meta"]["policies"]:
+            if (pol, scen, "rms_zd") not in index:  # a front extension point, run only where the front needed it
+                continue
+            expected += 1
             cells = [_fmt(index[(pol, scen, m)]["mean"], index[(pol, scen, m)]["ci95"], fmt) for m, _, fmt in
                      TABLE_METRICS]
             assert f"| `{pol}` | " + " | ".join(cells) + " |" in section, (scen, pol)
             checked += 1
-    assert checked == len(scenarios) * len(doc["meta"]["policies"]) >= 30
+    assert checked == expected >= len(scenarios) * 30

@@ -176,8 +176,8 @@ def render_front_table(doc: Mapping[str, Any], spec: TableSpec) -> str:
         raise ValueError(f"results-table kind=front: {spec.source} has no classical front (meta.front); evaluate "
                          "with a lambda sweep")
     fronts = compare_all(doc, spec.policies, spec.scenarios)
-    lines = ["| scenario | not dominated by the classical front | nearest to the front | its RMS z_d [m] "
-             "| the front's at its events [m] | gap | verdict |", "|---|---|---|---|---|---|---|"]
+    lines = ["| scenario | not dominated by the classical front | nearest to the front | its events | its RMS z_d [m] "
+             "| the front's at its events [m] | gap | verdict |", "|---|---|---|---|---|---|---|---|"]
     for scen in spec.scenarios:
         front, rows = fronts[scen]
         if front is None or not rows:
@@ -186,10 +186,10 @@ def render_front_table(doc: Mapping[str, Any], spec: TableSpec) -> str:
         names, best = standing(rows)
         winners = ", ".join(f"`{w}`" for w in names) or "none"
         if best is None:
-            lines.append(f"| {scen} | {winners} | - | - | - | - | all beyond the front's span |")
+            lines.append(f"| {scen} | {winners} | - | - | - | - | - | all beyond the front's span |")
             continue
         gap = _number(100.0 * best.gap / best.front_rms_zd, "{:+.0f}") + "%"
-        lines.append(f"| {scen} | {winners} | `{best.policy}` | {_number(best.rms_zd, '{:.4f}')} | "
+        lines.append(f"| {scen} | {winners} | `{best.policy}` | {best.events:.0f} | {_number(best.rms_zd, '{:.4f}')} | "
                      f"{_number(best.front_rms_zd, '{:.4f}')} | {gap} | {best.label} |")
     return "\n".join(lines)
 

@@ -276,7 +276,7 @@ def _front_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]:
     lines = ["## Against the classical front", "",
              f"The classical front of each scenario: the lower convex hull, on the error-events plane, of every "
              f"classical point — the families {families} at λ = {', '.join(f'{v:g}' for v in lams)}"
-             + (f" (extended, so that it spans the policies' events, by {_extension_text(extended)})"
+             + (f" (extended, so that it spans the policies' events, {_extension_text(extended)})"
                 if extended else "")
              + " and every other policy without a learned action — from its fewest events down to its lowest "
              "error (mixing two classical controllers over episodes reaches every point of a segment). "
@@ -322,7 +322,8 @@ def _front_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]:
     for scen in scenarios:
         for c in fronts[scen][1]:
             made = "-" if c.mixture is None else c.mixture.names()
-            lines.append(f"| {scen} | `{c.policy}` | {c.events:.0f} | {c.rms_zd:.5f} | {c.front_rms_zd:.5f} | {made} | "
+            lines.append(f"| {scen} | `{c.policy}` | {c.events:.0f} | {c.rms_zd:.5f} | "
+                         f"{_fmt(c.front_rms_zd, math.nan, '{:.5f}')} | {made} | "
                          f"{_signed(c.gap, c.gap_ci)} | {_pct(c.gap / c.front_rms_zd)} | "
                          f"{_signed(c.zphi_gap, c.zphi_gap_ci)} | {_fmt(c.peak_wheel_tau, math.nan, '{:.0f}')} | "
                          f"{_verdict(c)} | "
@@ -331,10 +332,21 @@ def _front_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]:
 
 
 def _extension_text(extended: Sequence[Mapping[str, Any]]) -> str:
-    """``λ = 0.6 on noisy_sensing; λ = 0.9, λ2 = 5 N m on noisy_sensing``: the thresholds an
-    evaluation added to its front, and where."""
-    return "; ".join(f"λ = {e['lam']:g}" + ("" if e["lam2"] is None else f", λ2 = {e['lam2']:g} N m")
-                     + f" on {', '.join(e['scenarios'])}" for e in extended)
+    """``on noisy_sensing: λ = 0.6, 0.8, 0.9, then λ2 = 0.25, 5 N m at λ = 0.9``: the thresholds an
+    evaluation added to its front, grouped by the scenarios they ran on."""
+    groups: dict[tuple[str, ...], list[Mapping[str, Any]]] = {}
+    for e in extended:
+        groups.setdefault(tuple(e["scenarios"]), []).append(e)
+    parts = []
+    for scens, steps in groups.items():
+        lams = [f"{e['lam']:g}" for e in steps if e["lam2"] is None]
+        floors = [e for e in steps if e["lam2"] is not None]
+        text = f"on {', '.join(scens)}: " + (f"λ = {', '.join(lams)}" if lams else "")
+        for lam in dict.fromkeys(e["lam"] for e in floors):
+            text += (", then " if lams else "") + "λ2 = " + ", ".join(
+                f"{e['lam2']:g}" for e in floors if e["lam"] == lam) + f" N m at λ = {lam:g}"
+        parts.append(text)
+    return "; ".join(parts)
 
 
 def _pct(x: float) -> str:
