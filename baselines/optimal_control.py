@@ -20,8 +20,11 @@ much is left). The problem of a scenario (:func:`formation_problem`):
 - the constraints at every sample: the barrier set ``|z_d| < kb_d``, ``|z_phi| < kb_phi`` (inside
   (7)-(8), and where the engine ends an episode), no two robots closer than two body radii (the
   engine's contact), each :data:`MARGIN` inside its bound, and the torque limits
-  ``|tau1|, |tau2| <= tau_bound``. The cost is z_d alone, so the optimum may spend z_phi (up to its
-  bound): the reference reports its RMS z_phi beside its RMS z_d.
+  ``|tau1|, |tau2| <= tau_bound``. The cost is z_d alone, so without more the optimum spends z_phi
+  up to its barrier bound (measured: an RMS z_phi of 0.44 rad over the paper scenario's episode,
+  20 times a classical controller's); ``zphi_cap`` holds the RMS z_phi over the horizon to a budget,
+  by default (the command) the best any named classical controller keeps on that episode, so that
+  the reference's z_d is bought with no worse a bearing than classical control's.
 
 The whole episode (20 s, 20,000 samples of 4 followers: 560,000 unknowns) is a large problem; the
 horizon can be cut to the transient (the first ``horizon_s`` seconds, where most of the error is),
@@ -92,7 +95,8 @@ class Ocp:
     """A discrete-time optimal-control problem: minimise ``sum_k stage(x_k, u_k, p_k) + terminal(x_K,
     p_K)`` over ``u_0 .. u_{K-1}`` subject to ``x_{k+1} = step(x_k, u_k, p_k)``, ``x_0`` given,
     ``u_lo <= u_k <= u_hi``, ``g_lo <= path(x_k, p_k) <= g_hi`` for ``k = 1 .. K`` (the states the
-    controls reach) and ``c_lo <= coupled(x_k, u_k, p_k) <= c_hi`` for ``k = 0 .. K-1``.
+    controls reach), ``c_lo <= coupled(x_k, u_k, p_k) <= c_hi`` for ``k = 0 .. K-1`` and
+    ``sum_k total(x_k, p_k) <= total_hi`` over ``k = 0 .. K-1`` (a budget over the horizon).
 
     ``step``, ``stage``, ``terminal``, ``path`` and ``coupled`` are CasADi functions of those
     arguments; ``params`` is ``(n_p, K + 1)``, the known time-varying data (the leader's track, the
@@ -112,6 +116,8 @@ class Ocp:
     coupled: Any = None
     c_lo: np.ndarray | None = None
     c_hi: np.ndarray | None = None
+    total: Any = None
+    total_hi: float = math.inf
 
     def __post_init__(self) -> None:
         if self.params.shape[1:] != (self.horizon + 1,):
@@ -171,6 +177,10 @@ def solve_multiple_shooting(ocp: Ocp, x_guess: np.ndarray, u_guess: np.ndarray, 
         g.append(ca.vec(ocp.coupled.map(K)(X[:, :K], U, P[:, :K])))
         lbg.append(np.tile(ocp.c_lo, K))
         ubg.append(np.tile(ocp.c_hi, K))
+    if ocp.total is not None:
+        g.append(ca.sum2(ocp.total.map(K)(X[:, :K], P[:, :K])))
+        lbg.append(np.array([-np.inf]))
+        ubg.append(np.array([ocp.total_hi]))
     w = ca.veccat(X, U)
     lbx = np.concatenate([np.concatenate([ocp.x0, np.full(nx * K, -np.inf)]), np.tile(ocp.u_lo, K)])
     ubx = np.concatenate([np.concatenate([ocp.x0, np.full(nx * K, np.inf)]), np.tile(ocp.u_hi, K)])
@@ -230,10 +240,11 @@ def _scenario_env(kwargs: Mapping[str, Any], base_controller: str | None, tau_li
 
 
 def formation_problem(name: str, kwargs: Mapping[str, Any], horizon_s: float, tau_bound: float,
-                      seed: int) -> FormationProblem:
+                      seed: int, zphi_cap: float = math.inf) -> FormationProblem:
     """The multiple-shooting problem of the episode ``seed`` of the scenario ``kwargs`` (its
     ``ScenarioConfig`` fields: a named scenario's, a procedural world's) over its first ``horizon_s``
-    seconds, wheel torques bounded by ``tau_bound`` [N m].
+    seconds, wheel torques bounded by ``tau_bound`` [N m], and the RMS z_phi over the same samples
+    at most ``zphi_cap`` [rad] (``inf``: only the barrier bound).
 
     The episode is one known world once its seed is drawn (initial poses, plants, disturbance
     phases); noisy sensing or a non-ideal channel is not, and is refused, naming the field."""
@@ -241,6 +252,8 @@ def formation_problem(name: str, kwargs: Mapping[str, Any], horizon_s: float, ta
     if isinstance(tau_bound, bool) or not (isinstance(tau_bound, (int, float)) and math.isfinite(tau_bound)
                                            and tau_bound > 0):
         raise ValueError(f"tau_bound = {tau_bound!r} is invalid; allowed: a finite torque > 0 [N m]")
+    if isinstance(zphi_cap, bool) or not (isinstance(zphi_cap, (int, float)) and zphi_cap > 0):
+        raise ValueError(f"zphi_cap = {zphi_cap!r} is invalid; allowed: an RMS bearing error > 0 [rad], or inf")
     env = _scenario_env(kwargs, None, 2.0 * tau_bound)
     env.reset(seed=seed)
     e = env.unwrapped
@@ -291,8 +304,9 @@ def formation_problem(name: str, kwargs: Mapping[str, Any], horizon_s: float, ta
     g_lo = np.concatenate([-inner * kb_d, -inner * kb_phi, np.full(len(gaps), contact / inner)])
     g_hi = np.concatenate([inner * kb_d, inner * kb_phi, np.full(len(gaps), np.inf)])
     turn = ca.Function("turn", [xs, us, ps], [ca.vertcat(*turns)])
+    total = None if math.isinf(zphi_cap) else ca.Function("zphi2", [xs, ps], [ca.sumsqr(zphivec) / (n * K)])
     ocp = Ocp(step, stage, x0, K, np.full(2 * n, -float(tau_bound)), np.full(2 * n, float(tau_bound)), params,
-              None, path, g_lo, g_hi, turn, np.zeros(n), np.full(n, SERIES_MAX))
+              None, path, g_lo, g_hi, turn, np.zeros(n), np.full(n, SERIES_MAX), total, float(zphi_cap) ** 2)
     return FormationProblem(name, ocp, n, dt, float(tau_bound), dict(kwargs), int(seed),
                             ca.Function("z", [xs, ps], [zvec, zphivec]))
 
@@ -473,21 +487,23 @@ def episodes(meta: Mapping[str, Any], scenarios: Sequence[str], held_out: int
     return out
 
 
-def episode_rms(team: Mapping[str, float], cfg: ScenarioConfig, horizon_s: float, full_length: int) -> float:
-    """An evaluation episode's RMS z_d over the reference's horizon: the whole episode's ``rms_zd``
-    when the horizon is the episode, the transient's (the samples before ``steady_after``, from
-    ``rms_zd`` and ``rms_zd_ss``, the steady state's) when it is ``steady_after``; NaN for another
-    horizon, or an episode shorter than ``full_length`` agent steps or with a violation (its RMS is
-    over fewer samples)."""
+def episode_rms(team: Mapping[str, float], cfg: ScenarioConfig, horizon_s: float, full_length: int,
+                error: str = "zd") -> float:
+    """An evaluation episode's RMS ``error`` (``zd`` or ``zphi``) over the reference's horizon: the
+    whole episode's ``rms_<error>`` when the horizon is the episode, the transient's (the samples
+    before ``steady_after``, from ``rms_<error>`` and ``rms_<error>_ss``, the steady state's) when it
+    is ``steady_after``; NaN for another horizon, or an episode shorter than ``full_length`` agent
+    steps or with a violation (its RMS is over fewer samples)."""
     if team["violations"] > 0 or team["length"] < full_length:
         return math.nan
     total = int(round(cfg.episode_seconds / cfg.dt))
     transient = int(round(cfg.steady_after / cfg.dt))
     k = int(round(horizon_s / cfg.dt))
+    whole, steady = team[f"rms_{error}"], team[f"rms_{error}_ss"]
     if k == total:
-        return float(team["rms_zd"])
+        return float(whole)
     if k == transient:
-        ms = (total * team["rms_zd"] ** 2 - (total - transient) * team["rms_zd_ss"] ** 2) / transient
+        ms = (total * whole ** 2 - (total - transient) * steady ** 2) / transient
         return math.sqrt(max(ms, 0.0))
     return math.nan
 
@@ -520,12 +536,18 @@ def write_reference(out: Path, refs: Sequence[dict[str, Any]], meta: Mapping[str
              "(the largest `peak_wheel_tau`, a bound of the wheel torques, of any evaluated policy in that episode) "
              "and updated at every sample (no event budget), from the starting points "
              f"{', '.join(f'`{s}`' for s in meta['starts'])}. A local optimum, so a reference, not a bound. "
-             "`engine` is the engine's own `rms_zd` of the torques found, run for the same samples; the cost is z_d "
-             "alone, so the reference's RMS z_phi is beside it. Then the best classical point (of the evaluation's "
+             "`engine` is the engine's own `rms_zd` of the torques found, run for the same samples. The cost is z_d "
+             "alone; "
+             + ("its RMS z_phi over the same samples is held to the cap, the lowest any named classical policy keeps "
+                "on that episode, so the reference's z_d is not bought with a worse bearing than classical control's. "
+                if meta["zphi_cap"] == "best-classical" else
+                "its RMS z_phi is held only by the barrier bound, so the optimum spends bearing error for distance "
+                "error (its RMS z_phi is beside it). ")
+             + "Then the best classical point (of the evaluation's "
              "classical front: every family at every threshold) and the best learned policy of the evaluation "
              f"`{meta['results']}` on the same episode, and how far above the reference each is.", ""]
-    lines += ["| episode | τ bound [N m] | reference RMS z_d [m] | engine [m] | its RMS z_phi [rad] | best start "
-              "| best classical | best learned |", "|---|---|---|---|---|---|---|---|"]
+    lines += ["| episode | τ bound [N m] | z_phi cap [rad] | reference RMS z_d [m] | engine [m] | its RMS z_phi [rad] "
+              "| best start | best classical | best learned |", "|---|---|---|---|---|---|---|---|---|"]
     for r in refs:
         cells = []
         for group in ("classical", "learned"):
@@ -535,7 +557,8 @@ def write_reference(out: Path, refs: Sequence[dict[str, Any]], meta: Mapping[str
                 cells.append(f"`{best}` {mine[best]:.4f} ({_excess(mine[best], r['rms_zd'])})")
             else:
                 cells.append("-")
-        lines.append(f"| {r['name']} (seed {r['seed']}) | {r['tau_bound']:.0f} | {r['rms_zd']:.4f} | "
+        cap = "-" if r["zphi_cap"] is None else f"{r['zphi_cap']:.4f}"
+        lines.append(f"| {r['name']} (seed {r['seed']}) | {r['tau_bound']:.0f} | {cap} | {r['rms_zd']:.4f} | "
                      f"{r['resimulated_rms_zd']:.4f} | {r['rms_zphi']:.4f} | {r['best']} | {cells[0]} | {cells[1]} |")
     pols = [p for p in meta["named"] if any(p in r["policies"] for r in refs)]
     lines += ["", "The named policies on every episode, RMS z_d [m] (and its excess over the reference; `-`: the "
@@ -574,6 +597,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "or its whole episode")
     p.add_argument("--tau-bound", type=float, default=None,
                    help="wheel torque bound [N m] (default: the largest peak_wheel_tau of the episode in the results)")
+    p.add_argument("--zphi-cap", default="best-classical", choices=("best-classical", "none"),
+                   help="hold the reference's RMS z_phi over the horizon to the lowest a named classical policy keeps "
+                        "on the episode (default), or only to the barrier bound (none)")
     p.add_argument("--starts", default=",".join(STARTS), help="comma-separated starting points: controllers or hold")
     p.add_argument("--max-iter", type=int, default=500, help="IPOPT's iteration limit")
     p.add_argument("--out", required=True, help="output directory (reference.json, README.md)")
@@ -596,27 +622,40 @@ def main(argv: Sequence[str] | None = None) -> int:
         plan = episodes(meta, [s for s in a.scenarios.split(",") if s], a.held_out)
     except ValueError as e:
         p.error(str(e))
+    named_classical = [q for q in meta["policies"] if q in classical and q not in swept]
     for name, fields, seed, scen in plan:
-        bound = a.tau_bound if a.tau_bound is not None else torque_bound(doc, scen, seed)
-        prob = formation_problem(name, fields, a.horizon, bound, seed)
         cfg = ScenarioConfig(**fields)
-        if not (math.isclose(prob.horizon_s, cfg.steady_after) or math.isclose(prob.horizon_s, cfg.episode_seconds)):
+        if not (math.isclose(a.horizon, cfg.steady_after) or math.isclose(a.horizon, cfg.episode_seconds)):
             p.error(f"--horizon {a.horizon} is neither steady_after ({cfg.steady_after} s) nor the episode "
                     f"({cfg.episode_seconds} s) of {name}: the policies' RMS over it is not in the results")
+        mine = {e["policy"]: e["team"] for e in doc["episodes"] if e["scenario"] == scen and e["seed"] == seed}
+        full = max(t["length"] for t in mine.values())
+        zphi = {q: episode_rms(t, cfg, a.horizon, full, "zphi") for q, t in mine.items()}
+        cap = math.inf
+        if a.zphi_cap == "best-classical":
+            kept = [zphi[q] for q in named_classical if q in zphi and math.isfinite(zphi[q])]
+            if not kept:
+                p.error(f"no named classical policy of the results ran the whole episode {name} (seed {seed}); "
+                        "give --zphi-cap none")
+            cap = min(kept)
+        bound = a.tau_bound if a.tau_bound is not None else torque_bound(doc, scen, seed)
+        prob = formation_problem(name, fields, a.horizon, bound, seed, cap)
         ref, _ = reference(prob, starts, max_iter=a.max_iter)
-        mine = [e for e in doc["episodes"] if e["scenario"] == scen and e["seed"] == seed]
-        full = max(e["team"]["length"] for e in mine)
-        refs.append({"name": name, "scenario": scen, "seed": seed, "tau_bound": bound, "rms_zd": ref.rms_zd,
-                     "resimulated_rms_zd": ref.resimulated_rms_zd, "rms_zphi": ref.rms_zphi, "best": ref.best,
+        refs.append({"name": name, "scenario": scen, "seed": seed, "tau_bound": bound,
+                     "zphi_cap": None if math.isinf(cap) else cap,
+                     "rms_zd": ref.rms_zd, "resimulated_rms_zd": ref.resimulated_rms_zd, "rms_zphi": ref.rms_zphi,
+                     "best": ref.best,
                      "starts": {k: {kk: vv for kk, vv in v.items() if kk != "wall_s"} for k, v in ref.starts.items()},
-                     "policies": {e["policy"]: episode_rms(e["team"], cfg, prob.horizon_s, full) for e in mine
-                                  if e["policy"] in classical or e["policy"] in learned}})
+                     "policies": {q: episode_rms(t, cfg, a.horizon, full) for q, t in mine.items()
+                                  if q in classical or q in learned},
+                     "policies_zphi": {q: v for q, v in zphi.items() if q in classical or q in learned}})
     args = list(argv) if argv is not None else sys.argv[1:]
     whole = all(math.isclose(a.horizon, ScenarioConfig(**f).episode_seconds) for _, f, _, _ in plan)
     out_meta = {"command": "python -m baselines.optimal_control " + " ".join(args), "results": a.results,
                 "horizon_s": a.horizon, "whole_episode": whole, "starts": starts, "max_iter": a.max_iter,
+                "zphi_cap": a.zphi_cap,
                 "margin": MARGIN, "classical": sorted(classical), "learned": sorted(learned),
-                "named": [q for q in meta["policies"] if q in learned or (q in classical and q not in swept)]}
+                "named": [q for q in meta["policies"] if q in learned or q in named_classical]}
     path = write_reference(Path(a.out), refs, out_meta)
     print(f"wrote {path} ({time.perf_counter() - t0:.0f} s)", flush=True)
     return 0
