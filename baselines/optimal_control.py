@@ -21,8 +21,10 @@ much is left). The problem of a scenario (:func:`formation_problem`):
   (7)-(8), and where the engine ends an episode), no two robots closer than two body radii (the
   engine's contact), each :data:`MARGIN` inside its bound, and the torque limits
   ``|tau1|, |tau2| <= tau_bound``. The cost is z_d alone, so without more the optimum spends z_phi
-  up to its barrier bound (measured: an RMS z_phi of 0.44 rad over the paper scenario's episode,
-  20 times a classical controller's); ``zphi_cap`` holds the RMS z_phi over the horizon to a budget,
+  up to its barrier bound (an RMS z_phi of 0.44 rad over the paper scenario's whole episode, 20
+  times a classical controller's: ``python -m baselines.optimal_control --results
+  docs/results/results.json --scenarios paper --held-out 0 --horizon 20 --starts computed_torque
+  --zphi-cap none --out DIR``, about half an hour and 4.4 GB here); ``zphi_cap`` holds the RMS z_phi over the horizon to a budget,
   by default (the command) the best any named classical controller keeps on that episode, so that
   the reference's z_d is bought with no worse a bearing than classical control's.
 
