@@ -24,11 +24,13 @@ much is left). The problem of a scenario (:func:`formation_problem`):
   up to its barrier bound (an RMS z_phi of 0.44 rad over the paper scenario's whole episode, 20
   times a classical controller's: ``python -m baselines.optimal_control --results
   docs/results/results.json --scenarios paper --held-out 0 --horizon 20 --starts computed_torque
-  --zphi-cap none --out DIR``, about half an hour and 4.4 GB here); ``zphi_cap`` holds the RMS z_phi over the horizon to a budget,
-  by default (the command) the best any named classical controller keeps on that episode, so that
-  the reference's z_d is bought with no worse a bearing than classical control's.
+  --zphi-cap none --out DIR``, about half an hour and 4.4 GB here); ``zphi_cap`` holds the RMS
+  z_phi over the horizon to a budget, by default (the command) the best any named classical
+  controller keeps on that episode, so that the reference's z_d is bought with no worse a bearing
+  than classical control's.
 
-The whole episode (20 s, 20,000 samples of 4 followers: 560,000 unknowns) is a large problem; the
+The whole episode (20 s, 20,000 samples of 4 followers: 560,000 unknowns and a running sum for the
+bearing budget) is a large problem; the
 horizon can be cut to the transient (the first ``horizon_s`` seconds, where most of the error is),
 and the reference then says so.
 
@@ -52,6 +54,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines.jsonable import jsonable
 from nmr_env.dynamics import SERIES_MAX, rate_constants, rk4_stages
 from nmr_env.formation_v0 import parallel_env
 from nmr_env.layout import group_fields
@@ -179,25 +182,34 @@ def solve_multiple_shooting(ocp: Ocp, x_guess: np.ndarray, u_guess: np.ndarray, 
         g.append(ca.vec(ocp.coupled.map(K)(X[:, :K], U, P[:, :K])))
         lbg.append(np.tile(ocp.c_lo, K))
         ubg.append(np.tile(ocp.c_hi, K))
+    n_s = 0
+    lbs = ubs = np.zeros(0)
     if ocp.total is not None:
-        g.append(ca.sum2(ocp.total.map(K)(X[:, :K], P[:, :K])))
-        lbg.append(np.array([-np.inf]))
-        ubg.append(np.array([ocp.total_hi]))
-    w = ca.veccat(X, U)
-    lbx = np.concatenate([np.concatenate([ocp.x0, np.full(nx * K, -np.inf)]), np.tile(ocp.u_lo, K)])
-    ubx = np.concatenate([np.concatenate([ocp.x0, np.full(nx * K, np.inf)]), np.tile(ocp.u_hi, K)])
+        # the budget as a running sum s_{k+1} = s_k + total(x_k, p_k), s_0 = 0, s_K <= total_hi: a chain
+        # of sample-to-sample constraints keeps the KKT system banded (one sum over every sample would be
+        # a dense row, and the factorisation's fill-in with it)
+        S = ca.MX.sym("S", 1, K + 1)
+        g.append(ca.vec(S[:, 1:] - S[:, :K] - ocp.total.map(K)(X[:, :K], P[:, :K])))
+        lbg.append(np.zeros(K))
+        ubg.append(np.zeros(K))
+        n_s = K + 1
+        lbs = np.concatenate([[0.0], np.full(K, -np.inf)])
+        ubs = np.concatenate([[0.0], np.full(K - 1, np.inf), [ocp.total_hi]])
+    w = ca.veccat(X, U, *([S] if n_s else []))
+    lbx = np.concatenate([ocp.x0, np.full(nx * K, -np.inf), np.tile(ocp.u_lo, K), lbs])
+    ubx = np.concatenate([ocp.x0, np.full(nx * K, np.inf), np.tile(ocp.u_hi, K), ubs])
     solver = ca.nlpsol("ms", "ipopt", {"x": w, "f": cost, "g": ca.vertcat(*g)},
                        {"ipopt": {"max_iter": max_iter, "tol": tol, "print_level": print_level,
                                   "mu_strategy": "adaptive", "linear_solver": "mumps"},
                         "print_time": False})
-    w0 = np.concatenate([x_guess.T.ravel(order="F"), u_guess.T.ravel(order="F")])
+    w0 = np.concatenate([x_guess.T.ravel(order="F"), u_guess.T.ravel(order="F"), np.zeros(n_s)])
     t0 = time.perf_counter()
     sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
     wall = time.perf_counter() - t0
     stats = solver.stats()
     wv = np.asarray(sol["x"]).ravel()
     x = wv[:nx * (K + 1)].reshape(K + 1, nx)
-    u = wv[nx * (K + 1):].reshape(K, nu)
+    u = wv[nx * (K + 1):nx * (K + 1) + nu * K].reshape(K, nu)
     return OcpSolution(x, u, float(sol["f"]), str(stats["return_status"]), int(stats["iter_count"]), wall)
 
 
@@ -525,8 +537,8 @@ def torque_bound(doc: Mapping[str, Any], scenario: str, seed: int) -> float:
 def write_reference(out: Path, refs: Sequence[dict[str, Any]], meta: Mapping[str, Any]) -> Path:
     """``out/reference.json`` and ``out/README.md`` (its table, generated from it)."""
     out.mkdir(parents=True, exist_ok=True)
-    (out / "reference.json").write_text(json.dumps({"meta": dict(meta), "episodes": list(refs)}, indent=1,
-                                                   sort_keys=True) + "\n")
+    (out / "reference.json").write_text(json.dumps(jsonable({"meta": dict(meta), "episodes": list(refs)}), indent=1,
+                                                   sort_keys=True, allow_nan=False) + "\n")
     horizon = meta["horizon_s"]
     what = "whole-episode" if meta["whole_episode"] else f"first {horizon:g} s (the transient)"
     lines = ["# Optimal-control reference", "",
@@ -535,8 +547,9 @@ def write_reference(out: Path, refs: Sequence[dict[str, Any]], meta: Mapping[str
              "evaluation episode per row: the lowest found by direct multiple shooting (CasADi + IPOPT) with the "
              "engine's own RK4 step of eq. 1, the barrier set |z| < kb (inside (7)-(8)) and no contact at every "
              f"sample (each {meta['margin']:g} inside its bound), wheel torques free at every sample within the bound "
-             "(the largest `peak_wheel_tau`, a bound of the wheel torques, of any evaluated policy in that episode) "
-             "and updated at every sample (no event budget), from the starting points "
+             + ("(the largest `peak_wheel_tau`, a bound of the wheel torques, of any evaluated policy in that episode) "
+                if meta["tau_bound"] == "results" else f"({meta['tau_bound']:g} N m, given) ")
+             + "and updated at every sample (no event budget), from the starting points "
              f"{', '.join(f'`{s}`' for s in meta['starts'])}. A local optimum, so a reference, not a bound. "
              "`engine` is the engine's own `rms_zd` of the torques found, run for the same samples. The cost is z_d "
              "alone; "
@@ -553,7 +566,7 @@ def write_reference(out: Path, refs: Sequence[dict[str, Any]], meta: Mapping[str
     for r in refs:
         cells = []
         for group in ("classical", "learned"):
-            mine = {p: v for p, v in r["policies"].items() if p in meta[group] and math.isfinite(v)}
+            mine = {p: v for p, v in r["policies"].items() if p in meta[group] and _finite(v)}
             if mine:
                 best = min(mine, key=mine.get)
                 cells.append(f"`{best}` {mine[best]:.4f} ({_excess(mine[best], r['rms_zd'])})")
@@ -570,7 +583,7 @@ def write_reference(out: Path, refs: Sequence[dict[str, Any]], meta: Mapping[str
         cells = []
         for r in refs:
             v = r["policies"].get(p, math.nan)
-            cells.append("-" if not math.isfinite(v) else f"{v:.4f} ({_excess(v, r['rms_zd'])})")
+            cells.append(f"{v:.4f} ({_excess(v, r['rms_zd'])})" if _finite(v) else "-")
         lines.append(f"| `{p}` | " + " | ".join(cells) + " |")
     lines += ["", "Starting points (RMS z_d of the start → of the optimum IPOPT reached from it, its status and "
               "iterations):", "", "| episode | " + " | ".join(meta["starts"]) + " |",
@@ -582,6 +595,10 @@ def write_reference(out: Path, refs: Sequence[dict[str, Any]], meta: Mapping[str
     path = out / "README.md"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _finite(v: Any) -> bool:
+    return isinstance(v, (int, float)) and math.isfinite(v)
 
 
 def _excess(value: float, ref: float) -> str:
@@ -655,7 +672,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     whole = all(math.isclose(a.horizon, ScenarioConfig(**f).episode_seconds) for _, f, _, _ in plan)
     out_meta = {"command": "python -m baselines.optimal_control " + " ".join(args), "results": a.results,
                 "horizon_s": a.horizon, "whole_episode": whole, "starts": starts, "max_iter": a.max_iter,
-                "zphi_cap": a.zphi_cap,
+                "zphi_cap": a.zphi_cap, "tau_bound": "results" if a.tau_bound is None else a.tau_bound,
                 "margin": MARGIN, "classical": sorted(classical), "learned": sorted(learned),
                 "named": [q for q in meta["policies"] if q in learned or q in named_classical]}
     path = write_reference(Path(a.out), refs, out_meta)

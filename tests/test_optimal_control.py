@@ -122,12 +122,14 @@ def test_what_the_reference_cannot_model_is_refused():
     assert x.shape == (11, 20) and u.shape == (10, 8) and not u.any()
 
 
-@pytest.mark.slow  # two optimisations of 60 samples
+@pytest.mark.slow  # two optimisations of 300 samples (~10 s each)
 def test_a_bearing_budget_is_kept_and_costs_distance_error():
-    free = formation_problem("paper", SCENARIOS["paper"], 0.06, 400.0, 0)
+    # 0.3 s: long enough to turn the followers (over 60 ms the initial bearing error dominates the RMS,
+    # and halving it is infeasible)
+    free = formation_problem("paper", SCENARIOS["paper"], 0.3, 400.0, 0)
     ref, _ = reference(free, starts=("hold",), progress=False)
     cap = 0.5 * ref.rms_zphi  # half the bearing error the z_d-only optimum spends
-    held = formation_problem("paper", SCENARIOS["paper"], 0.06, 400.0, 0, zphi_cap=cap)
+    held = formation_problem("paper", SCENARIOS["paper"], 0.3, 400.0, 0, zphi_cap=cap)
     capped, _ = reference(held, starts=("hold",), progress=False)
     assert capped.rms_zphi <= cap * (1 + 1e-6) and capped.rms_zd > ref.rms_zd
     with pytest.raises(ValueError, match=r"zphi_cap = 0.0 is invalid"):

@@ -150,15 +150,19 @@ def test_the_committed_report_tables_agree_with_the_results_file(summary):
     report = (ROOT / "docs" / "results" / "report.md").read_text()
     checked = 0
     scenarios = [*doc["meta"]["scenarios"], *doc["meta"].get("held_out", {})]  # the held-out set's table too
-    expected = 0
+    # the front's extension points ran only on the scenarios that needed them; every other pair must be there
+    front = doc["meta"].get("front", {})
+    extended = {f"{family}_lam{e['lam']:g}" + ("" if e["lam2"] is None else f"_floor{e['lam2']:g}"): e["scenarios"]
+                for e in front.get("extended", []) for family in front["families"]}
+    skipped = 0
     for scen in scenarios:
         section = report.split(f"### {scen} ", 1)[1].split("\n### ", 1)[0]
         for pol in doc["meta"]["policies"]:
-            if (pol, scen, "rms_zd") not in index:  # a front extension point, run only where the front needed it
+            if pol in extended and scen not in extended[pol]:
+                skipped += 1
                 continue
-            expected += 1
             cells = [_fmt(index[(pol, scen, m)]["mean"], index[(pol, scen, m)]["ci95"], fmt) for m, _, fmt in
                      TABLE_METRICS]
             assert f"| `{pol}` | " + " | ".join(cells) + " |" in section, (scen, pol)
             checked += 1
-    assert checked == expected >= len(scenarios) * 30
+    assert checked == len(scenarios) * len(doc["meta"]["policies"]) - skipped >= len(scenarios) * 30
