@@ -17,8 +17,8 @@ from ..rollout.episodes import Act
 from .policies import ALIASES, Policy, make_policy
 
 __all__ = ["FIXED_NAME", "FRONT_FAMILIES", "LAMBDA_EXTENSION", "LAMBDA_SWEEP", "SWEEP_NAME", "TRIGGER_SWEEP",
-           "expert_lambda", "family_env", "family_lambda", "family_point", "family_sweep", "fixed_point",
-           "fixed_trigger_sweep", "lambda_point", "lambda_sweep", "sweep_name"]
+           "family_env", "family_lambda", "family_point", "family_sweep", "fixed_point",
+           "fixed_trigger_sweep", "lambda_sweep", "sweep_name"]
 
 LAMBDA_SWEEP = (0.0025, 0.005, 0.02, 0.05, 0.1, 0.2, 0.4)
 """Relative trigger thresholds ``lambda`` at which each classical family is evaluated beside its own
@@ -158,19 +158,9 @@ def family_lambda(family: str) -> float:
     return TriggerConfig(**trigger).lam
 
 
-def expert_lambda() -> float:
-    """The relative threshold of ``expert``'s trigger (the rule's default: the paper's 0.01)."""
-    return family_lambda("expert")
-
-
 def family_point(family: str, lam: float, lam2: float | None = None) -> Policy:
     """The sweep point ``lam`` (``lam2``) of ``family`` alone (a worker process rebuilds it)."""
     return family_sweep(family, [lam], lam2)[0]
-
-
-def lambda_point(lam: float) -> Policy:
-    """The expert's sweep point ``lam`` alone (a worker process rebuilds it)."""
-    return family_point("expert", lam)
 
 
 def fixed_point(spec: str, model_dir: str | Path | None, exponent: float) -> Policy:

@@ -81,6 +81,10 @@ class Mixture:
     high: FrontPoint
     weight: float
 
+    def of(self, low: Any, high: Any) -> Any:
+        """The mixture of a value of ``low`` and one of ``high`` (numbers, or per-seed arrays)."""
+        return (1.0 - self.weight) * low + self.weight * high
+
     def names(self) -> str:
         """``a`` or ``a + b (w = 0.30)``: which classical points make the front here."""
         if self.low is self.high or self.weight == 0.0:
@@ -117,7 +121,7 @@ class Front:
     def rms_zd_at(self, events: float) -> float:
         """The front's mean RMS z_d at ``events`` (NaN outside its span)."""
         mix = self.at(events)
-        return math.nan if mix is None else (1.0 - mix.weight) * mix.low.rms_zd + mix.weight * mix.high.rms_zd
+        return math.nan if mix is None else mix.of(mix.low.rms_zd, mix.high.rms_zd)
 
 
 def lower_front(points: Iterable[FrontPoint]) -> tuple[FrontPoint, ...]:
@@ -280,10 +284,8 @@ def compare(table: Table, front: Front, policy: str, tau_max: float = math.inf) 
     if mix is None:
         front_zd = front_zphi = np.full(len(seeds), math.nan)
     else:
-        front_zd = (1.0 - mix.weight) * per_seed(mix.low.policy, "rms_zd") + mix.weight * per_seed(mix.high.policy,
-                                                                                                 "rms_zd")
-        front_zphi = ((1.0 - mix.weight) * per_seed(mix.low.policy, "rms_zphi")
-                      + mix.weight * per_seed(mix.high.policy, "rms_zphi"))
+        front_zd = mix.of(per_seed(mix.low.policy, "rms_zd"), per_seed(mix.high.policy, "rms_zd"))
+        front_zphi = mix.of(per_seed(mix.low.policy, "rms_zphi"), per_seed(mix.high.policy, "rms_zphi"))
     gap, gap_ci = _paired(zd - front_zd)
     zphi_gap, zphi_gap_ci = _paired(zphi - front_zphi)
     peak = per_seed(policy, "peak_wheel_tau") if "peak_wheel_tau" in runs[seeds[0]] else np.array([math.nan])
