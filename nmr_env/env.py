@@ -97,8 +97,12 @@ class EnvConfig:
         terminate_on_collision: contact between two robots (closer than ``2 robot_radius``) ends the
             episode (status ``"collided"``).
         trigger_action: the agent also chooses each channel's trigger threshold: the action has
-            four entries, the last two ``a`` scaling the rule's threshold by ``10**a`` (0.1 to 10;
-            Action Space).
+            four entries, the last two ``a`` in ``[-1, 1]`` scaling the rule's threshold by ``10**s``,
+            ``s`` mapped affinely from ``a`` onto ``trigger_exponents`` (Action Space).
+        trigger_exponents: ``(s_low, s_high)``, the range of the threshold exponent ``s`` (default
+            ``(-1, 1)``: 0.1 to 10 times the rule's threshold, ``s = a``); a stronger base controller
+            whose good thresholds lie 20-100 times above the paper's wants ``(-1, 2)``. Each in
+            ``[-6, 6]``, ``s_low < s_high``; only with ``trigger_action``.
     """
 
     decimation: int = 20
@@ -118,11 +122,21 @@ class EnvConfig:
     terminate_on_violation: bool = True
     terminate_on_collision: bool = False
     trigger_action: bool = False
+    trigger_exponents: tuple[float, float] = (-1.0, 1.0)
 
     def __post_init__(self):
         for name in ("observe_channel", "terminate_on_violation", "terminate_on_collision", "trigger_action"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        ex = reals("trigger_exponents", self.trigger_exponents)
+        if ex.shape != (2,) or not np.all(np.abs(ex) <= TRIGGER_EXPONENT_BOUND) or not ex[0] < ex[1]:
+            raise ValueError(f"trigger_exponents must be two numbers (s_low, s_high) with s_low < s_high, each "
+                             f"in [-{TRIGGER_EXPONENT_BOUND:g}, {TRIGGER_EXPONENT_BOUND:g}], "
+                             f"got {self.trigger_exponents!r}")
+        object.__setattr__(self, "trigger_exponents", (float(ex[0]), float(ex[1])))
+        if not self.trigger_action and self.trigger_exponents != (-1.0, 1.0):
+            raise ValueError(f"trigger_exponents = {self.trigger_exponents!r} needs trigger_action=True "
+                             "(without it the agent chooses no threshold)")
         real("cost_margin", self.cost_margin, lambda v: 0.0 < v <= 1.0, "a number in (0, 1]")
         if isinstance(self.decimation, bool) or not isinstance(self.decimation, (int, np.integer)) \
                 or self.decimation < 1:
@@ -264,15 +278,29 @@ ACTION_DIM_TRIGGER = 4
 """Action entries with ``trigger_action``: the residual, then the two threshold exponents."""
 
 
-def apply_actions(engine: E.Engine, act: np.ndarray, limits: np.ndarray) -> None:
+TRIGGER_EXPONENT_BOUND = 6.0
+"""Largest ``|s|`` of :attr:`EnvConfig.trigger_exponents` (a threshold factor of 1e-6 to 1e6)."""
+
+
+def exponent_map(exponents: tuple[float, float]) -> tuple[float, float]:
+    """``(m, h)`` of the threshold exponent ``s = m + h a`` on the range ``exponents`` (Action Space):
+    ``(0, 1)`` for the default ``(-1, 1)``, for which ``s`` is ``a`` to the bit."""
+    low, high = exponents
+    return 0.5 * (low + high), 0.5 * (high - low)
+
+
+def apply_actions(engine: E.Engine, act: np.ndarray, limits: np.ndarray,
+                  exponents: tuple[float, float] = (0.0, 1.0)) -> None:
     """Write clipped actions ``act`` (``(n, 2 or 4)`` of team 0, or ``(B, n, 2 or 4)`` of every team) into the
     engine: the residual ``act[..., :2] * limits`` [N m] and, with four entries, the threshold
-    factors ``10**act[..., 2:]``."""
+    factors ``10**s``, ``s = m + h act[..., 2:]`` with ``(m, h) = exponents`` (:func:`exponent_map`)."""
     view = engine.residual[0] if act.ndim == 2 else engine.residual
     np.multiply(act[..., :2], limits, out=view)
     if act.shape[-1] == ACTION_DIM_TRIGGER:
+        m, h = exponents
         scale = engine.view("trigger_scale")
-        scale[0 if act.ndim == 2 else slice(None)] = exp_array(act[..., 2:] * _LN10)  # 10**a, the same bits everywhere
+        # 10**s, the same bits everywhere; m + 1 * a is a to the bit (a zero a gives 0 either way)
+        scale[0 if act.ndim == 2 else slice(None)] = exp_array((m + h * act[..., 2:]) * _LN10)
 
 
 def episode_reward_terms(engine: E.Engine, b: int) -> list[dict[str, float]]:
@@ -307,9 +335,10 @@ class FormationEnv(ParallelEnv):
     NaN or infinite entries raise ``ValueError``.
 
     With ``trigger_action=True`` the action is ``Box(-1, 1, (4,), float32)``: the residual, then
-    ``(s_v, s_omega)``, which scale each channel's trigger threshold by ``10**s`` over the period
-    (0.1 to 10 times the rule's ``lambda |u| + lambda2``; 0 keeps it): the agent decides how
-    eagerly its actuator updates.
+    ``(a_v, a_omega)``, which scale each channel's trigger threshold by ``10**s`` over the period,
+    ``s = m + h a`` with ``m, h`` the middle and half-width of ``trigger_exponents`` (default
+    ``(-1, 1)``: ``s = a``, 0.1 to 10 times the rule's ``lambda |u| + lambda2``; 0 keeps it): the
+    agent decides how eagerly its actuator updates.
 
     ## Observation Space
 
@@ -450,6 +479,7 @@ class FormationEnv(ParallelEnv):
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self.engine, self.controller, self.trigger = make_engine(scenario, config, n_teams=1)
         self._limits = np.array(config.residual_limit)
+        self._exponents = exponent_map(config.trigger_exponents)
         self._decimation = int(config.decimation)
         # The leader is sampled once for the whole episode (plus the tail of the last period).
         self._track, self._n_agent_steps = episode_track(scenario, self._decimation)
@@ -554,7 +584,7 @@ class FormationEnv(ParallelEnv):
         if self._act_dim == 2:
             np.multiply(act, self._limits, out=eng.residual[0])
         else:
-            apply_actions(eng, act, self._limits)
+            apply_actions(eng, act, self._limits, self._exponents)
         eng.advance(self._track, self._decimation)
         self._agent_step += 1
         status = int(eng.status[0])

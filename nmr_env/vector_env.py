@@ -33,6 +33,7 @@ from .env import (
     apply_actions,
     episode_reward_terms,
     episode_track,
+    exponent_map,
     make_engine,
     merge_configs,
 )
@@ -73,6 +74,7 @@ class FormationVectorEnv(VectorEnv):
         self.n_followers = n
         self.engine, self.controller, self.trigger = make_engine(scenario, config, self.num_envs)
         self._limits = np.array(config.residual_limit)
+        self._exponents = exponent_map(config.trigger_exponents)
         self._decimation = int(config.decimation)
         self._track, self._n_agent_steps = episode_track(scenario, self._decimation)
         low, high = bounds(config.observe_channel)
@@ -133,7 +135,7 @@ class FormationVectorEnv(VectorEnv):
         if self._act_dim == 2:
             np.multiply(act, self._limits, out=eng.residual)
         else:
-            apply_actions(eng, act, self._limits)
+            apply_actions(eng, act, self._limits, self._exponents)
         eng.advance(self._track, self._decimation, parallel=self.parallel)
         self._agent_steps += 1
         agent_rewards = eng.reward.copy()

@@ -32,8 +32,9 @@ What is drawn (every bound is a field of the config):
 
 Seeds: training draws world seeds from :data:`TRAIN_SEEDS`; the held-out set
 (:func:`held_out_worlds`) takes them from :data:`HELD_OUT_SEEDS`, so no training world is ever a
-held-out one. A world seed enters its own random stream (:data:`WORLD_STREAM`): world ``s`` and
-an episode reset with seed ``s`` draw unrelated numbers.
+held-out one; the validation set (:func:`validation_worlds`, on which a run chooses its model)
+from :data:`VALIDATION_SEEDS`, apart from both. A world seed enters its own random stream
+(:data:`WORLD_STREAM`): world ``s`` and an episode reset with seed ``s`` draw unrelated numbers.
 
 ``python -m nmr_env.worlds --n 50`` prints how the paper's expert does over the distribution.
 """
@@ -59,8 +60,10 @@ from .scenario import ScenarioConfig
 __all__ = [
     "HELD_OUT_SEEDS",
     "TRAIN_SEEDS",
+    "VALIDATION_SEEDS",
     "WORLD_KEYS",
     "WORLD_KINDS",
+    "WORLD_SEEDS_STOP",
     "MAX_WORLD_DRAWS",
     "WORLD_STREAM",
     "ProceduralWorldConfig",
@@ -76,6 +79,7 @@ __all__ = [
     "make_world_config",
     "sample_world",
     "sample_world_kwargs",
+    "validation_worlds",
     "world_infeasibility",
     "world_kwargs",
 ]
@@ -84,6 +88,11 @@ TRAIN_SEEDS = range(0, 2**32)
 """World seeds of training (what :func:`draw_training_seed` draws from)."""
 HELD_OUT_SEEDS = range(2**32, 2**33)
 """World seeds of the held-out evaluation set: disjoint from :data:`TRAIN_SEEDS`."""
+VALIDATION_SEEDS = range(2**33, 2**33 + 2**32)
+"""World seeds of the validation set (model selection): disjoint from the training and held-out
+seeds, so choosing a model never looks at a held-out world."""
+WORLD_SEEDS_STOP = VALIDATION_SEEDS.stop
+"""Every valid world seed is below this (training, held-out and validation)."""
 WORLD_STREAM = 0x776F726C64
 """Mixed into every world seed ("world" in ASCII), so that a world's draws never coincide with an
 episode's drawn from the same integer seed."""
@@ -382,7 +391,7 @@ def draw_initial_poses(config: ProceduralWorldConfig, spec: FormationSpec, headi
 
 
 def _world_seed(seed: Any) -> int:
-    return integer("world seed", seed, 0, HELD_OUT_SEEDS.stop - 1)
+    return integer("world seed", seed, 0, WORLD_SEEDS_STOP - 1)
 
 
 def sample_world_kwargs(config: ProceduralWorldConfig, seed: int, draw: int = 0,
@@ -503,6 +512,14 @@ def held_out_worlds(config: ProceduralWorldConfig, n: int, first: int = 0) -> di
     n = integer("n", n, 1)
     first = integer("first", first, 0, len(HELD_OUT_SEEDS) - n)
     return {f"procedural_{k:04d}": world_kwargs(config, HELD_OUT_SEEDS.start + k) for k in range(first, first + n)}
+
+
+def validation_worlds(config: ProceduralWorldConfig, n: int, first: int = 0) -> list[dict[str, Any]]:
+    """The ``ScenarioConfig`` keyword arguments of validation worlds ``first .. first + n - 1``
+    (world seed ``VALIDATION_SEEDS.start + k``: never a training or held-out world)."""
+    n = integer("n", n, 1)
+    first = integer("first", first, 0, len(VALIDATION_SEEDS) - n)
+    return [world_kwargs(config, VALIDATION_SEEDS.start + k) for k in range(first, first + n)]
 
 
 def world_infeasibility(scenario: ScenarioConfig, min_separation: float) -> str | None:

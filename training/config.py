@@ -23,6 +23,17 @@ With a world, ``env`` and ``train_scenarios`` may only set what a world leaves a
 the reward, the agent interface, ``sensing``, ``channel``, ...), not a field the world draws
 (:data:`nmr_env.worlds.WORLD_KEYS`).
 
+A ``train_scenarios`` entry may give its copies their own world (:data:`WORLD_KEY`): a world
+section, or ``null`` for the fixed world of ``env`` and the entry; an entry without the key keeps
+the top-level ``world``. So one run mixes named fixed worlds, procedural chains and procedural
+trees (a copy's followers are fixed for the run; copies may differ)::
+
+    world: {kind: procedural}                 # the entries without a world key
+    train_scenarios:
+      - {}                                    # procedural, chain of four
+      - {world: {kind: procedural, n_followers: 6, parents: [0, 1, 1, 2, 2, 3]}}
+      - {world: null, leader: circle}         # the fixed circle world
+
 ``python -m training.config`` prints every field with its docstring.
 """
 
@@ -36,7 +47,7 @@ import math
 import re
 import types
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -73,6 +84,7 @@ __all__ = [
     "load_config",
     "save_config",
     "to_dict",
+    "world_of",
 ]
 
 
@@ -203,6 +215,10 @@ class EvalConfig:
     """First seed; kept apart from training seeds and from the final evaluation's."""
     scenario: Mapping[str, Any] = field(default_factory=dict)
     """Scenario overrides of the evaluation episodes (e.g. {param_spread: 0.2})."""
+    validation: bool = False
+    """Run the episodes on the first n_seeds validation worlds of the run's top-level world (one
+    each, nmr_env.worlds.validation_worlds: never a training or held-out world), so that best/ is
+    chosen on them; false: the fixed world of env and eval.scenario."""
     video_every: int = 0
     """Log the first seed's episode to TensorBoard (eval/video, an animated GIF at the env's render_fps)
     every this many evaluations (0 = never); rendering costs about 50 ms per frame, 25 frames per
@@ -234,7 +250,8 @@ class TrainConfig:
     env: Mapping[str, Any] = field(default_factory=lambda: {"base_controller": "paper"})
     """Keyword arguments of nmr_env.formation_v0.parallel_env shared by every copy."""
     train_scenarios: tuple[Mapping[str, Any], ...] = ({},)
-    """Per-copy overrides of env, cycled over the copies (a mixture of training worlds)."""
+    """Per-copy overrides of env, cycled over the copies (a mixture of training worlds); an entry's
+    ``world`` key (a world section, or null) replaces the top-level ``world`` for its copies."""
     world: Mapping[str, Any] | None = None
     """Procedural training worlds, ``{kind: procedural, <fields of nmr_env.worlds.ProceduralWorldConfig>}``
     (a new world at every reset, training seeds only; module docstring); null: the fixed worlds of
@@ -261,15 +278,22 @@ class TrainConfig:
         check(DEVICE.fullmatch(self.device) is not None, "device", self.device, "cpu, cuda, cuda:N, mps or auto")
         validate_env_kwargs(self.env, "env")
         for i, over in enumerate(self.train_scenarios):
-            validate_env_kwargs({**self.env, **over}, f"train_scenarios[{i}]")
+            validate_env_kwargs({**self.env, **_fixed(over)}, f"train_scenarios[{i}]")
         validate_env_kwargs({**self.env, **self.eval.scenario}, "eval.scenario")
         check(self.ppo.trigger_log_std_init is None or bool(self.env.get("trigger_action")),
               "ppo.trigger_log_std_init", self.ppo.trigger_log_std_init,
                "null unless env.trigger_action is true (without it the policy has no trigger entries)")
-        if self.world is not None:
+        worlds = [world_of(self, i) for i in range(len(self.train_scenarios))]
+        if any(w is not None for w in worlds):
             check(not self.batched, "batched", self.batched,
                   "false with a world (a batched vector env's teams share one leader track and formation)")
-            validate_world(self.world, self.env, self.train_scenarios)
+        for i, (over, world) in enumerate(zip(self.train_scenarios, worlds, strict=True)):
+            if world is not None:
+                own = WORLD_KEY in over
+                validate_world(world, self.env, _fixed(over), f"train_scenarios[{i}].world" if own else "world",
+                               "env" if not _fixed(over) else f"train_scenarios[{i}]")
+        check(not self.eval.validation or self.world is not None, "eval.validation", self.eval.validation,
+              "false without a top-level world (the validation worlds are drawn from it)")
 
 
 def check_run_fields(cfg: Any) -> None:
@@ -284,25 +308,38 @@ def check_run_fields(cfg: Any) -> None:
     check(cfg.torch_threads >= 1, "torch_threads", cfg.torch_threads, ">= 1")
 
 
-def validate_world(world: Mapping[str, Any], env: Mapping[str, Any],
-                   train_scenarios: Sequence[Mapping[str, Any]]) -> None:
-    """Check the ``world`` section and that every copy's env keyword arguments fit it (no field the
-    world sets); an error names the key (``world.speed``, ``train_scenarios[1]``) and the value."""
+WORLD_KEY = "world"
+"""The key of a ``train_scenarios`` entry that gives its copies their own world (module docstring)."""
+
+
+def world_of(cfg: Any, copy: int = 0) -> Mapping[str, Any] | None:
+    """The world section of env copy ``copy`` (its ``train_scenarios`` entry's ``world``, else the
+    top-level ``world``), or ``None``: the fixed world of ``env`` and the entry."""
+    over = cfg.train_scenarios[copy % len(cfg.train_scenarios)]
+    return over.get(WORLD_KEY, cfg.world)
+
+
+def _fixed(over: Mapping[str, Any]) -> dict[str, Any]:
+    """A ``train_scenarios`` entry without its ``world`` key: env keyword arguments only."""
+    return {k: v for k, v in over.items() if k != WORLD_KEY}
+
+
+def validate_world(world: Mapping[str, Any], env: Mapping[str, Any], over: Mapping[str, Any],
+                   key: str = "world", where: str = "env") -> None:
+    """Check the world section ``world`` (the YAML key ``key``) and that the env keyword arguments
+    of its copies (``env`` and the entry ``over``, named ``where``) fit it (no field the world
+    sets); an error names the key (``world.speed``, ``train_scenarios[1].world.n_followers``) and
+    the value."""
+    if not isinstance(world, Mapping):
+        raise ConfigError(f"{key} = {world!r}; allowed: a world section {{kind: procedural, ...}} or null")
     try:
         config = make_world_config(_plain(dict(world)))
     except ValueError as e:
-        raise ConfigError(f"world: {_world_key(str(e))}") from None
-    for i, over in enumerate(train_scenarios):
-        where = "env" if not over else f"train_scenarios[{i}]"
-        try:
-            check_world_env(config, {k: _plain(v) for k, v in {**env, **over}.items()})
-        except (TypeError, ValueError) as e:
-            raise ConfigError(f"world with {where}: {e}") from None
-
-
-def _world_key(message: str) -> str:
-    """``ProceduralWorldConfig.speed ...`` as the YAML key ``world.speed ...``."""
-    return message.replace("ProceduralWorldConfig.", "world.")
+        raise ConfigError(f"{key}: {str(e).replace('ProceduralWorldConfig.', key + '.')}") from None
+    try:
+        check_world_env(config, {k: _plain(v) for k, v in {**env, **over}.items()})
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"{key} with {where}: {e}") from None
 
 
 def validate_env_kwargs(kwargs: Mapping[str, Any], where: str) -> None:
@@ -324,8 +361,9 @@ def validate_env_kwargs(kwargs: Mapping[str, Any], where: str) -> None:
 
 
 def env_kwargs(cfg: TrainConfig, overrides: Mapping[str, Any] | None = None, copy: int = 0) -> dict[str, Any]:
-    """Keyword arguments of env copy ``copy``: ``env``, its ``train_scenarios`` entry, then ``overrides``."""
-    kw = {**cfg.env, **cfg.train_scenarios[copy % len(cfg.train_scenarios)]}
+    """Keyword arguments of env copy ``copy``: ``env``, its ``train_scenarios`` entry (without its
+    world: :func:`world_of`), then ``overrides``."""
+    kw = {**cfg.env, **_fixed(cfg.train_scenarios[copy % len(cfg.train_scenarios)])}
     kw.update(overrides or {})
     return {k: _plain(v) for k, v in kw.items()}
 

@@ -40,8 +40,8 @@ from pettingzoo import ParallelEnv
 from nmr_env.env import EnvConfig, FormationEnv, split_kwargs
 from nmr_env.scenario import ScenarioConfig
 from nmr_env.worlds import (
-    HELD_OUT_SEEDS,
     WORLD_KEYS,
+    WORLD_SEEDS_STOP,
     ProceduralWorldConfig,
     acceptance,
     draw_training_seed,
@@ -114,7 +114,7 @@ class ProceduralFormationEnv(ParallelEnv):
             interface, and scenario fields the world leaves alone (``sensing``, ``channel``, ...).
 
     ``reset(seed, options={"world_seed": s})`` runs world ``s`` instead of a drawn one (a
-    held-out seed of :data:`nmr_env.worlds.HELD_OUT_SEEDS` included); other options go to the
+    held-out or validation seed included, :mod:`nmr_env.worlds`); other options go to the
     world's env (which has none). ``infos[agent]["world_seed"]`` of every reset says which world
     runs.
     """
@@ -192,8 +192,8 @@ class ProceduralFormationEnv(ParallelEnv):
         if world_seed is None:
             world_seed = draw_training_seed(self._rng)
         elif isinstance(world_seed, bool) or not isinstance(world_seed, (int, np.integer)) \
-                or not 0 <= world_seed < HELD_OUT_SEEDS.stop:
-            raise ValueError(f"world_seed must be an integer in [0, {HELD_OUT_SEEDS.stop}), got {world_seed!r}")
+                or not 0 <= world_seed < WORLD_SEEDS_STOP:
+            raise ValueError(f"world_seed must be an integer in [0, {WORLD_SEEDS_STOP}), got {world_seed!r}")
         episode_seed = int(self._rng.integers(2**63))
         self._env.close()
         self._env = self._build(int(world_seed))

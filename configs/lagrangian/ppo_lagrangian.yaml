@@ -1,9 +1,13 @@
-# PPO-Lagrangian from scratch (no expert): python -m training.lagrangian --config configs/lagrangian/ppo_lagrangian.yaml
+# PPO-Lagrangian from scratch (no expert) with the cost-normalised dual step (the measured choice of
+# docs/results/dual_update/), trained across topologies: the six fixed chain worlds of the comparison
+# and procedural trees of 5 and 7 followers (a copy's own world), so that the cost limit holds on
+# trees too (issue 19 item 4). Shipped as models/ppo_lagrangian:
+# python -m training.lagrangian --config lagrangian/ppo_lagrangian
 # (Lagrangian configs live in configs/lagrangian/: every configs/*.yaml is a training.train TrainConfig.)
 name: ppo_lagrangian
 seed: 0
 total_timesteps: 3000000
-n_envs: 6
+n_envs: 8
 env:
   base_controller: null
   terminate_on_violation: false
@@ -17,6 +21,8 @@ train_scenarios:
   - {disturbance_amplitude: 5.0, disturbance_random: true}
   - {leader: circle}
   - {leader: figure_eight}
+  - {world: {kind: procedural, n_followers: 5, parents: [0, 1, 1, 2, 3]}}
+  - {world: {kind: procedural, n_followers: 7, parents: [0, 1, 1, 2, 2, 4, 5]}}
 ppo:
   learning_rate: 3.0e-4
   lr_schedule: linear
@@ -37,3 +43,9 @@ lagrangian:
   lr_lambda: 0.01
   lambda_init: 0.0
   lambda_max: 100.0
+  # the integral term alone of the PID multiplier (training.sb3.lagrangian.pid_update): dual ascent on
+  # the normalised error, clipped at the cap (docs/results/dual_update/); lr_lambda is ascent's, unused
+  update: pid
+  kp: 0.0
+  ki: 10.0
+  kd: 0.0

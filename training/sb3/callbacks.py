@@ -21,6 +21,7 @@ from tensorboard.compat.proto.summary_pb2 import Summary
 from tqdm import tqdm
 
 from nmr_env.env import FormationEnv
+from nmr_env.worlds import make_world_config, validation_worlds
 
 from ..config import TrainConfig, env_kwargs
 from ..rollout.episodes import Act, EpisodeRecording, run_episodes
@@ -59,7 +60,8 @@ class EpisodeMetricsCallback(BaseCallback):
 
 
 class FixedSeedEvalCallback(BaseCallback):
-    """``EvalCallback`` for the multi-agent env: deterministic episodes on fixed seeds.
+    """``EvalCallback`` for the multi-agent env: deterministic episodes on fixed seeds (on the run's
+    validation worlds with ``eval.validation``, one each).
 
     An evaluation runs the policy (observations normalised with the current training
     statistics) at the start of a new run and then at the first step at or past each multiple
@@ -91,6 +93,8 @@ class FixedSeedEvalCallback(BaseCallback):
         self.admissible = admissible
         self.seeds = list(range(cfg.eval.first_seed, cfg.eval.first_seed + cfg.eval.n_seeds))
         self.kwargs = env_kwargs(cfg, cfg.eval.scenario)
+        self.worlds = (validation_worlds(make_world_config(cfg.world), len(self.seeds))
+                       if cfg.eval.validation else None)
         self.best = -np.inf
         self.next_eval = 0
         self.last_eval: int | None = None
@@ -103,7 +107,7 @@ class FixedSeedEvalCallback(BaseCallback):
         return [*self.FIELDS, *(f"expert_{k}" for k in self.FIELDS[1:])]
 
     def _summary(self, act: Act | None, record: EpisodeRecording | None = None) -> dict[str, float]:
-        teams = [t for t, _, _ in run_episodes(self.kwargs, act, self.seeds, record=record)]
+        teams = [t for t, _, _ in run_episodes(self.kwargs, act, self.seeds, record=record, worlds=self.worlds)]
         return {k: float(np.mean([t[k] for t in teams])) for k in (*self.FIELDS[1:], *self.extra_metrics)}
 
     def _row(self, res: dict[str, float]) -> list[float]:

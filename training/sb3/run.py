@@ -166,8 +166,10 @@ def _train(cfg: TrainConfig, out: Path, resume: Path | None, force: bool, hooks:
         callbacks.append(RunCheckpointCallback(cfg.checkpoint_freq, out / CHECKPOINTS_DIR, hooks.checkpoint_files,
                                                best_dir=out / BEST_DIR))
     remaining = max(cfg.total_timesteps - start, 0)
-    print(f"training {cfg.name}{hooks.label}: {remaining} agent steps, {cfg.n_envs} env copies x "
-          f"{base.n_agents} followers = {venv.num_envs} slots, expert={cfg.env.get('base_controller', 'paper')!r}"
+    per_copy = (f"x {base.n_agents} followers" if base.n_agents is not None else
+                f"of {'+'.join(str(len(a)) for a in base.copy_agents)} followers")
+    print(f"training {cfg.name}{hooks.label}: {remaining} agent steps, {cfg.n_envs} env copies {per_copy}"
+          f" = {venv.num_envs} slots, expert={cfg.env.get('base_controller', 'paper')!r}"
           f" -> {out}", flush=True)
     t0 = time.perf_counter()
     model.learn(remaining, callback=CallbackList(callbacks), progress_bar=cfg.progress_bar,

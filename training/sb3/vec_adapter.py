@@ -1,8 +1,9 @@
 """PettingZoo parallel env -> stable-baselines3 ``VecEnv``, one slot per agent (parameter sharing).
 
 Several copies of a parallel env run in this process; every agent of every copy is one slot of
-the vector env, so one SB3 policy serves all followers. Slot ``c * n_agents + i`` is agent ``i``
-(in ``possible_agents`` order) of copy ``c``.
+the vector env, so one SB3 policy serves all followers. The slots of copy ``c`` follow those of
+copy ``c - 1``, its agents in ``possible_agents`` order (slot ``c * n + i`` when every copy has
+``n``); copies may have different agents (per-copy worlds: a chain beside a tree).
 
 Semantics are those of SB3's ``DummyVecEnv``:
 
@@ -64,8 +65,10 @@ class PettingZooVecEnv(SlotActions, VecEnv):
     """SB3 vector env over copies of a PettingZoo ``ParallelEnv`` with homogeneous agents.
 
     Args:
-        env_fns: one thunk per copy, each returning a *new* parallel env; all copies must have
-            the same agents and the same observation and action spaces.
+        env_fns: one thunk per copy, each returning a *new* parallel env; every agent of every
+            copy must have the same observation and action spaces (one shared policy). Copies may
+            have different agents (a chain of four beside a tree of six: per-copy worlds); each
+            keeps its own, fixed for the life of the env (SB3's slot count is fixed).
 
     ``get_attr``/``set_attr``/``env_method`` address slots; the slots of one copy share its
     env, so a call reaches each copy once and its answer is repeated for each of its slots.
@@ -77,46 +80,56 @@ class PettingZooVecEnv(SlotActions, VecEnv):
         self.envs: list[ParallelEnv] = [fn() for fn in env_fns]
         if len({id(e) for e in self.envs}) != len(self.envs):
             raise ValueError("env_fns returned the same env instance twice; each thunk must build a new env")
-        first = self.envs[0]
-        self.agents: list[str] = list(first.possible_agents)
-        obs_space = first.observation_space(self.agents[0])
-        act_space = first.action_space(self.agents[0])
+        self.copy_agents: list[list[str]] = [list(env.possible_agents) for env in self.envs]
+        first = self.copy_agents[0][0]
+        obs_space = self.envs[0].observation_space(first)
+        act_space = self.envs[0].action_space(first)
         for c, env in enumerate(self.envs):
-            if list(env.possible_agents) != self.agents:
-                raise ValueError(f"copy {c} has agents {env.possible_agents}, copy 0 has {self.agents}")
-            for a in self.agents:
+            for a in self.copy_agents[c]:
                 if env.observation_space(a) != obs_space or env.action_space(a) != act_space:
-                    raise ValueError(f"copy {c} agent {a!r}: spaces differ from copy 0's {self.agents[0]!r}; "
+                    raise ValueError(f"copy {c} agent {a!r}: spaces differ from copy 0's {first!r}; "
                                      "one shared policy needs identical spaces")
-        self.n_agents = len(self.agents)
         self.n_copies = len(self.envs)
+        self._offsets = np.cumsum([0, *(len(a) for a in self.copy_agents)]).tolist()
+        self._copy_of = np.repeat(np.arange(self.n_copies), np.diff(self._offsets))
         # VecEnv.__init__ queries render_mode through get_attr, which needs self.envs first.
-        super().__init__(self.n_copies * self.n_agents, obs_space, act_space)
+        super().__init__(self._offsets[-1], obs_space, act_space)
         self.buf_obs = np.zeros((self.num_envs, *obs_space.shape), dtype=obs_space.dtype)
         self.buf_rews = np.zeros(self.num_envs, dtype=np.float32)
         self.buf_dones = np.zeros(self.num_envs, dtype=bool)
 
+    @property
+    def agents(self) -> list[str]:
+        """Copy 0's agents (every copy's when they are the same: :attr:`copy_agents`)."""
+        return self.copy_agents[0]
+
+    @property
+    def n_agents(self) -> int | None:
+        """Agents per copy, or ``None`` when copies differ (:attr:`copy_agents`)."""
+        sizes = {len(a) for a in self.copy_agents}
+        return sizes.pop() if len(sizes) == 1 else None
+
     # -- slot bookkeeping -----------------------------------------------------------------
     def _slots(self, copy: int) -> range:
-        return range(copy * self.n_agents, (copy + 1) * self.n_agents)
+        return range(self._offsets[copy], self._offsets[copy + 1])
 
     def _copy_seed(self, copy: int) -> int | None:
         # Every slot of a copy carries the copy's seed (see ``seed``); read the first.
-        return self._seeds[copy * self.n_agents]
+        return self._seeds[self._offsets[copy]]
 
     def _copy_options(self, copy: int) -> dict[str, Any]:
-        return self._options[copy * self.n_agents]
+        return self._options[self._offsets[copy]]
 
     def _write_obs(self, copy: int, obs: dict[str, np.ndarray]) -> None:
-        for i, a in enumerate(self.agents):
-            self.buf_obs[copy * self.n_agents + i] = obs[a]
+        for a, s in zip(self.copy_agents[copy], self._slots(copy), strict=True):
+            self.buf_obs[s] = obs[a]
 
     # -- VecEnv API -----------------------------------------------------------------------
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Copy ``c`` is reset with ``seed + c`` at the next ``reset()`` (one entry per slot)."""
         if seed is None:
             seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
-        self._seeds = [seed + c for c in range(self.n_copies) for _ in range(self.n_agents)]
+        self._seeds = [seed + int(c) for c in self._copy_of]
         return self._seeds
 
     def reset(self) -> VecEnvObs:
@@ -124,8 +137,8 @@ class PettingZooVecEnv(SlotActions, VecEnv):
             options = self._copy_options(c)
             obs, infos = env.reset(seed=self._copy_seed(c), options=options or None)
             self._write_obs(c, obs)
-            for i, a in enumerate(self.agents):
-                self.reset_infos[c * self.n_agents + i] = infos.get(a, {})
+            for a, s in zip(self.copy_agents[c], self._slots(c), strict=True):
+                self.reset_infos[s] = infos.get(a, {})
         # As in DummyVecEnv, seeds and options apply to one reset only.
         self._reset_seeds()
         self._reset_options()
@@ -135,18 +148,18 @@ class PettingZooVecEnv(SlotActions, VecEnv):
         actions = self._take_actions()
         infos_out: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         for c, env in enumerate(self.envs):
-            sl = self._slots(c)
-            act = {a: actions[s] for a, s in zip(self.agents, sl, strict=True)}
+            sl, agents = self._slots(c), self.copy_agents[c]
+            act = {a: actions[s] for a, s in zip(agents, sl, strict=True)}
             obs, rew, term, trunc, infos = env.step(act)
-            terminated = [bool(term[a]) for a in self.agents]
-            truncated = [bool(trunc[a]) for a in self.agents]
+            terminated = [bool(term[a]) for a in agents]
+            truncated = [bool(trunc[a]) for a in agents]
             done = [t or u for t, u in zip(terminated, truncated, strict=True)]
             if any(done) and not all(done):
                 raise RuntimeError(
-                    f"copy {c}: agents ended at different steps (done={dict(zip(self.agents, done, strict=True))}); "
+                    f"copy {c}: agents ended at different steps (done={dict(zip(agents, done, strict=True))}); "
                     "PettingZooVecEnv needs all agents of a copy to end together"
                 )
-            for i, (a, s) in enumerate(zip(self.agents, sl, strict=True)):
+            for i, (a, s) in enumerate(zip(agents, sl, strict=True)):
                 self.buf_rews[s] = rew[a]
                 self.buf_dones[s] = done[i]
                 info = dict(infos.get(a, {}))
@@ -157,7 +170,7 @@ class PettingZooVecEnv(SlotActions, VecEnv):
             if done[0]:
                 # Like DummyVecEnv: no seed here, the copy's own random stream continues.
                 obs, reset_infos = env.reset()
-                for a, s in zip(self.agents, sl, strict=True):
+                for a, s in zip(agents, sl, strict=True):
                     self.reset_infos[s] = reset_infos.get(a, {})
             self._write_obs(c, obs)
         return self.buf_obs.copy(), self.buf_rews.copy(), self.buf_dones.copy(), infos_out
@@ -167,7 +180,7 @@ class PettingZooVecEnv(SlotActions, VecEnv):
             env.close()
 
     def _copies_of(self, indices: VecEnvIndices) -> list[int]:
-        return [i // self.n_agents for i in self._get_indices(indices)]
+        return [int(self._copy_of[i]) for i in self._get_indices(indices)]
 
     def _per_copy(self, indices: VecEnvIndices, fn: Callable[[ParallelEnv], Any]) -> list[Any]:
         # Slots of one copy share its env: call once per copy, answer once per slot.
