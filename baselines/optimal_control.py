@@ -62,7 +62,7 @@ from nmr_env.scenario import ScenarioConfig
 from nmr_env.worlds import HELD_OUT_SEEDS, held_out_worlds, make_world_config
 
 __all__ = ["MARGIN", "STARTS", "FormationProblem", "Ocp", "OcpSolution", "Reference", "Resimulation",
-           "controller_start",
+           "UnsolvedError", "controller_start",
            "disturbance",
            "episode_rms", "episodes", "formation_problem", "hold_start", "main", "predicted", "reference",
            "resimulate", "solve_multiple_shooting", "symbolic", "torque_bound", "write_reference"]
@@ -444,6 +444,14 @@ class Reference:
     best: str
 
 
+class UnsolvedError(RuntimeError):
+    """IPOPT solved a problem from none of its starting points; ``starts`` is what each reached."""
+
+    def __init__(self, message: str, starts: dict[str, dict[str, Any]]):
+        super().__init__(message)
+        self.starts = starts
+
+
 def reference(problem: FormationProblem, starts: Sequence[str] = STARTS, max_iter: int = 500,
               progress: bool = True) -> tuple[Reference, OcpSolution]:
     """Solve ``problem`` from every starting point (a controller's episode, or ``hold``), keep the
@@ -464,8 +472,8 @@ def reference(problem: FormationProblem, starts: Sequence[str] = STARTS, max_ite
                   f"{r['rms_zd']:.5f} m ({sol.status}, {sol.iterations} iterations, {sol.wall_s:.0f} s)", flush=True)
     ok = {k: s for k, s in found.items() if s.success}
     if not ok:
-        raise RuntimeError(f"IPOPT solved {problem.name!r} from none of {list(starts)}: "
-                           f"{ {k: s.status for k, s in found.items()} }")
+        raise UnsolvedError(f"IPOPT solved {problem.name!r} from none of {list(starts)}: "
+                            f"{ {k: s.status for k, s in found.items()} }", report)
     best = min(ok, key=lambda k: ok[k].cost)
     run = resimulate(problem, ok[best].u)
     return (Reference(problem.name, problem.seed, problem.horizon_s, problem.tau_bound, math.sqrt(ok[best].cost),
@@ -573,8 +581,10 @@ def write_reference(out: Path, refs: Sequence[dict[str, Any]], meta: Mapping[str
             else:
                 cells.append("-")
         cap = "-" if r["zphi_cap"] is None else f"{r['zphi_cap']:.4f}"
-        lines.append(f"| {r['name']} (seed {r['seed']}) | {r['tau_bound']:.0f} | {cap} | {r['rms_zd']:.4f} | "
-                     f"{r['resimulated_rms_zd']:.4f} | {r['rms_zphi']:.4f} | {r['best']} | {cells[0]} | {cells[1]} |")
+        found = ("not solved | - | - | -" if r["rms_zd"] is None else
+                 f"{r['rms_zd']:.4f} | {r['resimulated_rms_zd']:.4f} | {r['rms_zphi']:.4f} | {r['best']}")
+        lines.append(f"| {r['name']} (seed {r['seed']}) | {r['tau_bound']:.0f} | {cap} | {found} | {cells[0]} | "
+                     f"{cells[1]} |")
     pols = [p for p in meta["named"] if any(p in r["policies"] for r in refs)]
     lines += ["", "The named policies on every episode, RMS z_d [m] (and its excess over the reference; `-`: the "
               "episode ended early or had a violation):", "",
@@ -601,7 +611,10 @@ def _finite(v: Any) -> bool:
     return isinstance(v, (int, float)) and math.isfinite(v)
 
 
-def _excess(value: float, ref: float) -> str:
+def _excess(value: float, ref: float | None) -> str:
+    """``value`` above the reference ``ref`` in percent (``no reference`` when it was not solved)."""
+    if ref is None:
+        return "no reference"
     return f"{100 * (value / ref - 1):+.0f}%".replace("-", "\u2212")
 
 
@@ -659,12 +672,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             cap = min(kept)
         bound = a.tau_bound if a.tau_bound is not None else torque_bound(doc, scen, seed)
         prob = formation_problem(name, fields, a.horizon, bound, seed, cap)
-        ref, _ = reference(prob, starts, max_iter=a.max_iter)
+        try:
+            ref, _ = reference(prob, starts, max_iter=a.max_iter)
+            found = {"rms_zd": ref.rms_zd, "resimulated_rms_zd": ref.resimulated_rms_zd, "rms_zphi": ref.rms_zphi,
+                     "best": ref.best, "starts": ref.starts}
+        except UnsolvedError as e:  # recorded as unsolved: the other episodes still get their reference
+            print(f"  {name}: {e}", flush=True)
+            found = {"rms_zd": None, "resimulated_rms_zd": None, "rms_zphi": None, "best": None, "starts": e.starts}
         refs.append({"name": name, "scenario": scen, "seed": seed, "tau_bound": bound,
-                     "zphi_cap": None if math.isinf(cap) else cap,
-                     "rms_zd": ref.rms_zd, "resimulated_rms_zd": ref.resimulated_rms_zd, "rms_zphi": ref.rms_zphi,
-                     "best": ref.best,
-                     "starts": {k: {kk: vv for kk, vv in v.items() if kk != "wall_s"} for k, v in ref.starts.items()},
+                     "zphi_cap": None if math.isinf(cap) else cap, **found,
+                     "starts": {k: {kk: vv for kk, vv in v.items() if kk != "wall_s"}
+                                for k, v in found["starts"].items()},
                      "policies": {q: episode_rms(t, cfg, a.horizon, full) for q, t in mine.items()
                                   if q in classical or q in learned},
                      "policies_zphi": {q: v for q, v in zphi.items() if q in classical or q in learned}})

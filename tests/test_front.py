@@ -18,6 +18,7 @@ from training.reports.front import (
     front_members,
     lower_front,
     unspanned,
+    unspanned_families,
 )
 from training.stats import mean_ci95
 
@@ -118,6 +119,17 @@ def test_beyond_the_span_is_not_judged_and_a_win_that_pays_is_no_win():
     assert unspanned(episode_table(doc["episodes"]), ["a", "b"], ["few", "zphi"], ["s"], [1, 2, 3]) == {"s": ["few"]}
 
 
+def test_a_family_whose_own_curve_stops_above_a_policys_events_is_short_there():
+    # the front (a, b) spans the policy at 2,000 events, but family g's coarsest point (b, 4,000
+    # events) does not: a front segment from a to b would pass where g was never run
+    points = {"a": (1000, 0.03, 0.02, 10.0), "b": (4000, 0.02, 0.02, 10.0), "p": (2000, 0.025, 0.02, 10.0)}
+    table = episode_table(_doc(points, ["a", "b"])["episodes"])
+    assert unspanned(table, ["a", "b"], ["p"], ["s"], [1, 2, 3]) == {}
+    assert unspanned_families(table, {"f": ["a"], "g": ["b"]}, ["p"], ["s"], [1, 2, 3]) == {"g": ["s"]}
+    assert unspanned_families(table, {"f": ["a"], "g": ["b", "a"]}, ["p"], ["s"], [1, 2, 3]) == {}
+    assert unspanned_families(table, {"g": ["b"]}, ["p"], ["elsewhere"], [1, 2, 3]) == {}
+
+
 def test_a_results_file_without_the_torque_metric_is_not_held_against_a_policy():
     eps = _episodes({"a": (1000, 0.03, 0.02, 1.0), "b": (4000, 0.02, 0.02, 1.0), "p": (2000, 0.01, 0.01, 1.0)})
     for e in eps:
@@ -176,14 +188,15 @@ def test_an_evaluation_extends_the_sweep_until_the_front_spans_the_policies(tmp_
                         plots=False, lambda_sweep_values=[0.02], front_families=["expert"],
                         lambda_extension=[(0.6, None), (0.9, 0.5)], trigger_sweep_values=())
     front = doc["meta"]["front"]
-    assert front["extended"] == [{"lam": 0.6, "lam2": None, "scenarios": ["paper"]}] and front["unspanned"] == {}
+    assert front["extended"] == [{"family": "expert", "lam": 0.6, "lam2": None, "scenarios": ["paper"]}]
+    assert front["unspanned"] == {} and front["unspanned_families"] == {}
     assert front["points"] == ["expert_lam0.02", "expert_lam0.6"]
     assert "expert_lam0.9_floor0.5" not in doc["meta"]["policies"] and "expert_lam0.6" in doc["meta"]["policies"]
     assert doc["meta"]["sweeps"]["expert"]["points"] == {"expert_lam0.02": 0.02, "expert_lam0.6": 0.6}
     (_, rows), = compare_all(doc, ["ppo_trigger"], ["paper"]).values()
     assert rows[0].verdict != "beyond"
     report = (tmp_path / "report.md").read_text()
-    assert "## Against the classical front" in report and "events, on paper: λ = 0.6)" in report
+    assert "## Against the classical front" in report and "events, `expert` at λ = 0.6 (on paper))" in report
     assert np.isfinite(rows[0].peak_wheel_tau)
 
 

@@ -134,3 +134,41 @@ def test_a_bearing_budget_is_kept_and_costs_distance_error():
     assert capped.rms_zphi <= cap * (1 + 1e-6) and capped.rms_zd > ref.rms_zd
     with pytest.raises(ValueError, match=r"zphi_cap = 0.0 is invalid"):
         formation_problem("paper", SCENARIOS["paper"], 0.06, 400.0, 0, zphi_cap=0.0)
+
+
+def test_the_command_records_an_unsolved_episode_and_goes_on(tmp_path, monkeypatch):
+    # the command's bookkeeping on a synthetic evaluation, the solver replaced: an episode IPOPT solves
+    # from no start is a row "not solved" (the others keep their reference), not the end of the command
+    import json
+
+    import baselines.optimal_control as oc
+
+    fields = {"leader": "circle", "episode_seconds": 4.0}
+    team = {"violations": 0, "length": 200, "rms_zd": 0.03, "rms_zd_ss": 0.01, "rms_zphi": 0.05, "rms_zphi_ss": 0.02,
+            "peak_wheel_tau": 40.0}
+    episodes = [{"policy": p, "scenario": s, "seed": 7, "team": dict(team)}
+                for p in ("expert", "ppo_x") for s in ("paper", "circle")]
+    doc = {"meta": {"scenarios": {"paper": {"episode_seconds": 4.0}, "circle": fields}, "seeds": [7],
+                    "policies": ["expert", "ppo_x"], "models": {"ppo_x": "models/x"}, "front": {"points": ["expert"]}},
+           "episodes": episodes}
+    (tmp_path / "results.json").write_text(json.dumps(doc))
+    monkeypatch.setattr(oc, "formation_problem", lambda name, *a: name)
+    start = {"start_rms_zd": 0.05, "rms_zd": 0.04, "status": "Maximum_Iterations_Exceeded", "iterations": 3}
+
+    def fake_reference(name, starts, max_iter):
+        if name == "circle":
+            raise oc.UnsolvedError("IPOPT solved 'circle' from none of ['hold']", {"hold": dict(start)})
+        ref = oc.Reference(name, 7, 2.0, 40.0, 0.02, 0.0201, 0.04, {"hold": {**start, "status": "Solve_Succeeded",
+                                                                            "wall_s": 1.0}}, "hold")
+        return ref, None
+
+    monkeypatch.setattr(oc, "reference", fake_reference)
+    assert oc.main(["--results", str(tmp_path / "results.json"), "--scenarios", "paper,circle", "--held-out", "0",
+                    "--starts", "hold", "--out", str(tmp_path / "out")]) == 0
+    refs = {r["name"]: r for r in json.loads((tmp_path / "out" / "reference.json").read_text())["episodes"]}
+    assert refs["paper"]["rms_zd"] == 0.02 and refs["circle"]["rms_zd"] is None
+    assert refs["circle"]["starts"]["hold"]["status"] == "Maximum_Iterations_Exceeded"
+    readme = (tmp_path / "out" / "README.md").read_text()
+    # the policies' transient RMS (the first 2 s of 4) from their whole and steady-state RMS: 0.0412 m
+    assert "| circle (seed 7) | 40 | 0.0678 | not solved | - | - | - | `expert` 0.0412 (no reference) |" in readme
+    assert "| `ppo_x` | 0.0412 (+106%) | 0.0412 (no reference) |" in readme

@@ -180,15 +180,17 @@ def test_trigger_usage_counts_steps_at_the_bound():
     act = np.zeros((10, 4, 4))
     act[:, :, 2] = 1.5  # clipped to 1: at the bound
     act[:5, :, 3] = 0.95
+    act[5:7, :, 3] = -0.95
     traced = SimpleNamespace(policy="trig", scenario="paper", seed=1, trace={"action": act})
     residual = SimpleNamespace(policy="res", scenario="paper", seed=1, trace={"action": np.zeros((10, 4, 2))})
     fixed = SimpleNamespace(policy="trig_fixed1", scenario="paper", seed=1, trace={"action": act})
     rows = trigger_usage([traced, residual, fixed, SimpleNamespace(policy="x", scenario="paper", seed=1, trace=None)],
                          skip=["trig_fixed1"])
-    assert [(r["policy"], r["at_bound"]) for r in rows] == [("trig", (1.0, 0.5))]
-    assert rows[0]["mean"] == pytest.approx((1.0, 0.475))
+    assert [(r["policy"], r["at_bound"], r["at_lower"]) for r in rows] == [("trig", (1.0, 0.5), (0.0, 0.2))]
+    assert rows[0]["mean"] == pytest.approx((1.0, 0.285))
     meta = {"sweeps": {"trig": {"points": {"trig_fixed1": 1.0}}}}
-    assert "| `trig` | paper | 100.0% | 50.0% | +1.000 | +0.475 |" in "\n".join(_trigger_section([traced, fixed], meta))
+    row = "| `trig` | paper | 100.0% | 50.0% | 0.0% | 20.0% | +1.000 | +0.285 |"
+    assert row in "\n".join(_trigger_section([traced, fixed], meta))
 
 
 def test_a_results_file_without_a_front_reads_the_evaluations_classical_baselines():

@@ -19,7 +19,9 @@ from nmr_env.scenario import ScenarioConfig
 from nmr_env.worlds import (
     HELD_OUT_SEEDS,
     TRAIN_SEEDS,
+    VALIDATION_SEEDS,
     WORLD_KEYS,
+    WORLD_SEEDS_STOP,
     ProceduralWorldConfig,
     draw_training_seed,
     held_out_worlds,
@@ -232,8 +234,11 @@ def test_held_out_seeds_are_never_training_seeds():
     assert held["procedural_0005"] == sample_world_kwargs(CONFIG, HELD_OUT_SEEDS.start + 5)
     assert held["procedural_0005"] != sample_world_kwargs(CONFIG, 5)
     assert set(held["procedural_0006"]) == set(WORLD_KEYS)
+    # past the held-out seeds lie the validation ones (nmr_env.worlds.VALIDATION_SEEDS), then nothing
+    assert HELD_OUT_SEEDS.stop <= VALIDATION_SEEDS.start and VALIDATION_SEEDS.stop == WORLD_SEEDS_STOP
+    assert set(sample_world_kwargs(CONFIG, VALIDATION_SEEDS.start)) == set(WORLD_KEYS)
     with pytest.raises(ValueError, match="world seed"):
-        sample_world_kwargs(CONFIG, HELD_OUT_SEEDS.stop)
+        sample_world_kwargs(CONFIG, WORLD_SEEDS_STOP)
 
 
 # -- the env -----------------------------------------------------------------------------------------

@@ -153,7 +153,8 @@ def test_the_committed_report_tables_agree_with_the_results_file(summary):
     # the front's extension points ran only on the scenarios that needed them; every other pair must be there
     front = doc["meta"].get("front", {})
     extended = {f"{family}_lam{e['lam']:g}" + ("" if e["lam2"] is None else f"_floor{e['lam2']:g}"): e["scenarios"]
-                for e in front.get("extended", []) for family in front["families"]}
+                for e in front.get("extended", []) for family in front["families"]
+                if e.get("family", family) == family}  # an entry without a family: every family (older files)
     skipped = 0
     for scen in scenarios:
         section = report.split(f"### {scen} ", 1)[1].split("\n### ", 1)[0]

@@ -29,11 +29,12 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("training.reports", "training.reports.front", "training.reports.report", "training.reports.readme_tables",
      "training.reports.marl_table", "training.reports.dual_table"),
     ("training.evaluation", "training.evaluation.results",
-     "training.evaluation.policies", "training.evaluation.sweeps", "training.evaluation.suite"),
+     "training.evaluation.policies", "training.evaluation.selection", "training.evaluation.sweeps",
+     "training.evaluation.suite"),
     # the commands: each imports only the layers below, never another command
     ("training.train", "training.lagrangian", "training.evaluate", "training.marl_eval", "training.main",
      "training.sweep", "training.throughput", "training.convert_stats", "training.rllib_example",
-     "training.readme_tables", "training.world_acceptance"),
+     "training.readme_tables", "training.world_acceptance", "training.select"),
 )
 """Lowest first. Within a layer a module may import the ones listed before it, except in the
 last layer (the commands), whose modules never import each other."""

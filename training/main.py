@@ -10,8 +10,9 @@
    ``expert_continuous``, ``computed_torque``, ``computed_torque_ff``, ``paper_tuned``), the
    policy just trained (``ppo_residual``) and, when they exist, the shipped policies of
    ``models/`` (:data:`SHIPPED`: the larger-budget residual ``ppo_residual_shipped``, the learned
-   trigger ``ppo_trigger``, the safe from-scratch ``ppo_lagrangian``, the residual trained on
-   procedural worlds ``ppo_residual_procedural``; ``--shipped-dir DIR`` for
+   trigger ``ppo_trigger``, the learned trigger on the strongest base ``ppo_trigger_ctff``, the safe
+   from-scratch ``ppo_lagrangian``, the residual trained on procedural worlds
+   ``ppo_residual_procedural``; ``--shipped-dir DIR`` for
    another directory) on the whole suite (the named worlds and the held-out procedural set) with
    ``--n-seeds`` seeds, every classical family of the front (:data:`training.evaluate.FRONT_FAMILIES`)
    at every threshold of the lambda sweep (:data:`training.evaluate.LAMBDA_SWEEP`, extended while a
@@ -45,7 +46,7 @@ from .shipped import MODELS_DIR
 
 DEFAULT_SHIPPED = MODELS_DIR
 SHIPPED = {"ppo_residual_shipped": "ppo_residual", "ppo_residual_procedural": "ppo_residual_procedural",
-           "ppo_trigger": "ppo_trigger", "ppo_lagrangian": "ppo_lagrangian"}
+           "ppo_trigger": "ppo_trigger", "ppo_trigger_ctff": "ppo_trigger_ctff", "ppo_lagrangian": "ppo_lagrangian"}
 """Evaluation name -> directory under ``--shipped-dir`` of the shipped policies the main job evaluates."""
 # Fits the 10-minute budget of the main job on 2 cores together with the evaluation.
 DEFAULT_BUDGET = 1_500_000

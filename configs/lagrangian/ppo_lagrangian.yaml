@@ -1,7 +1,8 @@
 # PPO-Lagrangian from scratch (no expert) with the cost-normalised dual step (the measured choice of
 # docs/results/dual_update/), trained across topologies: the six fixed chain worlds of the comparison
-# and procedural trees of 5 and 7 followers (a copy's own world), so that the cost limit holds on
-# trees too (issue 19 item 4). Shipped as models/ppo_lagrangian:
+# and two fixed trees of 5 and 6 followers (not the evaluation's tree_7), so that the cost limit holds
+# on trees too (issue 19 item 4; procedural trees from scratch diverged: docs/results/dual_update/).
+# Shipped as models/ppo_lagrangian:
 # python -m training.lagrangian --config lagrangian/ppo_lagrangian
 # (Lagrangian configs live in configs/lagrangian/: every configs/*.yaml is a training.train TrainConfig.)
 name: ppo_lagrangian
@@ -21,8 +22,8 @@ train_scenarios:
   - {disturbance_amplitude: 5.0, disturbance_random: true}
   - {leader: circle}
   - {leader: figure_eight}
-  - {world: {kind: procedural, n_followers: 5, parents: [0, 1, 1, 2, 3]}}
-  - {world: {kind: procedural, n_followers: 7, parents: [0, 1, 1, 2, 2, 4, 5]}}
+  - {n_followers: 5, parents: [0, 1, 1, 2, 3], phi_des: [0.0, 0.35, -0.35, 0.35, -0.35]}
+  - {n_followers: 6, parents: [0, 1, 1, 2, 3, 4], phi_des: [0.0, 0.35, -0.35, 0.0, 0.0, 0.3]}
 ppo:
   learning_rate: 3.0e-4
   lr_schedule: linear

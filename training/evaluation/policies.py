@@ -31,7 +31,7 @@ __all__ = ["AGENT_INTERFACE_KEYS", "ALIASES", "CLASSICAL", "Policy", "is_marl", 
 # training config. The reward weights come from the evaluation's reference config instead.
 AGENT_INTERFACE_KEYS = ("base_controller", "residual_limit", "decimation", "trigger", "tau_max",
                         "obs_k_d", "obs_k_phi", "v_scale", "omega_scale", "tau_scale", "trigger_action",
-                        "observe_channel", "terminate_on_violation")
+                        "trigger_exponents", "observe_channel", "terminate_on_violation")
 """``terminate_on_violation`` is the policy's too: a from-scratch policy trained to continue past a
 violation and pay its cost is scored that way, not with an episode cut at the first violation."""
 

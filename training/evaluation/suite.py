@@ -30,7 +30,7 @@ from nmr_env.named_scenarios import SCENARIOS as NAMED_SCENARIOS
 from nmr_env.worlds import HELD_OUT_SEEDS, ProceduralWorldConfig, held_out_worlds
 
 from ..config import DEFAULT_CONFIG, MAX_SEED, TrainConfig, env_kwargs, load_config
-from ..reports.front import episode_table, unspanned
+from ..reports.front import episode_table, unspanned, unspanned_families
 from ..reports.report import write_report
 from ..rollout.episodes import EpisodeRecording, run_episodes
 from ..rollout.video import video_name, write_video
@@ -201,10 +201,11 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
     ``n_seeds``); the results' ``meta`` names them under ``sweeps``. The classical front
     (:mod:`training.reports.front`: the families' points and every policy without a learned action,
     on the sweeps' seeds, ``meta["front"]``) must span the events of every
-    other policy: while one sends fewer events than every classical point on some scenario, the
-    families are also run at the next threshold ``(lambda, lambda2)`` of ``lambda_extension`` on those
-    scenarios (the ones with a ``lambda`` above the sweep's),
-    and ``meta["front"]`` says which were added and where the front still does not reach.
+    other policy, and so must each family's own curve: while a policy sends fewer events than a
+    family's coarsest point on some scenario, that family is also run at the next threshold
+    ``(lambda, lambda2)`` of ``lambda_extension`` there (the ones with a ``lambda`` above the
+    sweep's), and ``meta["front"]`` says which were added (``extended``), where the front still does
+    not reach (``unspanned``) and which families still do not (``unspanned_families``).
     ``workers`` > 1 runs the policies and sweep points in that many processes (:func:`_run_jobs`),
     with the same results.
     """
@@ -263,8 +264,8 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
         classical = [p.name for p in pols if p.act is None] + [q.name for q in sweep]
         # the policies judged against the front (not the fixed-trigger curves, which are drawn beside it)
         others = [p.name for p in pols if p.name not in classical]
-        added, short = _extend_front(family_points, extension, classical, others, names, scens, seeds[:sweep_seeds],
-                                     scoring, workers, results)
+        added, short, families_short = _extend_front(family_points, extension, classical, others, names, scens,
+                                                     seeds[:sweep_seeds], scoring, workers, results)
     except BaseException as e:  # stopped half-way (an error, Ctrl-C): what ran is kept, then it goes on up
         if results:
             # beside, not over, the results of an earlier complete evaluation into the same out
@@ -281,7 +282,7 @@ def evaluate_main(policies: Sequence[str], out: str | Path, model: str | None = 
     meta["policies"] += [q.name for f in families for q in family_points[f] if q.name not in meta["policies"]]
     if families:
         meta["front"] = {"families": families, "points": classical, "seeds": seeds[:sweep_seeds],
-                         "extended": added, "unspanned": short,
+                         "extended": added, "unspanned": short, "unspanned_families": families_short,
                          # an agent's own limit (AGENT_INTERFACE_KEYS: the scoring env's never reaches its episodes)
                          "tau_max": {p.name: _limit(p.env.get("tau_max", math.inf)) for p in pols + swept}}
     sweeps = _sweeps_meta(family_points, fixed, trigger_sweep_values, seeds[:sweep_seeds], meta["policies"])
@@ -320,37 +321,43 @@ def _extend_front(family_points: dict[str, list[Policy]], extension: Sequence[tu
                   classical: list[str],
                   others: Sequence[str], names: Sequence[str], scens: Mapping[str, Any], seeds: Sequence[int],
                   scoring: Mapping[str, Any], workers: int, results: list[EpisodeResult]
-                  ) -> tuple[list[dict[str, Any]], dict[str, list[str]]]:
-    """Run every family at the next coarser threshold of ``extension``, on the scenarios where some
-    policy of ``others`` sends fewer events than every classical point (:func:`unspanned`), while
-    there are such scenarios; the thresholds added with the scenarios each ran on (``family_points``
-    and ``classical`` grow by their points) and where the front still falls short."""
+                  ) -> tuple[list[dict[str, Any]], dict[str, list[str]], dict[str, list[str]]]:
+    """Run each family at the next coarser threshold of ``extension`` on the scenarios where some
+    policy of ``others`` sends fewer events than that family's coarsest point
+    (:func:`unspanned_families`), while there are such families: every family's own curve, not only
+    the front as a whole, is carried to the policies' events, so the front there is never a long
+    segment to a weaker family's point across events a stronger family was not run at. Returns the
+    thresholds added (family, threshold, scenarios; ``family_points`` and ``classical`` grow by their
+    points), where the front still falls short (:func:`unspanned`) and which families still do."""
     added: list[dict[str, Any]] = []
 
-    def short() -> dict[str, list[str]]:
-        table = episode_table({"policy": r.policy, "scenario": r.scenario, "seed": r.seed, "team": r.team}
-                              for r in results)
-        return unspanned(table, classical, others, names, seeds)
+    def table() -> dict:
+        return episode_table({"policy": r.policy, "scenario": r.scenario, "seed": r.seed, "team": r.team}
+                             for r in results)
 
-    missing = short() if family_points else {}
+    def families_short() -> dict[str, list[str]]:
+        names_of = {f: [q.name for q in pts] for f, pts in family_points.items()}
+        return unspanned_families(table(), names_of, others, names, seeds)
+
+    missing = families_short() if family_points and others else {}
     for lam, lam2 in extension:
         if not missing:
             break
-        print(f"the classical front does not reach the events of {missing}; adding lambda = {lam:g}"
-              + ("" if lam2 is None else f", lambda2 = {lam2:g} N m") + " there", flush=True)
-        points = [family_point(f, lam, lam2) for f in family_points]
-        short_scens = {s: scens[s] for s in missing}
+        at = f"lambda = {lam:g}" + ("" if lam2 is None else f", lambda2 = {lam2:g} N m")
+        print(f"families short of the policies' events: {missing}; adding {at} there", flush=True)
+        points = {f: family_point(f, lam, lam2) for f in missing}
         if workers == 1:
-            evaluate_suite(points, short_scens, seeds, scoring, into=results)
+            for f, q in points.items():
+                evaluate_suite([q], {s: scens[s] for s in missing[f]}, seeds, scoring, into=results)
         else:
-            _run_jobs([_Job(partial(family_point, f, lam, lam2), seeds) for f in family_points], short_scens, scoring,
-                      workers, into=results)
-        for f, q in zip(family_points, points, strict=True):
+            _run_jobs([_Job(partial(family_point, f, lam, lam2), seeds, only=tuple(missing[f])) for f in points],
+                      scens, scoring, workers, into=results)
+        for f, q in points.items():
             family_points[f].append(q)
             classical.append(q.name)
-        added.append({"lam": lam, "lam2": lam2, "scenarios": list(short_scens)})
-        missing = short()
-    return added, missing
+            added.append({"family": f, "lam": lam, "lam2": lam2, "scenarios": list(missing[f])})
+        missing = families_short()
+    return added, unspanned(table(), classical, others, names, seeds), missing
 
 
 def _limit(tau_max: Any) -> float | None:
@@ -390,6 +397,8 @@ class _Job:
     seeds: Sequence[int]
     record: bool = False
     """Record each scenario's first episode (for a video, written by the parent after the results)."""
+    only: tuple[str, ...] = ()
+    """Run only these of the evaluation's scenarios (none: all)."""
 
 
 def _run_job(job: _Job, scenarios: Mapping[str, Any], scoring: Mapping[str, Any]
@@ -413,7 +422,8 @@ def _run_jobs(jobs: Sequence[_Job], scenarios: Mapping[str, Any], scoring: Mappi
     """
     results = [] if into is None else into
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(_run_job, job, scenarios, scoring) for job in jobs]
+        futures = [pool.submit(_run_job, job, {s: scenarios[s] for s in job.only} if job.only else scenarios, scoring)
+                   for job in jobs]
         try:
             for future in futures:  # in job order; a failed job stops here with the earlier ones kept
                 chunk, recorded = future.result()

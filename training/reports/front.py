@@ -50,7 +50,7 @@ from ..stats import mean_ci95
 
 __all__ = ["FALLBACK_CLASSICAL", "VERDICTS", "Front", "FrontComparison", "FrontPoint", "Mixture", "build_front",
            "compare", "compare_all", "episode_table", "front_members", "front_seeds", "lower_front", "standing",
-           "unspanned"]
+           "unspanned", "unspanned_families"]
 
 FALLBACK_CLASSICAL = ("expert", "expert_continuous", "computed_torque", "computed_torque_ff", "paper_tuned")
 """The classical policies of a results file written before ``meta["front"]`` existed (the named
@@ -351,3 +351,28 @@ def unspanned(table: Table, classical: Sequence[str], others: Sequence[str], sce
         if low:
             out[scen] = low
     return out
+
+
+def unspanned_families(table: Table, family_points: Mapping[str, Sequence[str]], others: Sequence[str],
+                       scenarios: Sequence[str], seeds: Sequence[int]) -> dict[str, list[str]]:
+    """family -> the scenarios where a policy of ``others`` sends fewer mean events than the family's
+    coarsest point that ran there (only families with such a scenario): where that family's own
+    sweep must reach further, so that the front is not a long segment to a weaker family's point
+    across events where a stronger family was never run."""
+    out: dict[str, list[str]] = {}
+    for family, points in family_points.items():
+        short = []
+        for scen in scenarios:
+            coarsest = [float(np.mean([runs[s]["events"] for s in seeds if s in runs]))
+                        for runs in (table.get((q, scen)) for q in points) if runs]
+            if not coarsest:
+                continue
+            policies = [float(np.mean(m)) for m in
+                        ([runs[s]["events"] for s in seeds if s in runs]
+                         for runs in (table.get((pol, scen)) for pol in others) if runs) if m]
+            if policies and min(policies) < min(coarsest):
+                short.append(scen)
+        if short:
+            out[family] = short
+    return out
+

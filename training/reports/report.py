@@ -180,14 +180,17 @@ def _cost_section(doc: Mapping[str, Any]) -> list[str]:
 
 
 TRIGGER_BOUND = 0.9
-"""An exponent at or above this counts as at the upper bound (threshold x10**0.9 = x7.9 or more)."""
+"""A trigger action at or above this (at or below its negative) counts as at the upper (lower) bound:
+the top (bottom) 5% of the action's range [-1, 1], whatever exponent range the env maps it onto
+(``EnvConfig.trigger_exponents``)."""
 
 
 def trigger_usage(results: Sequence[Any], skip: Sequence[str] = ()) -> list[dict[str, Any]]:
-    """For each (policy, scenario) whose traced episode (the first seed) has the trigger exponents in
-    its actions (``trigger_action``), the share of agent steps with each channel's exponent at the
-    upper bound (>= :data:`TRIGGER_BOUND`, after the env's clip to [-1, 1]) and its mean; policies in
-    ``skip`` (the fixed-exponent sweep points) are left out."""
+    """For each (policy, scenario) whose traced episode (the first seed) has the trigger actions in
+    its actions (``trigger_action``), the share of agent steps with each channel's action at the
+    upper bound (>= :data:`TRIGGER_BOUND`, after the env's clip to [-1, 1]), at the lower bound
+    (<= its negative), and its mean; policies in ``skip`` (the fixed-exponent sweep points) are
+    left out."""
     rows = []
     for r in results:
         trace = getattr(r, "trace", None)
@@ -199,6 +202,7 @@ def trigger_usage(results: Sequence[Any], skip: Sequence[str] = ()) -> list[dict
         exps = action[..., 2:].reshape(-1, 2)
         rows.append({"policy": r.policy, "scenario": r.scenario, "seed": r.seed,
                      "at_bound": tuple(float(x) for x in (exps >= TRIGGER_BOUND).mean(0)),
+                     "at_lower": tuple(float(x) for x in (exps <= -TRIGGER_BOUND).mean(0)),
                      "mean": tuple(float(x) for x in exps.mean(0))})
     return rows
 
@@ -207,15 +211,19 @@ def _trigger_section(results: Sequence[Any] | None, meta: Mapping[str, Any]) -> 
     rows = trigger_usage(results or [], skip=sorted(_swept(meta)))
     if not rows:
         return []
-    lines = ["## The learned trigger's exponents", "",
-             f"Share of agent steps whose threshold exponent is at the upper bound (≥ {TRIGGER_BOUND:g}: thresholds "
-             f"×{10 ** TRIGGER_BOUND:.1f} to ×10) and the mean exponent, per channel (v, ω), in the traced episode "
-             "(the first seed) of each policy that chooses its trigger.", "",
-             "| policy | scenario | at bound, v | at bound, ω | mean exponent, v | mean exponent, ω |",
-             "|---|---|---|---|---|---|"]
+    lines = ["## The learned trigger's actions", "",
+             f"Share of agent steps whose trigger action (in [-1, 1], mapped onto the policy's exponent range "
+             f"`trigger_exponents`: -1..1 by default, -1..2 for `ppo_trigger_ctff`) is at the upper bound (≥ "
+             f"{TRIGGER_BOUND:g}: the coarsest thresholds it may choose) or at the lower one (≤ −{TRIGGER_BOUND:g}), "
+             "and the mean action, per channel (v, ω), in the traced episode (the first seed) of each policy that "
+             "chooses its trigger.", "",
+             "| policy | scenario | at upper bound, v | at upper bound, ω | at lower bound, v | at lower bound, ω "
+             "| mean action, v | mean action, ω |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| `{r['policy']}` | {r['scenario']} | {100 * r['at_bound'][0]:.1f}% | "
-                     f"{100 * r['at_bound'][1]:.1f}% | {r['mean'][0]:+.3f} | {r['mean'][1]:+.3f} |")
+                     f"{100 * r['at_bound'][1]:.1f}% | {100 * r['at_lower'][0]:.1f}% | {100 * r['at_lower'][1]:.1f}% | "
+                     f"{r['mean'][0]:+.3f} | {r['mean'][1]:+.3f} |")
     return lines + [""]
 
 
@@ -315,6 +323,12 @@ def _front_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]:
         headline.append("- The front does not reach the events of "
                         + "; ".join(f"{', '.join(f'`{p}`' for p in pols)} on {scen}" for scen, pols in short.items())
                         + f"{reach}: not judged there.")
+    for family, scens in (front_meta.get("unspanned_families") or {}).items():
+        steps = [e for e in extended if e.get("family") == family]
+        reach = "" if not steps else f" even at λ = {steps[-1]['lam']:g}" + (
+            "" if steps[-1]["lam2"] is None else f", λ2 = {steps[-1]['lam2']:g} N m")
+        headline.append(f"- `{family}`'s own curve does not reach the policies' fewest events on "
+                        f"{', '.join(scens)}{reach}: the front there is made of the other families.")
     lines += headline + ["", "| scenario | policy | events | RMS z_d [m] | front [m] | made of | gap [m] | gap "
                          "| RMS z_phi − front [rad] | wheel torque bound [N m] | verdict | not dominated |",
                          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -332,20 +346,20 @@ def _front_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]:
 
 
 def _extension_text(extended: Sequence[Mapping[str, Any]]) -> str:
-    """``on noisy_sensing: λ = 0.6, 0.8, 0.9, then λ2 = 0.25, 5 N m at λ = 0.9``: the thresholds an
-    evaluation added to its front, grouped by the scenarios they ran on."""
-    groups: dict[tuple[str, ...], list[Mapping[str, Any]]] = {}
+    """``computed_torque_ff at λ = 0.6 (on paper, circle), λ = 0.8 (on paper); ...``: the thresholds an
+    evaluation added to its front, per family (an entry without one, from results files before
+    per-family extensions, added every family), each with the scenarios it ran on."""
+    by_family: dict[str | None, list[Mapping[str, Any]]] = {}
     for e in extended:
-        groups.setdefault(tuple(e["scenarios"]), []).append(e)
+        by_family.setdefault(e.get("family"), []).append(e)
     parts = []
-    for scens, steps in groups.items():
-        lams = [f"{e['lam']:g}" for e in steps if e["lam2"] is None]
-        floors = [e for e in steps if e["lam2"] is not None]
-        text = f"on {', '.join(scens)}: " + (f"λ = {', '.join(lams)}" if lams else "")
-        for lam in dict.fromkeys(e["lam"] for e in floors):
-            text += (", then " if lams else "") + "λ2 = " + ", ".join(
-                f"{e['lam2']:g}" for e in floors if e["lam"] == lam) + f" N m at λ = {lam:g}"
-        parts.append(text)
+    for family, steps in by_family.items():
+        text = []
+        for e in steps:
+            at = f"λ = {e['lam']:g}" + ("" if e["lam2"] is None else f", λ2 = {e['lam2']:g} N m")
+            scens = e["scenarios"]
+            text.append(f"{at} (on {', '.join(scens) if len(scens) <= 3 else f'{len(scens)} scenarios'})")
+        parts.append(("every family" if family is None else f"`{family}`") + " at " + ", ".join(text))
     return "; ".join(parts)
 
 

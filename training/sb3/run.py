@@ -154,44 +154,47 @@ def _train(cfg: TrainConfig, out: Path, resume: Path | None, force: bool, hooks:
     start = model.num_timesteps
     model.set_logger(configure(str(out / LOGS_DIR / f"segment_{start}"), ["csv", "tensorboard"]))
 
-    callbacks: list[BaseCallback] = [*hooks.callbacks(out, model), EpisodeMetricsCallback()]
-    evaluator = None
-    if cfg.eval.freq:
-        evaluator = FixedSeedEvalCallback(cfg, out, resume=resume, extra_metrics=hooks.best_metrics,
-                                          admissible=hooks.best_admissible)
-        callbacks.append(evaluator)
-    if cfg.checkpoint_freq:
-        # after the evaluator: at a step where both fall, the checkpoint's copy of best/ already
-        # holds that step's evaluation, which the resumed evaluations.csv keeps
-        callbacks.append(RunCheckpointCallback(cfg.checkpoint_freq, out / CHECKPOINTS_DIR, hooks.checkpoint_files,
-                                               best_dir=out / BEST_DIR))
-    remaining = max(cfg.total_timesteps - start, 0)
-    per_copy = (f"x {base.n_agents} followers" if base.n_agents is not None else
-                f"of {'+'.join(str(len(a)) for a in base.copy_agents)} followers")
-    print(f"training {cfg.name}{hooks.label}: {remaining} agent steps, {cfg.n_envs} env copies {per_copy}"
-          f" = {venv.num_envs} slots, expert={cfg.env.get('base_controller', 'paper')!r}"
-          f" -> {out}", flush=True)
-    t0 = time.perf_counter()
-    model.learn(remaining, callback=CallbackList(callbacks), progress_bar=cfg.progress_bar,
-                reset_num_timesteps=resume is None)
-    wall = time.perf_counter() - t0
-    if evaluator is not None and evaluator.last_eval != model.num_timesteps:
-        evaluator.evaluate()
-    extra = hooks.finish(out, model)
-    save_run(model, cfg, out)
-    info: dict[str, Any] = {
-        "name": cfg.name,
-        "timesteps": int(model.num_timesteps),
-        "trained_this_run": int(model.num_timesteps - start),
-        "wall_s": wall,
-        "agent_steps_per_s": (model.num_timesteps - start) / max(wall, 1e-9),
-        "slots": venv.num_envs,
-        "resumed_from": str(resume) if resume else None,
-        **extra,
-        "versions": versions("torch", "stable_baselines3", "gymnasium", "pettingzoo", "numpy"),
-    }
-    write_json(out / INFO_FILE, info)
-    print(f"done{hooks.label}: {info['trained_this_run']} agent steps in {wall:.0f} s "
-          f"({info['agent_steps_per_s']:.0f} agent-steps/s) -> {out}", flush=True)
+    try:
+        callbacks: list[BaseCallback] = [*hooks.callbacks(out, model), EpisodeMetricsCallback()]
+        evaluator = None
+        if cfg.eval.freq:
+            evaluator = FixedSeedEvalCallback(cfg, out, resume=resume, extra_metrics=hooks.best_metrics,
+                                              admissible=hooks.best_admissible)
+            callbacks.append(evaluator)
+        if cfg.checkpoint_freq:
+            # after the evaluator: at a step where both fall, the checkpoint's copy of best/ already
+            # holds that step's evaluation, which the resumed evaluations.csv keeps
+            callbacks.append(RunCheckpointCallback(cfg.checkpoint_freq, out / CHECKPOINTS_DIR, hooks.checkpoint_files,
+                                                   best_dir=out / BEST_DIR))
+        remaining = max(cfg.total_timesteps - start, 0)
+        per_copy = (f"x {base.n_agents} followers" if base.n_agents is not None else
+                    f"of {'+'.join(str(len(a)) for a in base.copy_agents)} followers")
+        print(f"training {cfg.name}{hooks.label}: {remaining} agent steps, {cfg.n_envs} env copies {per_copy}"
+              f" = {venv.num_envs} slots, expert={cfg.env.get('base_controller', 'paper')!r}"
+              f" -> {out}", flush=True)
+        t0 = time.perf_counter()
+        model.learn(remaining, callback=CallbackList(callbacks), progress_bar=cfg.progress_bar,
+                    reset_num_timesteps=resume is None)
+        wall = time.perf_counter() - t0
+        if evaluator is not None and evaluator.last_eval != model.num_timesteps:
+            evaluator.evaluate()
+        extra = hooks.finish(out, model)
+        save_run(model, cfg, out)
+        info: dict[str, Any] = {
+            "name": cfg.name,
+            "timesteps": int(model.num_timesteps),
+            "trained_this_run": int(model.num_timesteps - start),
+            "wall_s": wall,
+            "agent_steps_per_s": (model.num_timesteps - start) / max(wall, 1e-9),
+            "slots": venv.num_envs,
+            "resumed_from": str(resume) if resume else None,
+            **extra,
+            "versions": versions("torch", "stable_baselines3", "gymnasium", "pettingzoo", "numpy"),
+        }
+        write_json(out / INFO_FILE, info)
+        print(f"done{hooks.label}: {info['trained_this_run']} agent steps in {wall:.0f} s "
+              f"({info['agent_steps_per_s']:.0f} agent-steps/s) -> {out}", flush=True)
+    finally:
+        model.logger.close()  # its CSV and TensorBoard files, which SB3 leaves open for the GC to close
     venv.close()
     return out
