@@ -2,9 +2,10 @@
 
     python -m training.world_acceptance [--n 1000] [--out docs/world_acceptance.md] [CONFIG ...]
 
-For every config with a ``world:`` section (default: every YAML file under ``configs/``) and each
-of its env copies (``train_scenarios``), ``n`` training worlds are drawn as training draws them
-(:func:`training.worlds.world_acceptance`: world 0, then seeds from a fixed stream): how many are
+For every config with a ``world:`` section, its own or a ``train_scenarios`` entry's (default: every
+YAML file under ``configs/``), and each of its env copies with a world, ``n`` training worlds are
+drawn as training draws them (:func:`training.worlds.world_acceptance`: world 0, then seeds from a
+fixed stream): how many are
 valid scenarios at their first draw, how many needed a redraw (:data:`nmr_env.worlds.MAX_WORLD_DRAWS`
 at most), how many are infeasible (a run would stop on them; ``check_world_env`` refuses such a
 config before training starts), and the first refusal seen. Writes the table as markdown.
@@ -18,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .cli import config_arg, int_in
-from .config import CONFIGS_DIR, env_kwargs, load_config, read_yaml_mapping
+from .config import CONFIGS_DIR, WORLD_KEY, env_kwargs, load_config, read_yaml_mapping, world_of
 from .runs import write_atomic
 from .worlds import world_acceptance
 
@@ -26,15 +27,20 @@ __all__ = ["acceptance_table", "main"]
 
 
 def acceptance_table(paths: Sequence[Path], n: int) -> list[dict]:
-    """One row per env copy of every config in ``paths`` that has a ``world:`` section."""
+    """One row per env copy with a world (its own or the top-level one) of every training config in
+    ``paths`` that has a world section."""
     rows = []
     for path in paths:
-        if "world" not in read_yaml_mapping(path):  # MARL and Lagrangian configs too: skipped unread
-            continue
+        data = read_yaml_mapping(path)
+        entries = data.get("train_scenarios") or []
+        own = any(isinstance(e, dict) and WORLD_KEY in e for e in entries)
+        if data.get(WORLD_KEY) is None and not own or "lagrangian" in data or "algo" in data:
+            continue  # no procedural world, or a Lagrangian or MARL config (not a TrainConfig): skipped unread
         cfg = load_config(path)
         for copy in range(max(1, len(cfg.train_scenarios))):
-            rate = world_acceptance(cfg.world, env_kwargs(cfg, copy=copy), n)
-            rows.append({"config": path, "copy": copy, **rate})
+            world = world_of(cfg, copy)
+            if world is not None:
+                rows.append({"config": path, "copy": copy, **world_acceptance(world, env_kwargs(cfg, copy=copy), n)})
     return rows
 
 
