@@ -6,7 +6,7 @@ import inspect
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from gymnasium import spaces
@@ -282,22 +282,33 @@ TRIGGER_EXPONENT_BOUND = 6.0
 """Largest ``|s|`` of :attr:`EnvConfig.trigger_exponents` (a threshold factor of 1e-6 to 1e6)."""
 
 
-def exponent_map(exponents: tuple[float, float]) -> tuple[float, float]:
-    """``(m, h)`` of the threshold exponent ``s = m + h a`` on the range ``exponents`` (Action Space):
+class ExponentMap(NamedTuple):
+    """The threshold exponent ``s = middle + half a`` of a trigger action ``a`` (Action Space)."""
+
+    middle: float
+    half: float
+
+
+def exponent_map(exponents: tuple[float, float]) -> ExponentMap:
+    """The :class:`ExponentMap` of the range ``exponents`` (:attr:`EnvConfig.trigger_exponents`):
     ``(0, 1)`` for the default ``(-1, 1)``, for which ``s`` is ``a`` to the bit."""
     low, high = exponents
-    return 0.5 * (low + high), 0.5 * (high - low)
+    return ExponentMap(0.5 * (low + high), 0.5 * (high - low))
+
+
+DEFAULT_EXPONENTS = ExponentMap(0.0, 1.0)
+"""The map of the default range (-1, 1): ``s = a``."""
 
 
 def apply_actions(engine: E.Engine, act: np.ndarray, limits: np.ndarray,
-                  exponents: tuple[float, float] = (0.0, 1.0)) -> None:
+                  exponents: ExponentMap = DEFAULT_EXPONENTS) -> None:
     """Write clipped actions ``act`` (``(n, 2 or 4)`` of team 0, or ``(B, n, 2 or 4)`` of every team) into the
     engine: the residual ``act[..., :2] * limits`` [N m] and, with four entries, the threshold
-    factors ``10**s``, ``s = m + h act[..., 2:]`` with ``(m, h) = exponents`` (:func:`exponent_map`)."""
+    factors ``10**s``, ``s = middle + half act[..., 2:]`` (an :class:`ExponentMap`, not the range)."""
     view = engine.residual[0] if act.ndim == 2 else engine.residual
     np.multiply(act[..., :2], limits, out=view)
     if act.shape[-1] == ACTION_DIM_TRIGGER:
-        m, h = exponents
+        m, h = exponents.middle, exponents.half
         scale = engine.view("trigger_scale")
         # 10**s, the same bits everywhere; m + 1 * a is a to the bit (a zero a gives 0 either way)
         scale[0 if act.ndim == 2 else slice(None)] = exp_array((m + h * act[..., 2:]) * _LN10)

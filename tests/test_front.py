@@ -200,6 +200,28 @@ def test_an_evaluation_extends_the_sweep_until_the_front_spans_the_policies(tmp_
     assert np.isfinite(rows[0].peak_wheel_tau)
 
 
+@pytest.mark.slow
+@pytest.mark.skipif(not (ROOT / "models" / "ppo_trigger" / "model.zip").is_file(), reason="no shipped ppo_trigger")
+def test_only_a_family_short_of_the_policy_is_extended_and_workers_run_the_same_episodes(tmp_path):
+    # on the paper scenario ppo_trigger sends ~2,600 events; computed_torque at lambda 0.4 ~1,550 (its curve
+    # reaches the policy), paper_tuned ~9,200 (short): only paper_tuned runs at the extension's 0.6
+    pytest.importorskip("stable_baselines3")
+    from training.evaluate import evaluate_main
+
+    kw = {"n_seeds": 1, "scenarios": ["paper"], "plots": False, "lambda_sweep_values": [0.4],
+          "front_families": ["computed_torque", "paper_tuned"], "lambda_extension": [(0.6, None)],
+          "trigger_sweep_values": ()}
+    docs = [evaluate_main([f"ppo_trigger={ROOT / 'models' / 'ppo_trigger'}"], tmp_path / f"w{w}", workers=w, **kw)
+            for w in (1, 2)]
+    for doc in docs:
+        front = doc["meta"]["front"]
+        assert front["extended"] == [{"family": "paper_tuned", "lam": 0.6, "lam2": None, "scenarios": ["paper"]}]
+        assert "computed_torque_lam0.6" not in doc["meta"]["policies"] and "paper_tuned_lam0.6" in front["points"]
+    key = [(e["policy"], e["seed"], e["team"]["rms_zd"], e["team"]["events"]) for e in docs[0]["episodes"]]
+    assert sorted(key) == sorted((e["policy"], e["seed"], e["team"]["rms_zd"], e["team"]["events"])
+                                 for e in docs[1]["episodes"])
+
+
 def test_the_readme_front_table_says_who_the_front_does_not_dominate():
     from training.reports.readme_tables import TableSpec, render_table
 

@@ -4,6 +4,7 @@ re-simulated by the engine gives its cost), and what it cannot model is refused.
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 
 ca = pytest.importorskip("casadi")
 
+import baselines.optimal_control as oc  # noqa: E402
 from baselines.optimal_control import (  # noqa: E402
     Ocp,
     formation_problem,
@@ -139,9 +141,6 @@ def test_a_bearing_budget_is_kept_and_costs_distance_error():
 def test_the_command_records_an_unsolved_episode_and_goes_on(tmp_path, monkeypatch):
     # the command's bookkeeping on a synthetic evaluation, the solver replaced: an episode IPOPT solves
     # from no start is a row "not solved" (the others keep their reference), not the end of the command
-    import json
-
-    import baselines.optimal_control as oc
 
     fields = {"leader": "circle", "episode_seconds": 4.0}
     team = {"violations": 0, "length": 200, "rms_zd": 0.03, "rms_zd_ss": 0.01, "rms_zphi": 0.05, "rms_zphi_ss": 0.02,

@@ -12,8 +12,10 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from nmr_env.env import EnvConfig, exponent_map  # noqa: E402
+from nmr_env.detmath import exp_array  # noqa: E402
+from nmr_env.env import _LN10, EnvConfig, exponent_map  # noqa: E402
 from nmr_env.formation_v0 import parallel_env  # noqa: E402
+from nmr_env.vector_env import FormationVectorEnv  # noqa: E402
 from nmr_env.worlds import (  # noqa: E402
     HELD_OUT_SEEDS,
     TRAIN_SEEDS,
@@ -131,11 +133,53 @@ def _scales(exponents: tuple[float, float] | None, a: float) -> np.ndarray:
 
 
 def test_the_threshold_factor_follows_the_exponent_range():
-    assert np.array_equal(_scales(None, 0.5), _scales((-1.0, 1.0), 0.5))
+    # the default range gives the bits of 10**a as the env wrote them before trigger_exponents existed
+    a = np.float32(0.37)
+    before = exp_array(np.array([a, -a], dtype=np.float64) * _LN10)  # the env clips actions in float64
+    for scales in (_scales(None, float(a)), _scales((-1.0, 1.0), float(a))):
+        assert np.array_equal(scales, np.broadcast_to(before, scales.shape))  # every follower's
     assert np.allclose(_scales(None, 0.5), [10**0.5, 10**-0.5])
     # (-1, 2): a = 1 is 10**2, a = -1 is 10**-1, a = 0 the middle 10**0.5
     assert np.allclose(_scales((-1.0, 2.0), 1.0), [100.0, 0.1])
     assert np.allclose(_scales((-1.0, 2.0), 0.0), [10**0.5, 10**0.5])
+
+
+def test_the_vector_env_maps_the_exponents_as_the_single_env_does():
+    kw = {"trigger_action": True, "trigger_exponents": (-1.0, 2.0), "episode_seconds": 0.2,
+          "base_controller": "computed_torque"}
+    single = parallel_env(**kw)
+    single.reset(seed=3)
+    vec = FormationVectorEnv(2, parallel=False, **kw)
+    vec.reset(seed=[3, 4])
+    act = np.array([[0.1, -0.2, 0.9, -0.6]] * single.num_agents, dtype=np.float32)
+    for _ in range(5):
+        single.step({ag: act[i] for i, ag in enumerate(single.agents)})
+        vec.step(np.stack([act, act]))
+    assert np.array_equal(vec.engine.view("trigger_scale")[0], single.engine.view("trigger_scale")[0])
+    assert np.array_equal(vec.engine.view("u_v")[0], single.engine.view("u_v")[0])
+    assert np.allclose(single.engine.view("trigger_scale")[0][:, 0], 10 ** (0.5 + 1.5 * 0.9))
+
+
+def test_a_top_level_world_no_copy_uses_is_refused_and_is_always_checked():
+    over = {"train_scenarios": [{"world": TREE}, {"world": None}]}
+    with pytest.raises(C.ConfigError, match=r"world = .* allowed: null when every train_scenarios entry"):
+        C.from_dict(C.TrainConfig, {**MIXED, **over})
+    C.from_dict(C.TrainConfig, {**MIXED, **over, "eval": {"freq": 0, "validation": True}})  # used for validation
+    with pytest.raises(C.ConfigError, match=r"world: world\.n_followers"):
+        C.from_dict(C.TrainConfig, {**MIXED, **over, "eval": {"freq": 0, "validation": True},
+                                    "world": {"kind": "procedural", "n_followers": 0}})
+    with pytest.raises(C.ConfigError, match=r"world with eval.scenario: .*leader"):
+        C.from_dict(C.TrainConfig, {**MIXED, "eval": {"freq": 0, "validation": True, "scenario": {"leader": "circle"}}})
+
+
+def test_every_shipped_config_with_a_world_draws_each_copys_own():
+    from training.config import CONFIGS_DIR
+    from training.world_acceptance import acceptance_table
+
+    rows = acceptance_table(sorted(CONFIGS_DIR.rglob("*.yaml")), 1)
+    ctff = [r["copy"] for r in rows if r["config"].name == "ppo_trigger_ctff.yaml"]
+    assert ctff == [0, 1, 2, 3]  # the four procedural copies, not the two fixed worlds
+    assert all(r["infeasible"] == 0 for r in rows)
 
 
 def test_validation_worlds_are_neither_training_nor_held_out_worlds():

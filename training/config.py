@@ -217,8 +217,10 @@ class EvalConfig:
     """Scenario overrides of the evaluation episodes (e.g. {param_spread: 0.2})."""
     validation: bool = False
     """Run the episodes on the first n_seeds validation worlds of the run's top-level world (one
-    each, nmr_env.worlds.validation_worlds: never a training or held-out world), so that best/ is
-    chosen on them; false: the fixed world of env and eval.scenario."""
+    each, nmr_env.worlds.validation_worlds: never a training or held-out world), with env and
+    eval.scenario (not train_scenarios[0]), so that best/ is chosen on them; false: the fixed world
+    of env, train_scenarios[0] and eval.scenario. Only the top-level world is validated on: a
+    train_scenarios entry's own world (a tree, say) and the fixed worlds are not."""
     video_every: int = 0
     """Log the first seed's episode to TensorBoard (eval/video, an animated GIF at the env's render_fps)
     every this many evaluations (0 = never); rendering costs about 50 ms per frame, 25 frames per
@@ -243,7 +245,8 @@ class TrainConfig:
     total_timesteps: int = 400_000
     """Training budget in agent steps (one step of one follower)."""
     n_envs: int = 4
-    """Env copies in the process; slots = n_envs * n_followers."""
+    """Env copies in the process; slots = the followers of every copy (n_envs * n_followers when
+    every copy has the same)."""
     batched: bool = False
     """Simulate the copies as teams of batched vector envs (one per training scenario, on numba's
     threads from 16 teams) instead of one PettingZoo env each; same worlds, fewer Python calls."""
@@ -294,6 +297,14 @@ class TrainConfig:
                                "env" if not _fixed(over) else f"train_scenarios[{i}]")
         check(not self.eval.validation or self.world is not None, "eval.validation", self.eval.validation,
               "false without a top-level world (the validation worlds are drawn from it)")
+        if self.world is not None:
+            check(self.eval.validation or any(WORLD_KEY not in over for over in self.train_scenarios), "world",
+                  dict(self.world), "null when every train_scenarios entry gives its own world and eval.validation "
+                  "is false (no copy and no evaluation would use it)")
+            validate_world(self.world, self.env, {}, "world", "env")
+        if self.eval.validation and self.eval.scenario:
+            # the validation episodes run the world's fields; an eval.scenario field the world sets would be lost
+            validate_world(self.world, self.env, self.eval.scenario, "world", "eval.scenario")
 
 
 def check_run_fields(cfg: Any) -> None:
@@ -360,10 +371,11 @@ def validate_env_kwargs(kwargs: Mapping[str, Any], where: str) -> None:
             raise ConfigError(f"{where}.base_controller = {base!r}: {e}") from None
 
 
-def env_kwargs(cfg: TrainConfig, overrides: Mapping[str, Any] | None = None, copy: int = 0) -> dict[str, Any]:
+def env_kwargs(cfg: TrainConfig, overrides: Mapping[str, Any] | None = None, copy: int | None = 0) -> dict[str, Any]:
     """Keyword arguments of env copy ``copy``: ``env``, its ``train_scenarios`` entry (without its
-    world: :func:`world_of`), then ``overrides``."""
-    kw = {**cfg.env, **_fixed(cfg.train_scenarios[copy % len(cfg.train_scenarios)])}
+    world: :func:`world_of`; none for ``copy=None``), then ``overrides``."""
+    entry = {} if copy is None else _fixed(cfg.train_scenarios[copy % len(cfg.train_scenarios)])
+    kw = {**cfg.env, **entry}
     kw.update(overrides or {})
     return {k: _plain(v) for k, v in kw.items()}
 

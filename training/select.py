@@ -5,9 +5,12 @@
 Every run's final model and ``best/`` run one episode on each of ``--n-worlds`` validation worlds
 (:mod:`training.evaluation.selection`: never a training or held-out world); the one with the
 highest mean return is copied to ``--out`` (its model, statistics and config, with the run's
-``train_info.json`` and ``evaluations.csv``), beside ``selection.json`` and ``selection.md`` (every
-candidate's validation metrics: the training seeds reported side by side). ``--out`` is written
-beside and swapped in whole, and a finished one is kept unless ``--force``.
+``train_info.json`` and ``evaluations.csv``: the whole run's, also when its ``best/`` is the one
+shipped, whose step count is in ``selection.json``), beside ``selection.json`` and ``selection.md``
+(every candidate's validation metrics: the training seeds reported side by side). ``--out`` is
+written beside and swapped in whole; a directory that is not empty is kept unless ``--force``, and
+even then only one holding a shipped model's files is replaced. PPO-Lagrangian runs are refused
+(their choice needs the cost limit, which a return does not weigh).
 """
 
 from __future__ import annotations
@@ -49,12 +52,28 @@ def selection_table(doc: Mapping[str, Any], command: str) -> str:
     return "\n".join(lines)
 
 
-def ship(doc: Mapping[str, Any], out: Path, table: str, force: bool) -> None:
-    """Copy the chosen candidate into ``out`` (written beside, then swapped in)."""
+SHIPPED_FILES = (MODEL_FILE, STATS_FILE, CONFIG_FILE, INFO_FILE, EVALUATIONS_FILE, SELECTION_FILE, TABLE_FILE)
+"""What a shipped directory holds: the only files ``--force`` may replace."""
+
+
+def check_out(out: Path, force: bool) -> None:
+    """Refuse an ``out`` that is a file or holds anything (unless ``force``, and then only a shipped
+    model's files: a mistyped ``--out models`` never replaces the other models)."""
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"--out {out} is a file, not a directory")
-    if (out / MODEL_FILE).exists() and not force:
-        raise FileExistsError(f"--out {out} holds a model; choose another --out or pass --force")
+    held = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
+    if held and not force:
+        raise FileExistsError(f"--out {out} is not empty ({', '.join(held[:5])}); choose another --out or pass "
+                              "--force to replace a shipped model there")
+    other = [n for n in held if n not in SHIPPED_FILES]
+    if other:
+        raise FileExistsError(f"--out {out} holds {', '.join(other[:5])}, which is not a shipped model's; "
+                              "--force replaces only a directory this command wrote")
+
+
+def ship(doc: Mapping[str, Any], out: Path, table: str, force: bool) -> None:
+    """Copy the chosen candidate into ``out`` (written beside, then swapped in; :func:`check_out`)."""
+    check_out(out, force)
     chosen = Path(doc["chosen_path"])
     run = Path(next(r["run"] for r in doc["candidates"] if r["candidate"] == doc["chosen"]))
     new, old = out.with_name(out.name + ".select.tmp"), out.with_name(out.name + ".select.old")
@@ -83,10 +102,15 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                    help=f"first validation world (default {FIRST_VALIDATION_WORLD})")
     p.add_argument("--force", action="store_true", help="replace a model already in --out")
     args = p.parse_args(argv)
-    if (args.out / MODEL_FILE).exists() and not args.force:  # before the episodes, not after
-        p.error(f"--out {args.out} holds a model; choose another --out or pass --force")
+    try:
+        check_out(args.out, args.force)  # before the episodes, not after
+    except OSError as e:
+        p.error(str(e))
     t0 = time.perf_counter()
-    doc = score_candidates(args.runs, args.n_worlds, args.first_world)
+    try:
+        doc = score_candidates(args.runs, args.n_worlds, args.first_world)
+    except (ValueError, FileNotFoundError) as e:
+        p.error(str(e))
     runs = " ".join(r.as_posix() for r in args.runs)
     table = selection_table(doc, f"python -m training.select {runs} --out {args.out.as_posix()} "
                                  f"--n-worlds {args.n_worlds} --first-world {args.first_world}")

@@ -11,10 +11,10 @@ copies of a vector env (seeds ``s + c``) run different ones. The agents, their s
 expert are those of every world (the world config fixes the number of followers and the
 topology).
 
-In training: the ``world`` section of a :class:`training.config.TrainConfig` (validated with
-:func:`check_world_env` for ``env`` and every ``{**env, **train_scenarios[i]}``, rejected with
-``batched: true``), and :func:`training.sb3.envs.make_vec_env` builds each copy with
-:func:`procedural_env`::
+In training: the ``world`` section of a :class:`training.config.TrainConfig`, or a
+``train_scenarios`` entry's own ``world`` for its copies (each validated with
+:func:`check_world_env` for ``env`` and the entry, rejected with ``batched: true``), and
+:func:`training.sb3.envs.make_vec_env` builds each copy that has one with :func:`procedural_env`::
 
     world:
       kind: procedural
@@ -218,5 +218,6 @@ class ProceduralFormationEnv(ParallelEnv):
 
 
 def procedural_env(world: Mapping[str, Any] | ProceduralWorldConfig, **kwargs: Any) -> ProceduralFormationEnv:
-    """The training env factory: ``partial(procedural_env, cfg.world, **env_kwargs(cfg, copy=c))``."""
+    """The training env factory: ``partial(procedural_env, world_of(cfg, c), **env_kwargs(cfg, copy=c))``
+    (:func:`training.config.world_of`: a copy's own world, else the top-level one)."""
     return ProceduralFormationEnv(world, **kwargs)

@@ -40,6 +40,7 @@ eval:
   n_seeds: 4
 checkpoint_freq: 500000
 lagrangian:
+  # per follower: the 5- and 6-robot trees add 11 of the 35 slots' episodes to the mean the dual step sees
   cost_limit: 5.0
   lr_lambda: 0.01
   lambda_init: 0.0

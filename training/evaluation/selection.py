@@ -5,7 +5,9 @@ run one deterministic episode on each of ``n`` validation worlds of the runs' wo
 (:func:`nmr_env.worlds.validation_worlds`, from ``first``: by default past the worlds a run's
 ``eval.validation`` chose its ``best/`` on, so the choice between seeds is made on worlds none of
 them was selected on), scored by the runs' own reward. The candidate with the highest mean return
-is the shipped one; the held-out procedural set of the evaluation is never looked at.
+is the shipped one; the held-out procedural set of the evaluation is never looked at. The
+validation worlds are drawn from the runs' top-level ``world`` only (for ``ppo_trigger_ctff``:
+chains of four), not from a ``train_scenarios`` entry's own world (its trees) nor its fixed worlds.
 """
 
 from __future__ import annotations
@@ -18,11 +20,12 @@ from typing import Any
 
 import numpy as np
 
-from nmr_env.worlds import make_world_config, validation_worlds
+from nmr_env.worlds import VALIDATION_SEEDS, make_world_config, validation_worlds
 
 from ..config import TrainConfig, env_kwargs, load_config
 from ..rollout.episodes import run_episodes
 from ..runs import BEST_DIR, BEST_FILE, CONFIG_FILE, INFO_FILE, MODEL_FILE
+from ..sb3.lagrangian import CONFIG_FILE as LAGRANGIAN_FILE
 from ..stats import mean_ci95
 from .policies import make_policy
 
@@ -87,8 +90,19 @@ def score_candidates(runs: Sequence[Path], n_worlds: int, first: int = FIRST_VAL
     runs = [Path(r) for r in runs]
     if not runs:
         raise ValueError("no runs to choose from")
+    for run in runs:
+        if (run / LAGRANGIAN_FILE).is_file():
+            raise ValueError(f"{run} is a PPO-Lagrangian run ({LAGRANGIAN_FILE}): a choice by return would ignore "
+                             "its cost limit; choose among those by hand")
     configs = [load_config(r / CONFIG_FILE) for r in runs]
     cfg = _common(configs, runs)
+    used = max((c.eval.n_seeds for c in configs if c.eval.validation), default=0)
+    if first < used:
+        raise ValueError(f"--first-world {first} is invalid: the runs chose their best/ on validation worlds "
+                         f"0 .. {used - 1}; allowed: {used} or more (worlds none was selected on)")
+    if first + n_worlds > len(VALIDATION_SEEDS):
+        raise ValueError(f"--first-world {first} with --n-worlds {n_worlds} is invalid; allowed: first + n <= "
+                         f"{len(VALIDATION_SEEDS)}")
     worlds = validation_worlds(make_world_config(dict(cfg.world)), n_worlds, first)
     seeds = [EPISODE_SEED + first + k for k in range(n_worlds)]
     reward = {"reward": env_kwargs(cfg).get("reward")} if "reward" in cfg.env else {}

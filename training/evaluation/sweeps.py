@@ -108,19 +108,23 @@ def lambda_sweep(lams: Iterable[float]) -> list[Policy]:
 
 
 TRIGGER_SWEEP = (-1.0, -0.5, 0.5, 1.0)
-"""Constant trigger exponents at which a learned trigger policy is also evaluated
-(``--trigger-sweep``, :func:`fixed_trigger_sweep`): the same residual under a fixed threshold factor
-``10**s`` (0.1 to 10), i.e. the relative rule with ``lambda`` and ``lambda2`` both scaled."""
+"""Constant trigger actions at which a learned trigger policy is also evaluated (``--trigger-sweep``,
+:func:`fixed_trigger_sweep`): the same residual under a fixed threshold factor ``10**s``, i.e. the
+relative rule with ``lambda`` and ``lambda2`` both scaled. The values are the action entries in
+[-1, 1], which the env maps onto the policy's ``trigger_exponents``: the exponent itself on the
+default range (-1, 1), ``s = 0.5 + 1.5 a`` on ``ppo_trigger_ctff``'s (-1, 2), so its ``_fixed1`` is
+x100. Results files call them "fixed trigger exponent" (the name of the default range)."""
 
 
 FIXED_NAME = "_fixed"
 """Infix of a fixed-trigger point's name: ``ppo_trigger_fixed0.5`` is ``ppo_trigger`` with both
-trigger exponents held at 0.5."""
+trigger actions held at 0.5 (:data:`TRIGGER_SWEEP`)."""
 
 
 def fixed_trigger_sweep(policy: Policy, exponents: Iterable[float]) -> list[Policy]:
     """``policy`` (a learned policy with ``trigger_action``) with its trigger entries replaced by each
-    constant exponent: its own residual under the relative rule at a fixed threshold factor.
+    constant action (:data:`TRIGGER_SWEEP`): its own residual under the relative rule at a fixed
+    threshold factor.
 
     The learned trigger answers "at the same error, fewer updates than the relative rule?" only
     against a rule that runs beside the *same* controller: the expert's lambda sweep has the

@@ -717,7 +717,7 @@ def _plot_pareto(path: Path, points: Sequence[ParetoPoint], sweeps: Mapping[str,
         if not curve:
             continue
         color = ("0.45", "tab:olive", "tab:cyan", "tab:pink", "tab:brown", "tab:purple")[k % 6]
-        kind = "λ sweep (labels: λ, or λ/λ2 [N m])" if owner in lam_sweeps else "fixed trigger exponent (labels: s)"
+        kind = "λ sweep (labels: λ, or λ/λ2 [N m])" if owner in lam_sweeps else "fixed trigger action (labels: a)"
         label = f"{owner}, {kind}"
         ax.plot([p.events for p in curve], [p.rms_zd for p in curve], "-o", color=color, ms=4, lw=1.2,
                 label=label, zorder=2)

@@ -92,7 +92,8 @@ class FixedSeedEvalCallback(BaseCallback):
         self.extra_metrics = tuple(m for m in extra_metrics if m not in self.FIELDS)
         self.admissible = admissible
         self.seeds = list(range(cfg.eval.first_seed, cfg.eval.first_seed + cfg.eval.n_seeds))
-        self.kwargs = env_kwargs(cfg, cfg.eval.scenario)
+        # on validation worlds: env and eval.scenario only (copy 0's entry may be another world's)
+        self.kwargs = env_kwargs(cfg, cfg.eval.scenario, copy=None if cfg.eval.validation else 0)
         self.worlds = (validation_worlds(make_world_config(cfg.world), len(self.seeds))
                        if cfg.eval.validation else None)
         self.best = -np.inf

@@ -29,11 +29,14 @@ has two more, the threshold exponents, after them."""
 class ResidualActorCriticPolicy(ActorCriticPolicy):
     """``ActorCriticPolicy`` with ``zero_init_residual``: the action head's last layer zeroed.
 
-    With four action entries (the env's ``trigger_action``) the zeroed head also outputs exponent 0
-    for both trigger thresholds, a factor ``10**0 = 1``: the untrained policy is the expert with its
-    own trigger rule. ``trigger_log_std_init`` sets the initial exploration noise of those two
-    entries apart from the residual's (``log_std_init``): the residual explores in torque, where
-    0.08 of a 100 N m limit is already large, the exponents in decades of the threshold.
+    With four action entries (the env's ``trigger_action``) the zeroed head also outputs action 0 for
+    both trigger thresholds: the middle of the env's ``trigger_exponents``, which on the default
+    range (-1, 1) is the factor ``10**0 = 1``, so the untrained policy is the expert with its own
+    trigger rule; on a wider range it is the expert at the middle factor (``ppo_trigger_ctff``'s
+    (-1, 2): ``10**0.5``, about x3.2). ``trigger_log_std_init`` sets the initial exploration noise
+    of those two entries apart from the residual's (``log_std_init``): the residual explores in
+    torque, where 0.08 of a 100 N m limit is already large, the exponents in decades of the
+    threshold.
     """
 
     def __init__(self, *args: Any, zero_init_residual: bool = True, trigger_log_std_init: float | None = None,

@@ -62,7 +62,7 @@ class SlotActions:
 
 
 class PettingZooVecEnv(SlotActions, VecEnv):
-    """SB3 vector env over copies of a PettingZoo ``ParallelEnv`` with homogeneous agents.
+    """SB3 vector env over copies of a PettingZoo ``ParallelEnv`` whose agents share their spaces.
 
     Args:
         env_fns: one thunk per copy, each returning a *new* parallel env; every agent of every
