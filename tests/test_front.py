@@ -119,6 +119,22 @@ def test_beyond_the_span_is_not_judged_and_a_win_that_pays_is_no_win():
     assert unspanned(episode_table(doc["episodes"]), ["a", "b"], ["few", "zphi"], ["s"], [1, 2, 3]) == {"s": ["few"]}
 
 
+def test_a_mixture_of_two_classical_points_that_is_no_worse_in_all_three_metrics_dominates():
+    # a is cheap and bearing-tight, b precise and bearing-loose; their even mixture (2000, 0.02, 0.02) is
+    # no worse than "p" in events, z_d and z_phi, though neither point alone is; "q" has less z_d than any
+    # mixture at 2,000 events or fewer, and "r" pays z_phi against the z_d-best mixture but nothing
+    # classical is as good in all three
+    points = {"a": (1000, 0.03, 0.01, 1.0), "b": (3000, 0.01, 0.03, 1.0), "p": (2000, 0.021, 0.021, 1.0),
+              "q": (2000, 0.019, 0.021, 1.0), "r": (2000, 0.019, 0.0205, 1.0)}
+    rows = {c.policy: c for c in compare_all(_doc(points, ["a", "b"]), ["p", "q", "r"], ["s"])["s"][1]}
+    assert rows["p"].dominator == ("a", "b", pytest.approx(0.5)) and rows["p"].pareto_dominated
+    assert rows["q"].dominator is None and rows["q"].verdict == "below"
+    assert rows["r"].label == "below (clear), but pays (z_phi)" and not rows["r"].pareto_dominated
+    single = {"a": (1000, 0.03, 0.01, 1.0), "p": (1500, 0.031, 0.01, 1.0)}
+    (row,) = compare_all(_doc(single, ["a"]), ["p"], ["s"])["s"][1]
+    assert row.dominator == ("a", "a", 0.0)  # one point alone
+
+
 def test_a_family_whose_own_curve_stops_above_a_policys_events_is_short_there():
     # the front (a, b) spans the policy at 2,000 events, but family g's coarsest point (b, 4,000
     # events) does not: a front segment from a to b would pass where g was never run

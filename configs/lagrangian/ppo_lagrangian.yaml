@@ -1,14 +1,9 @@
-# PPO-Lagrangian from scratch (no expert) with the cost-normalised dual step (the measured choice of
-# docs/results/dual_update/), trained across topologies: the six fixed chain worlds of the comparison
-# and two fixed trees of 5 and 6 followers (not the evaluation's tree_7), so that the cost limit holds
-# on trees too (issue 19 item 4; procedural trees from scratch diverged: docs/results/dual_update/).
-# Shipped as models/ppo_lagrangian:
-# python -m training.lagrangian --config lagrangian/ppo_lagrangian
+# PPO-Lagrangian from scratch (no expert): python -m training.lagrangian --config configs/lagrangian/ppo_lagrangian.yaml
 # (Lagrangian configs live in configs/lagrangian/: every configs/*.yaml is a training.train TrainConfig.)
 name: ppo_lagrangian
 seed: 0
 total_timesteps: 3000000
-n_envs: 8
+n_envs: 6
 env:
   base_controller: null
   terminate_on_violation: false
@@ -22,8 +17,6 @@ train_scenarios:
   - {disturbance_amplitude: 5.0, disturbance_random: true}
   - {leader: circle}
   - {leader: figure_eight}
-  - {n_followers: 5, parents: [0, 1, 1, 2, 3], phi_des: [0.0, 0.35, -0.35, 0.35, -0.35]}
-  - {n_followers: 6, parents: [0, 1, 1, 2, 3, 4], phi_des: [0.0, 0.35, -0.35, 0.0, 0.0, 0.3]}
 ppo:
   learning_rate: 3.0e-4
   lr_schedule: linear
@@ -40,14 +33,7 @@ eval:
   n_seeds: 4
 checkpoint_freq: 500000
 lagrangian:
-  # per follower: the 5- and 6-robot trees add 11 of the 35 slots' episodes to the mean the dual step sees
   cost_limit: 5.0
   lr_lambda: 0.01
   lambda_init: 0.0
   lambda_max: 100.0
-  # the integral term alone of the PID multiplier (training.sb3.lagrangian.pid_update): dual ascent on
-  # the normalised error, clipped at the cap (docs/results/dual_update/); lr_lambda is ascent's, unused
-  update: pid
-  kp: 0.0
-  ki: 10.0
-  kd: 0.0

@@ -1,7 +1,7 @@
 name: ppo_lagrangian
 seed: 0
 total_timesteps: 3000000
-n_envs: 8
+n_envs: 6
 batched: false
 env:
   base_controller: null
@@ -25,34 +25,6 @@ train_scenarios:
   disturbance_random: true
 - leader: circle
 - leader: figure_eight
-- n_followers: 5
-  parents:
-  - 0
-  - 1
-  - 1
-  - 2
-  - 3
-  phi_des:
-  - 0.0
-  - 0.35
-  - -0.35
-  - 0.35
-  - -0.35
-- n_followers: 6
-  parents:
-  - 0
-  - 1
-  - 1
-  - 2
-  - 3
-  - 4
-  phi_des:
-  - 0.0
-  - 0.35
-  - -0.35
-  - 0.0
-  - 0.0
-  - 0.3
 world: null
 ppo:
   learning_rate: 0.0003
@@ -66,13 +38,13 @@ ppo:
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
+  target_kl: null
   net_arch:
   - 64
   - 64
   activation: tanh
   log_std_init: -1.0
   zero_init_residual: false
-  target_kl: null
   trigger_log_std_init: null
 normalize:
   obs: true
@@ -84,7 +56,6 @@ eval:
   n_seeds: 4
   first_seed: 1000
   scenario: {}
-  validation: false
   video_every: 0
 checkpoint_freq: 500000
 torch_threads: 1
@@ -95,7 +66,3 @@ lagrangian:
   lr_lambda: 0.01
   lambda_init: 0.0
   lambda_max: 100.0
-  update: pid
-  kp: 0.0
-  ki: 10.0
-  kd: 0.0

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -221,6 +221,17 @@ class FrontComparison:
     """The policy's wheel torque limit [N m] (``inf``: none, the paper's setting)."""
     violations: float
     """Mean constraint violations per episode."""
+    dominator: tuple[str, str, float] | None = None
+    """A classical point or mixture of two, ``(A, B, w)`` (``w`` of B; ``A == B`` for a point), whose
+    mean events, RMS z_d and RMS z_phi are all no higher than the policy's (:func:`dominating_mixture`),
+    or ``None``: no such one (set by :func:`compare_all`)."""
+
+    @property
+    def pareto_dominated(self) -> bool:
+        """Some classical point or mixture of two is no worse in events, RMS z_d and RMS z_phi at once
+        (:attr:`dominator`): weaker than :attr:`not_dominated`'s test, which holds the policy's z_phi
+        to the z_d-best mixture's at its events, and stronger than the plane's."""
+        return self.dominator is not None
 
     @property
     def verdict(self) -> str:
@@ -326,7 +337,8 @@ def compare_all(doc: Mapping[str, Any], policies: Sequence[str], scenarios: Sequ
                 limit = limits.get(pol)
                 row = compare(table, front, pol, math.inf if limit is None else float(limit))
                 if row is not None:
-                    rows.append(row)
+                    found = dominating_mixture(table, [q.policy for q in front.points], row, seeds)
+                    rows.append(replace(row, dominator=found))
         out[scen] = (front, rows)
     return out
 
@@ -375,4 +387,45 @@ def unspanned_families(table: Table, family_points: Mapping[str, Sequence[str]],
         if short:
             out[family] = short
     return out
+
+
+DOMINANCE_METRICS = ("events", "rms_zd", "rms_zphi")
+"""What a classical mixture must be no worse in to dominate a policy (:func:`dominating_mixture`)."""
+
+
+def dominating_mixture(table: Table, classical: Sequence[str], row: FrontComparison, seeds: Sequence[int]
+                       ) -> tuple[str, str, float] | None:
+    """A classical point, or a mixture of two over episodes (weight ``w`` of the second), whose mean
+    events, RMS z_d and RMS z_phi over ``seeds`` are each no higher than the policy's of ``row``, not
+    all equal (the one with the lowest RMS z_d), or ``None``. Exact over points and pairs: every
+    metric of a mixture is linear in ``w``, so each gives an interval of ``w`` and a pair dominates
+    where the three intervals meet."""
+    scen = row.scenario
+    names = [c for c in classical if (c, scen) in table]
+    if not names:
+        return None
+    means = np.array([[np.mean([table[(c, scen)][s][m] for s in seeds]) for m in DOMINANCE_METRICS] for c in names])
+    policy = np.array([row.events, row.rms_zd, row.rms_zphi])
+    best: tuple[float, tuple[str, str, float]] | None = None
+    for i in range(len(names)):
+        for j in range(i, len(names)):
+            lo, hi = 0.0, 1.0 if j > i else 0.0
+            a, b = means[i], means[j]
+            for k in range(len(DOMINANCE_METRICS)):  # (1 - w) a_k + w b_k <= p_k
+                slope, room = b[k] - a[k], policy[k] - a[k]
+                if slope > 0.0:
+                    hi = min(hi, room / slope)
+                elif slope < 0.0:
+                    lo = max(lo, room / slope)
+                elif room < 0.0:
+                    lo, hi = 1.0, 0.0
+            if lo > hi:
+                continue
+            w = lo if b[1] >= a[1] else hi  # the lowest RMS z_d in the interval
+            q = (1.0 - w) * a + w * b
+            if np.all(q == policy):
+                continue
+            if best is None or q[1] < best[0]:
+                best = (float(q[1]), (names[i], names[j], float(w)))
+    return None if best is None else best[1]
 

@@ -171,13 +171,17 @@ def render_table(doc: Mapping[str, Any], spec: TableSpec) -> str:
 def render_front_table(doc: Mapping[str, Any], spec: TableSpec) -> str:
     """Per scenario of ``spec``: the policies of ``spec`` the classical front does not dominate, and
     the one nearest to it or furthest below it (the smallest relative gap at its own events,
-    :func:`training.reports.front.standing`) with its verdict."""
+    :func:`training.reports.front.standing`) with its z_phi gap, its verdict and whether a classical
+    point or mixture of two is no worse in events, RMS z_d and RMS z_phi at once
+    (:func:`training.reports.front.dominating_mixture`)."""
     if "front" not in doc["meta"]:
         raise ValueError(f"results-table kind=front: {spec.source} has no classical front (meta.front); evaluate "
                          "with a lambda sweep")
     fronts = compare_all(doc, spec.policies, spec.scenarios)
     lines = ["| scenario | not dominated by the classical front | nearest to the front | its events | its RMS z_d [m] "
-             "| the front's at its events [m] | gap | verdict |", "|---|---|---|---|---|---|---|---|"]
+             "| the front's at its events [m] | gap | its RMS z_phi − the front's [rad] | verdict "
+             "| a classical point or pair no worse in events, z_d and z_phi |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for scen in spec.scenarios:
         front, rows = fronts[scen]
         if front is None or not rows:
@@ -186,11 +190,12 @@ def render_front_table(doc: Mapping[str, Any], spec: TableSpec) -> str:
         names, best = standing(rows)
         winners = ", ".join(f"`{w}`" for w in names) or "none"
         if best is None:
-            lines.append(f"| {scen} | {winners} | - | - | - | - | - | all beyond the front's span |")
+            lines.append(f"| {scen} | {winners} | - | - | - | - | - | - | all beyond the front's span | - |")
             continue
         gap = _number(100.0 * best.gap / best.front_rms_zd, "{:+.0f}") + "%"
         lines.append(f"| {scen} | {winners} | `{best.policy}` | {best.events:.0f} | {_number(best.rms_zd, '{:.4f}')} | "
-                     f"{_number(best.front_rms_zd, '{:.4f}')} | {gap} | {best.label} |")
+                     f"{_number(best.front_rms_zd, '{:.4f}')} | {gap} | {_number(best.zphi_gap, '{:+.4f}')} | "
+                     f"{best.label} | {'yes' if best.pareto_dominated else 'none'} |")
     return "\n".join(lines)
 
 

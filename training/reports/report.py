@@ -297,7 +297,10 @@ def _front_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]:
              "than the coarsest classical point (not judged). *Not dominated* also needs its RMS z_phi no higher "
              "than the front's at its events, its `peak_wheel_tau` (a bound of its commanded wheel torques: the two "
              "channels' peaks over 2, which may fall at different samples) within its τ_max (none: ∞, the paper's "
-             "setting) and zero violations. The markers of the figures below are means over all the evaluation's "
+             "setting) and zero violations. `dominated by` is weaker and three-dimensional: a classical point or "
+             "mixture of two whose mean events, RMS z_d and RMS z_phi are all no higher than the policy's (the one "
+             "with the lowest RMS z_d; `-`: none), where *not dominated* holds the policy's z_phi to the z_d-best "
+             "mixture's at its events. The markers of the figures below are means over all the evaluation's "
              "seeds, the front's line over its own.", ""]
     headline = []
     for scen in scenarios:
@@ -310,9 +313,13 @@ def _front_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]:
                             + ", ".join(f"`{w}` ({next(c.label for c in rows if c.policy == w)})" for w in winners)
                             + ".")
         elif best is not None:
+            free = [c.policy for c in rows if c.mixture is not None and not c.pareto_dominated and c.violations == 0
+                    and c.torque_ok]
             headline.append(f"- **{scen}**: no learned policy is on or below the classical front without paying; the "
                             f"nearest, `{best.policy}`, errs {_pct(best.gap / best.front_rms_zd)} against it at its "
-                            f"{best.events:.0f} events ({best.label}).")
+                            f"{best.events:.0f} events ({best.label})"
+                            + (f"; no classical point or mixture of two is as good in events, RMS z_d and RMS z_phi "
+                               f"at once as {', '.join(f'`{p}`' for p in free)}" if free else "") + ".")
         else:
             headline.append(f"- **{scen}**: no learned policy lies within the front's span.")
     short = front_meta.get("unspanned") or {}
@@ -330,8 +337,9 @@ def _front_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]:
         headline.append(f"- `{family}`'s own curve does not reach the policies' fewest events on "
                         f"{', '.join(scens)}{reach}: the front there is made of the other families.")
     lines += headline + ["", "| scenario | policy | events | RMS z_d [m] | front [m] | made of | gap [m] | gap "
-                         "| RMS z_phi − front [rad] | wheel torque bound [N m] | verdict | not dominated |",
-                         "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                         "| RMS z_phi − front [rad] | wheel torque bound [N m] | verdict | not dominated | "
+                         "dominated by (events, z_d, z_phi) |",
+                         "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     yes = {True: "yes", False: "**no**"}
     for scen in scenarios:
         for c in fronts[scen][1]:
@@ -341,8 +349,16 @@ def _front_section(doc: Mapping[str, Any], learned: Sequence[str]) -> list[str]:
                          f"{_signed(c.gap, c.gap_ci)} | {_pct(c.gap / c.front_rms_zd)} | "
                          f"{_signed(c.zphi_gap, c.zphi_gap_ci)} | {_fmt(c.peak_wheel_tau, math.nan, '{:.0f}')} | "
                          f"{_verdict(c)} | "
-                         f"{yes[c.not_dominated]} |")
+                         f"{yes[c.not_dominated]} | {_dominator(c.dominator)} |")
     return lines + [""]
+
+
+def _dominator(found: tuple[str, str, float] | None) -> str:
+    """A dominating classical point or mixture, ``A`` or ``A + B (w = ...)``, or ``-``."""
+    if found is None:
+        return "-"
+    a, b, w = found
+    return f"`{a}`" if a == b or w == 0.0 else f"`{b}`" if w == 1.0 else f"`{a}` + `{b}` (w = {w:.2f})"
 
 
 def _extension_text(extended: Sequence[Mapping[str, Any]]) -> str:
