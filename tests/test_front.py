@@ -245,9 +245,14 @@ def test_the_readme_front_table_says_who_the_front_does_not_dominate():
                 "bad": (2000, 0.05, 0.01, 1.0)}, ["a", "b"])
     spec = TableSpec.parse("source=x.json scenarios=s policies=good,bad kind=front")
     table = render_table(doc, spec).splitlines()
-    assert table[2] == "| s | `good` | `good` | 2000 | 0.0100 | 0.0267 | \u221262% | below (clear) |"
+    assert table[2] == ("| s | `good` | `good` | 2000 | 0.0100 | 0.0267 | \u221262% | \u22120.0100 | below (clear) "
+                        "| none |")
     spec = TableSpec.parse("source=x.json scenarios=s policies=bad kind=front")
     row = render_table(doc, spec).splitlines()[2]
-    assert row.startswith("| s | none | `bad` | 2000 | 0.0500 | 0.0267 | +88% | above")
+    assert row.startswith("| s | none | `bad` | 2000 | 0.0500 | 0.0267 | +88% | ") and row.endswith("| none |")
+    # worse in all three than point a: dominated in the three-metric sense too
+    worse = _doc({"a": (1000, 0.03, 0.02, 1.0), "b": (4000, 0.02, 0.02, 1.0), "w": (2000, 0.05, 0.03, 1.0)}, ["a", "b"])
+    row = render_table(worse, TableSpec.parse("source=x.json scenarios=s policies=w kind=front")).splitlines()[2]
+    assert row.endswith("| above (clear) | yes |")
     with pytest.raises(ValueError, match=r"kind='pareto' is unknown"):
         TableSpec.parse("source=x.json scenarios=s policies=bad kind=pareto")
