@@ -92,7 +92,7 @@ nav:
       - Procedural worlds of the shipped configs: world_acceptance.md
       - "PPO-Lagrangian: dual ascent vs PID": results/dual_update/README.md
       - Dual update table: results/dual_update/table.md
-      - "PPO-Lagrangian across topologies": results/dual_update/shipped.md
+      - "PPO-Lagrangian across topologies": results/dual_update/topologies.md
       - Optimal-control reference: results/optimal_control/README.md
   - Benchmarks:
       - benchmarks/README.md

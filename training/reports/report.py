@@ -479,9 +479,10 @@ def _pareto_section(doc: Mapping[str, Any]) -> list[str]:
             lines[-1] += (f" `{owner}`'s λ sweep (`{owner}_lam<λ>`, λ = {pts}; only the trigger's λ changes, the "
                           "controller keeps its own)")
         else:
-            lines[-1] += (f" `{owner}` with its trigger exponents held fixed (`{owner}_fixed<s>`, s = {pts}: its own "
-                          "residual under the relative rule with both thresholds scaled by 10^s, the curve its "
-                          "learned trigger is measured against at the same error)")
+            lines[-1] += (f" `{owner}` with its trigger actions held fixed (`{owner}_fixed<a>`, a = {pts}: its own "
+                          "residual under the relative rule with both thresholds scaled by 10^s, s the exponent its "
+                          "`trigger_exponents` map a to (s = a on the default range -1..1, 0.5 + 1.5 a on -1..2), "
+                          "the curve its learned trigger is measured against at the same error)")
         lines[-1] += f" ran on {len(sweep['seeds'])} of the {len(meta['seeds'])} seeds"
         lines[-1] += ("." if len(sweep["seeds"]) == len(meta["seeds"]) else
                       " (the first ones): on the randomised scenarios its means and intervals are over fewer "
