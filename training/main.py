@@ -48,8 +48,10 @@ DEFAULT_SHIPPED = MODELS_DIR
 SHIPPED = {"ppo_residual_shipped": "ppo_residual", "ppo_residual_procedural": "ppo_residual_procedural",
            "ppo_trigger": "ppo_trigger", "ppo_trigger_ctff": "ppo_trigger_ctff", "ppo_lagrangian": "ppo_lagrangian"}
 """Evaluation name -> directory under ``--shipped-dir`` of the shipped policies the main job evaluates."""
-# Fits the 10-minute budget of the main job on 2 cores together with the evaluation.
-DEFAULT_BUDGET = 1_500_000
+# Fits the 10-minute budget of the main job on 2 cores together with the evaluation: 1.5M steps took
+# 168 s of its 605 s on an idle 2-core VM once ppo_trigger_ctff and the per-family front extension
+# joined the evaluation (433 s); with 1.2M, 147 s of 585 s (make report: 589 s).
+DEFAULT_BUDGET = 1_200_000
 DEFAULT_SWEEP_SEEDS = 2
 """The sweeps' seeds in the main job: on the deterministic named worlds one seed is every seed; on the
 randomised ones and the held-out set two give a paired interval and keep the four families' 28 sweep
