@@ -290,18 +290,23 @@ class TrainConfig:
         if any(w is not None for w in worlds):
             check(not self.batched, "batched", self.batched,
                   "false with a world (a batched vector env's teams share one leader track and formation)")
+        # each world with the env of its copies, once: a world check draws CHECKED_WORLDS worlds, and copies
+        # of the top-level world without fields of their own are all the one check ("world" with "env")
+        checked = set()
         for i, (over, world) in enumerate(zip(self.train_scenarios, worlds, strict=True)):
-            if world is not None:
-                own = WORLD_KEY in over
-                validate_world(world, self.env, _fixed(over), f"train_scenarios[{i}].world" if own else "world",
-                               "env" if not _fixed(over) else f"train_scenarios[{i}]")
+            key = f"train_scenarios[{i}].world" if WORLD_KEY in over else "world"
+            where = "env" if not _fixed(over) else f"train_scenarios[{i}]"
+            if world is not None and (key, where) not in checked:
+                validate_world(world, self.env, _fixed(over), key, where)
+                checked.add((key, where))
         check(not self.eval.validation or self.world is not None, "eval.validation", self.eval.validation,
               "false without a top-level world (the validation worlds are drawn from it)")
         if self.world is not None:
             check(self.eval.validation or any(WORLD_KEY not in over for over in self.train_scenarios), "world",
                   dict(self.world), "null when every train_scenarios entry gives its own world and eval.validation "
                   "is false (no copy and no evaluation would use it)")
-            validate_world(self.world, self.env, {}, "world", "env")
+            if ("world", "env") not in checked:
+                validate_world(self.world, self.env, {}, "world", "env")
         if self.eval.validation and self.eval.scenario:
             # the validation episodes run the world's fields; an eval.scenario field the world sets would be lost
             validate_world(self.world, self.env, self.eval.scenario, "world", "eval.scenario")

@@ -72,6 +72,7 @@ __all__ = [
     "run_dir_of",
     "side_file_of",
     "stats_path_of",
+    "swap_in",
     "versions",
     "write_atomic",
     "write_json",
@@ -114,6 +115,17 @@ def write_atomic(path: Path, data: bytes) -> None:
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def swap_in(new: Path, target: Path, old: Path) -> None:
+    """Replace the directory ``target`` by ``new`` (written beside it) with two renames: ``target``
+    (if any) to ``old``, ``new`` to ``target``; ``old`` is removed. A process killed between the two
+    renames leaves ``new`` and ``old`` for its owner to finish the swap from."""
+    shutil.rmtree(old, ignore_errors=True)
+    if target.exists():
+        target.rename(old)
+    new.rename(target)
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def write_json(path: Path, doc: Any) -> None:

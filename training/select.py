@@ -24,7 +24,7 @@ from typing import Any
 
 from .cli import int_in
 from .evaluation.selection import FIRST_VALIDATION_WORLD, score_candidates
-from .runs import CONFIG_FILE, EVALUATIONS_FILE, INFO_FILE, MODEL_FILE, STATS_FILE, write_atomic, write_json
+from .runs import CONFIG_FILE, EVALUATIONS_FILE, INFO_FILE, MODEL_FILE, STATS_FILE, swap_in, write_atomic, write_json
 
 __all__ = ["main", "selection_table", "ship"]
 
@@ -88,11 +88,7 @@ def ship(doc: Mapping[str, Any], out: Path, table: str, force: bool) -> None:
             shutil.copy2(run / name, new / name)
     write_json(new / SELECTION_FILE, doc)
     write_atomic(new / TABLE_FILE, table.encode())
-    shutil.rmtree(old, ignore_errors=True)
-    if out.exists():
-        out.rename(old)
-    new.rename(out)
-    shutil.rmtree(old, ignore_errors=True)
+    swap_in(new, out, old)
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:

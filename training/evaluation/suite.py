@@ -335,11 +335,12 @@ def _extend_front(family_points: dict[str, list[Policy]], extension: Sequence[tu
         return episode_table({"policy": r.policy, "scenario": r.scenario, "seed": r.seed, "team": r.team}
                              for r in results)
 
-    def families_short() -> dict[str, list[str]]:
+    def families_short(now: dict) -> dict[str, list[str]]:
         names_of = {f: [q.name for q in pts] for f, pts in family_points.items()}
-        return unspanned_families(table(), names_of, others, names, seeds)
+        return unspanned_families(now, names_of, others, names, seeds)
 
-    missing = families_short() if family_points and others else {}
+    now = table()
+    missing = families_short(now) if family_points and others else {}
     for lam, lam2 in extension:
         if not missing:
             break
@@ -356,8 +357,9 @@ def _extend_front(family_points: dict[str, list[Policy]], extension: Sequence[tu
             family_points[f].append(q)
             classical.append(q.name)
             added.append({"family": f, "lam": lam, "lam2": lam2, "scenarios": list(missing[f])})
-        missing = families_short()
-    return added, unspanned(table(), classical, others, names, seeds), missing
+        now = table()  # once a round: both checks read it
+        missing = families_short(now)
+    return added, unspanned(now, classical, others, names, seeds), missing
 
 
 def _limit(tau_max: Any) -> float | None:

@@ -371,19 +371,16 @@ def unspanned_families(table: Table, family_points: Mapping[str, Sequence[str]],
     coarsest point that ran there (only families with such a scenario): where that family's own
     sweep must reach further, so that the front is not a long segment to a weaker family's point
     across events where a stronger family was never run."""
+    def fewest(names: Sequence[str], scen: str) -> float:
+        """The fewest mean events over ``seeds`` of ``names`` on ``scen`` (inf when none ran there)."""
+        means = [float(np.mean(m)) for m in ([runs[s]["events"] for s in seeds if s in runs]
+                                            for runs in (table.get((n, scen)) for n in names) if runs) if m]
+        return min(means, default=math.inf)
+
+    policies = {scen: fewest(others, scen) for scen in scenarios}
     out: dict[str, list[str]] = {}
     for family, points in family_points.items():
-        short = []
-        for scen in scenarios:
-            coarsest = [float(np.mean([runs[s]["events"] for s in seeds if s in runs]))
-                        for runs in (table.get((q, scen)) for q in points) if runs]
-            if not coarsest:
-                continue
-            policies = [float(np.mean(m)) for m in
-                        ([runs[s]["events"] for s in seeds if s in runs]
-                         for runs in (table.get((pol, scen)) for pol in others) if runs) if m]
-            if policies and min(policies) < min(coarsest):
-                short.append(scen)
+        short = [scen for scen in scenarios if policies[scen] < fewest(points, scen) < math.inf]
         if short:
             out[family] = short
     return out

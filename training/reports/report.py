@@ -213,7 +213,7 @@ def _trigger_section(results: Sequence[Any] | None, meta: Mapping[str, Any]) -> 
         return []
     lines = ["## The learned trigger's actions", "",
              f"Share of agent steps whose trigger action (in [-1, 1], mapped onto the policy's exponent range "
-             f"`trigger_exponents`: -1..1 by default, -1..2 for `ppo_trigger_ctff`) is at the upper bound (≥ "
+             f"`trigger_exponents`, its config; -1..1 by default) is at the upper bound (≥ "
              f"{TRIGGER_BOUND:g}: the coarsest thresholds it may choose) or at the lower one (≤ −{TRIGGER_BOUND:g}), "
              "and the mean action, per channel (v, ω), in the traced episode (the first seed) of each policy that "
              "chooses its trigger.", "",

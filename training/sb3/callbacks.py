@@ -35,6 +35,7 @@ from ..runs import (
     NormStats,
     checkpoint_name,
     stats_path_of,
+    swap_in,
     write_json,
 )
 from .model import save_model, save_run, sb3_act
@@ -224,11 +225,7 @@ def _save_best(model: PPO, cfg: TrainConfig, out: Path, evaluation: dict[str, fl
     shutil.rmtree(new, ignore_errors=True)
     save_run(model, cfg, new)
     write_json(new / BEST_FILE, evaluation)
-    shutil.rmtree(old, ignore_errors=True)
-    if best.exists():
-        best.rename(old)
-    new.rename(best)
-    shutil.rmtree(old, ignore_errors=True)
+    swap_in(new, best, old)
 
 
 def _recover_best(out: Path) -> None:
